@@ -1,0 +1,211 @@
+//! Episodes: drawn from a seed, run under a policy, measured.
+
+use crate::metrics::{EpisodeMonitor, EpisodeRecord};
+use crate::policy::Policy;
+use crate::rng::{Rng, derive_seed};
+use crate::scenario::Scenario;
+use crate::speech::InstructionSource;
+use crate::world::{EpisodeSpec, SimError, VehicleSpec, World, WorldConfig};
+use ipc_schema::{DrivingStyle, ScenarioKind};
+use serde::{Deserialize, Serialize};
+
+/// Initial speeds are drawn from [6, 9) m/s, as in the reference.
+pub const START_SPEED_RANGE_MPS: (f64, f64) = (6.0, 9.0);
+/// At the intersection and roundabout vehicles start 60 m from the centre plus 0..30 m.
+pub const START_DISTANCE_FROM_CENTRE_M: (f64, f64) = (60.0, 90.0);
+const ARM_LENGTH_M: f64 = 100.0;
+
+/// What kind of episode to draw.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeKind {
+    pub scenario: ScenarioKind,
+    pub hv_count: usize,
+    /// Force every human's style instead of drawing it.
+    pub style: Option<DrivingStyle>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SpecError {
+    #[error("{scenario} supports {supported} human drivers, not {requested}")]
+    UnsupportedHvCount {
+        scenario: ScenarioKind,
+        requested: usize,
+        supported: &'static str,
+    },
+}
+
+/// Seed of episode `index` of a run seeded with `run_seed`.
+pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
+    derive_seed(&[run_seed, index])
+}
+
+impl EpisodeSpec {
+    /// Draws an episode. One human: its route always conflicts with the AV's (the training
+    /// setting). Several humans (intersection only): every vehicle on its own arm, and at least
+    /// one human in conflict with the AV.
+    pub fn draw(kind: EpisodeKind, seed: u64) -> Result<EpisodeSpec, SpecError> {
+        let scenario = Scenario::get(kind.scenario);
+        let max = match kind.scenario {
+            ScenarioKind::Intersection => 3,
+            _ => 1,
+        };
+        if kind.hv_count == 0 || kind.hv_count > max {
+            return Err(SpecError::UnsupportedHvCount {
+                scenario: kind.scenario,
+                requested: kind.hv_count,
+                supported: if max == 1 { "exactly 1" } else { "1 to 3" },
+            });
+        }
+        let mut rng = Rng::seed_from_u64(derive_seed(&[
+            seed,
+            kind.scenario.code() as u64,
+            kind.hv_count as u64,
+        ]));
+        let n_routes = scenario.routes.len();
+        let conflicts = |a: usize, b: usize| !scenario.pair(a, b).conflicts.is_empty();
+        // Rejection sampling: routes on distinct entries, at least one conflict with the AV.
+        let routes: Vec<usize> = loop {
+            let av = rng.below(n_routes);
+            let mut chosen = vec![av];
+            let mut ok = true;
+            for _ in 0..kind.hv_count {
+                let free: Vec<usize> = (0..n_routes)
+                    .filter(|&r| {
+                        chosen
+                            .iter()
+                            .all(|&c| scenario.routes[c].entry != scenario.routes[r].entry)
+                    })
+                    .collect();
+                if free.is_empty() {
+                    ok = false;
+                    break;
+                }
+                chosen.push(*rng.choose(&free));
+            }
+            if ok && chosen[1..].iter().any(|&hv| conflicts(av, hv)) {
+                break chosen;
+            }
+        };
+        let vehicle = |route: usize, rng: &mut Rng| {
+            let start_s_m = match kind.scenario {
+                ScenarioKind::Merge => 0.0,
+                _ => {
+                    ARM_LENGTH_M
+                        - rng.uniform(
+                            START_DISTANCE_FROM_CENTRE_M.0,
+                            START_DISTANCE_FROM_CENTRE_M.1,
+                        )
+                }
+            };
+            VehicleSpec {
+                route: scenario.routes[route].name.clone(),
+                start_s_m,
+                start_speed_mps: rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1),
+            }
+        };
+        let av = vehicle(routes[0], &mut rng);
+        let mut hvs = Vec::with_capacity(kind.hv_count);
+        for &route in &routes[1..] {
+            let spec = vehicle(route, &mut rng);
+            let drawn = *rng.choose(DrivingStyle::ALL);
+            hvs.push((spec, kind.style.unwrap_or(drawn)));
+        }
+        Ok(EpisodeSpec {
+            scenario: kind.scenario,
+            seed,
+            av,
+            hvs,
+        })
+    }
+}
+
+/// Options of one episode run.
+pub struct RunOptions<'a> {
+    pub config: &'a WorldConfig,
+    /// Keep stepping to the step limit even after the AV has left (for benchmarks).
+    pub full_length: bool,
+    /// Record every vehicle's state each step.
+    pub record_trajectory: bool,
+    pub speech: Box<dyn InstructionSource>,
+}
+
+/// One vehicle at one step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryPoint {
+    pub time_s: f64,
+    pub vehicle_id: u32,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+    pub speed_mps: f64,
+    pub accel_mps2: f64,
+    pub active: bool,
+}
+
+pub struct EpisodeRun {
+    pub record: EpisodeRecord,
+    pub trajectory: Vec<TrajectoryPoint>,
+}
+
+fn snapshot(world: &World, out: &mut Vec<TrajectoryPoint>) {
+    for v in world.vehicles() {
+        out.push(TrajectoryPoint {
+            time_s: world.time_s(),
+            vehicle_id: v.id,
+            x_m: v.pose.position.x,
+            y_m: v.pose.position.y,
+            heading_rad: v.pose.heading_rad,
+            speed_mps: v.speed_mps,
+            accel_mps2: v.accel_mps2,
+            active: v.active,
+        });
+    }
+}
+
+/// Runs one episode to its end: AV collision, deadlock, or the AV's exit (plus the time
+/// needed to judge its last encounters), or the step limit.
+pub fn run_episode(
+    spec: &EpisodeSpec,
+    episode: u64,
+    hv_count: usize,
+    policy: &mut dyn Policy,
+    options: RunOptions,
+) -> Result<EpisodeRun, SimError> {
+    let mut world = World::new(spec, options.config.clone(), options.speech)?;
+    policy.reset(&world);
+    let mut monitor = EpisodeMonitor::new(&world);
+    let mut trajectory = Vec::new();
+    let mut instructions = Vec::new();
+    if options.record_trajectory {
+        snapshot(&world, &mut trajectory);
+    }
+    while world.step_count() < options.config.max_steps {
+        let command = policy.act(&world);
+        world.step(command);
+        monitor.observe(&world);
+        instructions.extend_from_slice(world.new_instructions());
+        if options.record_trajectory {
+            snapshot(&world, &mut trajectory);
+        }
+        if options.full_length {
+            continue;
+        }
+        if monitor.terminal() || (monitor.exited() && !monitor.pending_interactions(&world)) {
+            break;
+        }
+    }
+    let metrics = monitor.finish(&world);
+    Ok(EpisodeRun {
+        record: EpisodeRecord {
+            scenario: spec.scenario,
+            hv_count,
+            policy: policy.name().to_string(),
+            episode,
+            seed: spec.seed,
+            spec: spec.clone(),
+            metrics,
+            instructions,
+        },
+        trajectory,
+    })
+}

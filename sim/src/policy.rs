@@ -1,0 +1,223 @@
+//! AV driving policies behind one trait: the baselines here, the Actor-Reasoner elsewhere.
+
+use crate::driver::{self, StyleParams};
+use crate::kinematics::{CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M};
+use crate::world::{AvCommand, World};
+use ipc_schema::DrivingStyle;
+use serde::{Deserialize, Serialize};
+
+/// Something that drives the AV, one step at a time.
+pub trait Policy: Send {
+    fn name(&self) -> &'static str;
+    /// Called once before the first step of an episode.
+    fn reset(&mut self, _world: &World) {}
+    fn act(&mut self, world: &World) -> AvCommand;
+}
+
+/// The baselines selectable by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum BaselineKind {
+    Idm,
+    Game,
+    Naive,
+}
+
+impl BaselineKind {
+    pub const ALL: [BaselineKind; 3] = [BaselineKind::Idm, BaselineKind::Game, BaselineKind::Naive];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BaselineKind::Idm => "idm",
+            BaselineKind::Game => "game",
+            BaselineKind::Naive => "naive",
+        }
+    }
+
+    pub fn build(self) -> Box<dyn Policy> {
+        match self {
+            BaselineKind::Idm => Box::new(PriorityIdm::default()),
+            BaselineKind::Game => Box::new(GamePolicy::default()),
+            BaselineKind::Naive => Box::new(ConstantSpeed),
+        }
+    }
+}
+
+impl std::str::FromStr for BaselineKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        BaselineKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| format!("unknown policy {s:?} (expected one of: idm, game, naive)"))
+    }
+}
+
+/// Keeps its initial speed whatever happens.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ConstantSpeed;
+
+impl Policy for ConstantSpeed {
+    fn name(&self) -> &'static str {
+        "naive"
+    }
+    fn act(&mut self, _world: &World) -> AvCommand {
+        AvCommand::Meta(ipc_schema::MetaAction::Idle)
+    }
+}
+
+/// True when `hv` stands still more than one vehicle length before the conflict zone:
+/// it visibly lets the other go (the reference's "it yields, go").
+fn visibly_yielding(world: &World, hv: usize, hv_conflict_s: f64) -> bool {
+    let veh = &world.vehicles()[hv];
+    let front_to_zone = hv_conflict_s - CONFLICT_ZONE_HALF_M - (veh.s_m + 0.5 * VEHICLE_LENGTH_M);
+    veh.speed_mps < STOPPED_SPEED_MPS && front_to_zone > VEHICLE_LENGTH_M
+}
+
+/// IDM car following with priority-aware gap acceptance at each conflict point (P-IDM-like).
+///
+/// For every human with an unresolved conflict the AV goes first only when it is predicted
+/// to reach the conflict point earlier by a margin (smaller when it has the right of way) or
+/// the human visibly yields; otherwise it stops at its stop line, or before the conflict zone
+/// once past the line. A decision to go is kept once the AV is past its stop line, unless the
+/// human is already in the zone.
+#[derive(Clone, Debug)]
+pub struct PriorityIdm {
+    pub idm: IdmParams,
+    /// Required arrival advantage with the right of way.
+    pub go_margin_with_priority_s: f64,
+    /// Required arrival advantage without it.
+    pub go_margin_without_priority_s: f64,
+    committed: Vec<bool>,
+}
+
+impl Default for PriorityIdm {
+    fn default() -> Self {
+        Self {
+            idm: IdmParams::REFERENCE_AV,
+            go_margin_with_priority_s: 1.5,
+            go_margin_without_priority_s: 3.0,
+            committed: Vec::new(),
+        }
+    }
+}
+
+impl Policy for PriorityIdm {
+    fn name(&self) -> &'static str {
+        "idm"
+    }
+
+    fn reset(&mut self, world: &World) {
+        self.committed.clear();
+        self.committed.resize(world.vehicles().len(), false);
+    }
+
+    fn act(&mut self, world: &World) -> AvCommand {
+        if self.committed.len() != world.vehicles().len() {
+            self.reset(world);
+        }
+        let av = world.av();
+        let route = world.route_of(0);
+        let mut idm = self.idm;
+        idm.desired_speed_mps = idm.desired_speed_mps.min(av.speed_limit_mps);
+        let mut accel = idm.accel(av.speed_mps, world.leader_of(0));
+        let front = av.s_m + 0.5 * VEHICLE_LENGTH_M;
+        let past_line = front > route.stop_line_s;
+        for hv in 1..world.vehicles().len() {
+            let Some(conflict) = world.active_conflict(0, hv) else {
+                continue;
+            };
+            let cp = conflict.point;
+            if visibly_yielding(world, hv, cp.s_second) {
+                continue;
+            }
+            let hv_in_zone = world.vehicles()[hv].s_m >= cp.s_second - CONFLICT_ZONE_HALF_M;
+            let av_in_zone = av.s_m >= cp.s_first - CONFLICT_ZONE_HALF_M;
+            let advantage = world.ttcp(hv, cp.s_second) - world.ttcp(0, cp.s_first);
+            let margin = if world
+                .scenario()
+                .has_priority(av.route, world.vehicles()[hv].route, &cp)
+            {
+                self.go_margin_with_priority_s
+            } else {
+                self.go_margin_without_priority_s
+            };
+            let go = if hv_in_zone && !av_in_zone {
+                false
+            } else {
+                self.committed[hv] || av_in_zone || advantage > margin
+            };
+            if go {
+                if past_line {
+                    self.committed[hv] = true;
+                }
+                continue;
+            }
+            self.committed[hv] = false;
+            let stop_at = if past_line {
+                cp.s_first - CONFLICT_ZONE_HALF_M
+            } else {
+                route.stop_line_s
+            };
+            // Stopping for a virtual standing obstacle at `stop_at` (the IDM's own minimum gap
+            // is added back so the bumper ends at the line, not 2 m short of it).
+            let gap = stop_at - front + idm.min_gap_m;
+            accel = accel.min(idm.accel(av.speed_mps, Some((gap.max(0.05), 0.0))));
+        }
+        AvCommand::Acceleration(accel)
+    }
+}
+
+/// The AV plays the same Bayesian game as the humans, from its own side.
+#[derive(Clone, Debug)]
+pub struct GamePolicy {
+    /// The AV's own reward parameters (its "style").
+    pub own_style: StyleParams,
+    pub following: IdmParams,
+}
+
+impl Default for GamePolicy {
+    fn default() -> Self {
+        Self {
+            own_style: StyleParams::reference(DrivingStyle::General),
+            following: IdmParams::REFERENCE_AV,
+        }
+    }
+}
+
+impl Policy for GamePolicy {
+    fn name(&self) -> &'static str {
+        "game"
+    }
+
+    fn act(&mut self, world: &World) -> AvCommand {
+        let av = world.av();
+        let route = world.route_of(0);
+        let opponent =
+            world.most_critical_opponent(0, |hv, c| visibly_yielding(world, hv, c.point.s_second));
+        let mut accel = match opponent {
+            None => world.config().av_max_accel_mps2,
+            Some((hv, _)) => {
+                let mut own = world.game_player(0);
+                own.speed_limit_mps = av.speed_limit_mps;
+                let decision = driver::play(
+                    &own,
+                    &self.own_style,
+                    &world.game_player(hv),
+                    &world.config().game,
+                );
+                let front_to_line = route.stop_line_s - (av.s_m + 0.5 * VEHICLE_LENGTH_M);
+                driver::approach_rule(
+                    decision.accel_mps2,
+                    av.speed_mps,
+                    front_to_line,
+                    world.config().av_max_decel_mps2,
+                )
+            }
+        };
+        if let Some(leader) = world.leader_of(0) {
+            accel = accel.min(self.following.accel(av.speed_mps, Some(leader)));
+        }
+        AvCommand::Acceleration(accel)
+    }
+}

@@ -1,0 +1,651 @@
+//! The three scenarios of the paper: routes as arc-length paths, stop lines, exits, and every
+//! conflict between two routes computed from the geometry.
+//!
+//! Layout (right-hand traffic, metres, origin at the junction centre), equivalent to the
+//! reference implementation's:
+//! - Intersection: four arms 100 m long, two inbound lanes per arm with centres 2.5 m and
+//!   7.5 m from the axis, junction box |x|, |y| < 15 m. Entries `n2 n3 e2 e3 s2 s3 w2 w3`
+//!   (arm, then lane: 2 = inner at 2.5 m, 3 = outer at 7.5 m), each with a left, straight and
+//!   right exit. Left turns end in the inner outbound lane, right turns in the outer one,
+//!   straight routes keep their lane.
+//! - Roundabout: ring of centre-line radius 17.5 m (road edges 15 m and 20 m), driven
+//!   counter-clockwise; arms on the axes with lane centres at +-2.5 m, 100 m long. Entries
+//!   west and south; exits east/north from the west, east/north/west from the south.
+//! - Merge: main road along y = 2.5 m from x = 0 to 200 m; an on-ramp starting at
+//!   (42.5, -10) joins it with an S-curve between x = 75 and 100 m.
+
+use crate::geometry::{Path, Vec2, ccw_arc, segment_intersection, smooth_connector, wrap_angle};
+use ipc_schema::{ConflictKind, ScenarioKind};
+use std::f64::consts::{FRAC_PI_2, PI};
+use std::sync::{Arc, OnceLock};
+
+/// Spacing of sampled curve points.
+const CURVE_SPACING_M: f64 = 0.5;
+/// Two routes closer than this are taken to be the same lane.
+const SAME_LANE_TOLERANCE_M: f64 = 0.02;
+/// Step of the samples compared when looking for shared lanes.
+const SHARED_SAMPLE_STEP_M: f64 = 0.25;
+/// Shared stretches shorter than this are touch points, not shared lanes.
+const MIN_SHARED_LENGTH_M: f64 = 1.0;
+/// Crossings at angles flatter than this are the tangential end of a merge.
+const MIN_CROSSING_ANGLE_RAD: f64 = 0.1;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Turn {
+    Left,
+    Straight,
+    Right,
+}
+
+/// One way through a scenario.
+#[derive(Clone, Debug)]
+pub struct Route {
+    pub name: String,
+    /// Entry arm (or road), used to keep spawned vehicles on different approaches.
+    pub entry: String,
+    pub turn: Turn,
+    pub path: Path,
+    /// Arc length of the stop (yield) line: a yielding vehicle's front stops here.
+    pub stop_line_s: f64,
+    /// Arc length at which the vehicle has left the junction area.
+    pub exit_s: f64,
+}
+
+/// A point where two routes cross or merge, with the arc length on each.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ConflictPoint {
+    pub kind: ConflictKind,
+    pub point: Vec2,
+    /// Arc length on the first route of the pair.
+    pub s_first: f64,
+    /// Arc length on the second route of the pair.
+    pub s_second: f64,
+}
+
+/// A stretch where two routes use the same lane; `s_second = s_first + offset`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SharedSection {
+    pub s_first_start: f64,
+    pub s_first_end: f64,
+    pub s_second_start: f64,
+    pub s_second_end: f64,
+}
+
+impl SharedSection {
+    /// Maps an arc length on the second route into the first route's arc length.
+    pub fn second_to_first(&self, s_second: f64) -> f64 {
+        s_second - self.s_second_start + self.s_first_start
+    }
+}
+
+/// How two routes relate, seen from the first route of the pair.
+#[derive(Clone, Debug, Default)]
+pub struct RoutePair {
+    /// Sorted by `s_first`.
+    pub conflicts: Vec<ConflictPoint>,
+    pub shared: Vec<SharedSection>,
+}
+
+impl RoutePair {
+    fn swapped(&self) -> RoutePair {
+        RoutePair {
+            conflicts: {
+                let mut c: Vec<ConflictPoint> = self
+                    .conflicts
+                    .iter()
+                    .map(|c| ConflictPoint {
+                        kind: c.kind,
+                        point: c.point,
+                        s_first: c.s_second,
+                        s_second: c.s_first,
+                    })
+                    .collect();
+                c.sort_by(|a, b| a.s_first.total_cmp(&b.s_first));
+                c
+            },
+            shared: self
+                .shared
+                .iter()
+                .map(|s| SharedSection {
+                    s_first_start: s.s_second_start,
+                    s_first_end: s.s_second_end,
+                    s_second_start: s.s_first_start,
+                    s_second_end: s.s_first_end,
+                })
+                .collect(),
+        }
+    }
+}
+
+#[derive(Debug)]
+pub struct Scenario {
+    pub kind: ScenarioKind,
+    pub routes: Vec<Route>,
+    /// `pairs[a * n + b]`: route `a` against route `b`.
+    pairs: Vec<RoutePair>,
+}
+
+impl Scenario {
+    /// The scenario geometry, built once per process and shared.
+    pub fn get(kind: ScenarioKind) -> Arc<Scenario> {
+        static CACHE: [OnceLock<Arc<Scenario>>; 3] =
+            [OnceLock::new(), OnceLock::new(), OnceLock::new()];
+        CACHE[kind.code() as usize]
+            .get_or_init(|| Arc::new(Scenario::build(kind)))
+            .clone()
+    }
+
+    pub fn build(kind: ScenarioKind) -> Scenario {
+        let routes = match kind {
+            ScenarioKind::Intersection => intersection_routes(),
+            ScenarioKind::Roundabout => roundabout_routes(),
+            ScenarioKind::Merge => merge_routes(),
+        };
+        let n = routes.len();
+        let mut pairs = vec![RoutePair::default(); n * n];
+        for a in 0..n {
+            for b in (a + 1)..n {
+                let pair = relate(&routes[a].path, &routes[b].path);
+                pairs[b * n + a] = pair.swapped();
+                pairs[a * n + b] = pair;
+            }
+        }
+        Scenario {
+            kind,
+            routes,
+            pairs,
+        }
+    }
+
+    pub fn route_index(&self, name: &str) -> Option<usize> {
+        self.routes.iter().position(|r| r.name == name)
+    }
+
+    pub fn pair(&self, a: usize, b: usize) -> &RoutePair {
+        &self.pairs[a * self.routes.len() + b]
+    }
+
+    /// Whether route `a` has the right of way over route `b` at conflict `c` (as seen from a).
+    ///
+    /// Merge: the route that continues straighter through the merge point (the main road,
+    /// the ring) has priority. Crossing: straight before right before left turns; between
+    /// equal manoeuvres the vehicle coming from the other's right goes first.
+    pub fn has_priority(&self, a: usize, b: usize, c: &ConflictPoint) -> bool {
+        let (ra, rb) = (&self.routes[a], &self.routes[b]);
+        match c.kind {
+            ConflictKind::Merging => {
+                curvature_before(&ra.path, c.s_first) <= curvature_before(&rb.path, c.s_second)
+            }
+            _ => {
+                let rank = |t: Turn| match t {
+                    Turn::Straight => 0,
+                    Turn::Right => 1,
+                    Turn::Left => 2,
+                };
+                if rank(ra.turn) != rank(rb.turn) {
+                    return rank(ra.turn) < rank(rb.turn);
+                }
+                // a comes from b's right when a's heading is b's turned counter-clockwise.
+                let ha = ra.path.heading_at(c.s_first - 10.0);
+                let hb = rb.path.heading_at(c.s_second - 10.0);
+                wrap_angle(ha - hb) > 0.0
+            }
+        }
+    }
+}
+
+/// Heading change over the 10 m before `s`: how much a route bends into a merge.
+fn curvature_before(path: &Path, s: f64) -> f64 {
+    wrap_angle(path.heading_at(s - 0.25) - path.heading_at(s - 10.0)).abs()
+}
+
+/// Shared lanes and crossing points of two paths.
+fn relate(first: &Path, second: &Path) -> RoutePair {
+    let mut pair = RoutePair::default();
+    // Shared stretches: runs of samples of `first` lying on `second`, in the same direction.
+    let samples: Vec<f64> = {
+        let n = (first.length_m() / SHARED_SAMPLE_STEP_M).ceil() as usize;
+        (0..=n)
+            .map(|k| (k as f64 * SHARED_SAMPLE_STEP_M).min(first.length_m()))
+            .collect()
+    };
+    let mut run_start: Option<usize> = None;
+    let mut runs = Vec::new();
+    for (i, &s1) in samples.iter().enumerate() {
+        let pose = first.pose_at(s1);
+        let (s2, d) = second.project(pose.position);
+        let same_direction = wrap_angle(pose.heading_rad - second.heading_at(s2)).abs() < 0.5;
+        let on = d < SAME_LANE_TOLERANCE_M && same_direction;
+        match (on, run_start) {
+            (true, None) => run_start = Some(i),
+            (false, Some(start)) => {
+                runs.push((start, i - 1));
+                run_start = None;
+            }
+            _ => {}
+        }
+    }
+    if let Some(start) = run_start {
+        runs.push((start, samples.len() - 1));
+    }
+    for (start, end) in runs {
+        let (s1_start, s1_end) = (samples[start], samples[end]);
+        if s1_end - s1_start < MIN_SHARED_LENGTH_M {
+            continue;
+        }
+        let start_point = first.pose_at(s1_start).position;
+        let (s2_start, _) = second.project(start_point);
+        let (s2_end, _) = second.project(first.pose_at(s1_end).position);
+        let section = SharedSection {
+            s_first_start: s1_start,
+            s_first_end: s1_end,
+            s_second_start: s2_start,
+            s_second_end: s2_end,
+        };
+        // Starting together is a common entry (following), not a merge.
+        let common_entry = section.s_first_start < 1e-6 && section.s_second_start < 1e-6;
+        if !common_entry {
+            pair.conflicts.push(ConflictPoint {
+                kind: ConflictKind::Merging,
+                point: start_point,
+                s_first: section.s_first_start,
+                s_second: section.s_second_start,
+            });
+        }
+        pair.shared.push(section);
+    }
+    // Crossings: proper segment intersections away from the shared stretches.
+    let near_shared = |s1: f64| {
+        pair.shared
+            .iter()
+            .any(|sec| s1 > sec.s_first_start - 2.0 && s1 < sec.s_first_end + 2.0)
+    };
+    let pts = first.points();
+    let cum = first.cumulative_m();
+    let pts2 = second.points();
+    let cum2 = second.cumulative_m();
+    let mut crossings: Vec<ConflictPoint> = Vec::new();
+    for i in 0..pts.len() - 1 {
+        for j in 0..pts2.len() - 1 {
+            let Some((t, u)) = segment_intersection(pts[i], pts[i + 1], pts2[j], pts2[j + 1])
+            else {
+                continue;
+            };
+            let d1 = pts[i + 1].sub(pts[i]);
+            let d2 = pts2[j + 1].sub(pts2[j]);
+            let angle = (d1.cross(d2) / (d1.norm() * d2.norm())).asin().abs();
+            if angle < MIN_CROSSING_ANGLE_RAD {
+                continue;
+            }
+            let s1 = cum[i] + t * d1.norm();
+            let s2 = cum2[j] + u * d2.norm();
+            if near_shared(s1) || crossings.iter().any(|c| (c.s_first - s1).abs() < 1.0) {
+                continue;
+            }
+            crossings.push(ConflictPoint {
+                kind: ConflictKind::Crossing,
+                point: pts[i].lerp(pts[i + 1], t),
+                s_first: s1,
+                s_second: s2,
+            });
+        }
+    }
+    pair.conflicts.extend(crossings);
+    pair.conflicts
+        .sort_by(|a, b| a.s_first.total_cmp(&b.s_first));
+    pair
+}
+
+/// First arc length at which `inside` turns false after having been true, plus `margin_m`.
+fn exit_arc_length(path: &Path, inside: impl Fn(Vec2) -> bool, margin_m: f64) -> f64 {
+    let mut entered = false;
+    let mut s = 0.0;
+    while s < path.length_m() {
+        let p = path.pose_at(s).position;
+        if inside(p) {
+            entered = true;
+        } else if entered {
+            return (s + margin_m).min(path.length_m());
+        }
+        s += 0.25;
+    }
+    path.length_m()
+}
+
+/// First arc length at which `inside` becomes true.
+fn entry_arc_length(path: &Path, inside: impl Fn(Vec2) -> bool) -> f64 {
+    let mut s = 0.0;
+    while s < path.length_m() {
+        if inside(path.pose_at(s).position) {
+            return s;
+        }
+        s += 0.05;
+    }
+    path.length_m()
+}
+
+const ARM_LENGTH_M: f64 = 100.0;
+const BOX_HALF_M: f64 = 15.0;
+
+/// Unit vector pointing from the centre along an arm, by compass letter.
+fn arm_direction(arm: char) -> f64 {
+    match arm {
+        'e' => 0.0,
+        'n' => FRAC_PI_2,
+        'w' => PI,
+        _ => -FRAC_PI_2, // 's'
+    }
+}
+
+/// Point on an arm at distance `along` from the centre and lateral offset `right_of_inbound`
+/// measured to the right of a vehicle driving towards the centre.
+fn arm_point(arm: char, along: f64, right_of_inbound: f64) -> Vec2 {
+    let out = Vec2::from_angle(arm_direction(arm));
+    let inbound_heading = out.scale(-1.0);
+    // Right of heading (hx, hy) is (hy, -hx).
+    let right = Vec2::new(inbound_heading.y, -inbound_heading.x);
+    out.scale(along).add(right.scale(right_of_inbound))
+}
+
+fn intersection_routes() -> Vec<Route> {
+    let arms = ['n', 'e', 's', 'w'];
+    let lanes = [(2, 2.5), (3, 7.5)];
+    let inside_box = |p: Vec2| p.x.abs() < BOX_HALF_M && p.y.abs() < BOX_HALF_M;
+    let mut routes = Vec::new();
+    for (arm_index, &arm) in arms.iter().enumerate() {
+        for &(lane_id, offset) in &lanes {
+            for turn in [Turn::Left, Turn::Straight, Turn::Right] {
+                // `arms` runs clockwise: coming in from the north (heading south) a left
+                // turn leaves to the east, the next arm clockwise.
+                let exit_arm = match turn {
+                    Turn::Straight => arms[(arm_index + 2) % 4],
+                    Turn::Left => arms[(arm_index + 1) % 4],
+                    Turn::Right => arms[(arm_index + 3) % 4],
+                };
+                let exit_offset = match turn {
+                    Turn::Straight => offset,
+                    Turn::Left => 2.5,
+                    Turn::Right => 7.5,
+                };
+                let start = arm_point(arm, ARM_LENGTH_M, offset);
+                let box_in = arm_point(arm, BOX_HALF_M, offset);
+                let heading_in = arm_direction(arm) + PI;
+                // Outbound lane: right of a vehicle driving away from the centre is left of
+                // an inbound one.
+                let box_out = arm_point(exit_arm, BOX_HALF_M, -exit_offset);
+                let end = arm_point(exit_arm, ARM_LENGTH_M, -exit_offset);
+                let heading_out = arm_direction(exit_arm);
+                let mut pts = vec![start];
+                pts.extend(smooth_connector(
+                    box_in,
+                    heading_in,
+                    box_out,
+                    heading_out,
+                    CURVE_SPACING_M,
+                ));
+                pts.push(end);
+                let path = Path::new(pts);
+                let stop_line_s = entry_arc_length(&path, inside_box) - 1.0;
+                let exit_s = exit_arc_length(&path, inside_box, 5.0);
+                let turn_name = match turn {
+                    Turn::Left => "left",
+                    Turn::Straight => "straight",
+                    Turn::Right => "right",
+                };
+                routes.push(Route {
+                    name: format!("{arm}{lane_id}-{turn_name}"),
+                    entry: arm.to_string(),
+                    turn,
+                    path,
+                    stop_line_s,
+                    exit_s,
+                });
+            }
+        }
+    }
+    routes
+}
+
+const RING_RADIUS_M: f64 = 17.5;
+const RING_OUTER_M: f64 = 20.0;
+/// Where the entry and exit curves meet the arms, from the centre.
+const ROUNDABOUT_CONNECTOR_M: f64 = 30.0;
+/// Angle between an arm and the ring point where its entry curve joins the ring.
+const RING_JOIN_OFFSET_DEG: f64 = 30.0;
+
+fn roundabout_routes() -> Vec<Route> {
+    let centre = Vec2::new(0.0, 0.0);
+    let ring_point = |deg: f64| Vec2::from_angle(deg.to_radians()).scale(RING_RADIUS_M);
+    let ring_heading = |deg: f64| deg.to_radians() + FRAC_PI_2;
+    let arm_deg = |arm: char| arm_direction(arm).to_degrees().rem_euclid(360.0);
+    let on_ring_area = |p: Vec2| p.norm() < RING_OUTER_M;
+    let mut routes = Vec::new();
+    let plans: [(char, &[char]); 2] = [('w', &['e', 'n']), ('s', &['e', 'n', 'w'])];
+    for (entry, exits) in plans {
+        for &exit in exits {
+            let join = arm_deg(entry) + RING_JOIN_OFFSET_DEG;
+            let mut leave = arm_deg(exit) - RING_JOIN_OFFSET_DEG;
+            while leave <= join {
+                leave += 360.0;
+            }
+            let start = arm_point(entry, ARM_LENGTH_M, 2.5);
+            let connector_in = arm_point(entry, ROUNDABOUT_CONNECTOR_M, 2.5);
+            let heading_in = arm_direction(entry) + PI;
+            let connector_out = arm_point(exit, ROUNDABOUT_CONNECTOR_M, -2.5);
+            let end = arm_point(exit, ARM_LENGTH_M, -2.5);
+            let mut pts = vec![start];
+            pts.extend(smooth_connector(
+                connector_in,
+                heading_in,
+                ring_point(join),
+                ring_heading(join),
+                CURVE_SPACING_M,
+            ));
+            pts.extend(ccw_arc(centre, RING_RADIUS_M, join, leave, 1.0));
+            pts.extend(smooth_connector(
+                ring_point(leave),
+                ring_heading(leave),
+                connector_out,
+                arm_direction(exit),
+                CURVE_SPACING_M,
+            ));
+            pts.push(end);
+            let path = Path::new(pts);
+            // The yield line sits 1 m outside the ring's outer edge.
+            let stop_line_s = entry_arc_length(&path, |p| p.norm() < RING_OUTER_M + 1.0);
+            let exit_s = exit_arc_length(&path, on_ring_area, 10.0);
+            let turn = match (entry, exit) {
+                ('w', 'e') | ('s', 'n') => Turn::Straight,
+                ('s', 'e') => Turn::Right,
+                _ => Turn::Left,
+            };
+            routes.push(Route {
+                name: format!("{entry}-{exit}"),
+                entry: entry.to_string(),
+                turn,
+                path,
+                stop_line_s,
+                exit_s,
+            });
+        }
+    }
+    routes
+}
+
+/// Stop lines of the merge, as arc lengths on each road (the reference's values).
+const MERGE_MAIN_STOP_LINE_M: f64 = 75.0;
+const MERGE_RAMP_STOP_LINE_M: f64 = 40.0;
+
+fn merge_routes() -> Vec<Route> {
+    let main = Path::new(vec![Vec2::new(0.0, 2.5), Vec2::new(200.0, 2.5)]);
+    let mut ramp_pts = vec![Vec2::new(42.5, -10.0)];
+    ramp_pts.extend(smooth_connector(
+        Vec2::new(75.0, -10.0),
+        0.0,
+        Vec2::new(100.0, 2.5),
+        0.0,
+        CURVE_SPACING_M,
+    ));
+    ramp_pts.push(Vec2::new(200.0, 2.5));
+    let ramp = Path::new(ramp_pts);
+    let past_merge = |path: &Path| exit_arc_length(path, |p| p.x < 110.0, 0.0);
+    vec![
+        Route {
+            name: "main".into(),
+            entry: "main".into(),
+            turn: Turn::Straight,
+            exit_s: past_merge(&main),
+            path: main,
+            stop_line_s: MERGE_MAIN_STOP_LINE_M,
+        },
+        Route {
+            name: "ramp".into(),
+            entry: "ramp".into(),
+            turn: Turn::Left,
+            exit_s: past_merge(&ramp),
+            path: ramp,
+            stop_line_s: MERGE_RAMP_STOP_LINE_M,
+        },
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn conflicts(s: &Scenario, a: &str, b: &str) -> Vec<ConflictPoint> {
+        let ia = s.route_index(a).expect("route a");
+        let ib = s.route_index(b).expect("route b");
+        s.pair(ia, ib).conflicts.clone()
+    }
+
+    fn near(p: Vec2, x: f64, y: f64, tol: f64) -> bool {
+        (p.x - x).abs() < tol && (p.y - y).abs() < tol
+    }
+
+    #[test]
+    fn intersection_has_24_routes_with_sane_lines() {
+        let s = Scenario::build(ScenarioKind::Intersection);
+        assert_eq!(s.routes.len(), 24);
+        for r in &s.routes {
+            // Stop line 1 m before the box: 84 m from the arm end.
+            assert!(
+                (r.stop_line_s - 84.0).abs() < 0.1,
+                "{} {}",
+                r.name,
+                r.stop_line_s
+            );
+            assert!(r.exit_s > r.stop_line_s + 15.0, "{} {}", r.name, r.exit_s);
+        }
+    }
+
+    #[test]
+    fn intersection_crossings_match_hand_computed_points() {
+        let s = Scenario::build(ScenarioKind::Intersection);
+        // Southbound from the north inner lane runs down x = -2.5; eastbound from the west
+        // inner lane runs along y = -2.5: they cross at (-2.5, -2.5).
+        let c = conflicts(&s, "n2-straight", "w2-straight");
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].kind, ConflictKind::Crossing);
+        assert!(near(c[0].point, -2.5, -2.5, 1e-6), "{:?}", c[0].point);
+        // Arc lengths: 100 - (-2.5)... the north route starts at y = 100, so 102.5 m.
+        assert!((c[0].s_first - 102.5).abs() < 1e-6);
+        assert!((c[0].s_second - 97.5).abs() < 1e-6);
+        // North outer lane (x = -7.5) against the east outer lane (y = 7.5, westbound).
+        let c = conflicts(&s, "n3-straight", "e3-straight");
+        assert_eq!(c.len(), 1);
+        assert!(near(c[0].point, -7.5, 7.5, 1e-6), "{:?}", c[0].point);
+        // Opposite straights never meet.
+        assert!(conflicts(&s, "n2-straight", "s2-straight").is_empty());
+        // A left turn from the north inner lane (quarter circle of radius 17.5 about (15, 15))
+        // crosses the northbound inner straight x = 2.5 where (x-15)^2 + (y-15)^2 = 17.5^2:
+        // y = 15 - sqrt(17.5^2 - 12.5^2) = 2.752.
+        let c = conflicts(&s, "n2-left", "s2-straight");
+        assert_eq!(c.len(), 1);
+        assert!(near(
+            c[0].point,
+            2.5,
+            15.0 - (17.5f64.powi(2) - 12.5f64.powi(2)).sqrt(),
+            0.05
+        ));
+    }
+
+    #[test]
+    fn intersection_merge_into_same_lane() {
+        let s = Scenario::build(ScenarioKind::Intersection);
+        // West outer straight goes east along y = -7.5; the south outer right turn ends in the
+        // same lane: they merge at the box edge (15, -7.5).
+        let c = conflicts(&s, "w3-straight", "s3-right");
+        let merges: Vec<_> = c
+            .iter()
+            .filter(|c| c.kind == ConflictKind::Merging)
+            .collect();
+        assert_eq!(merges.len(), 1, "{c:?}");
+        assert!(
+            near(merges[0].point, 15.0, -7.5, 0.6),
+            "{:?}",
+            merges[0].point
+        );
+        let ia = s.route_index("w3-straight").expect("route");
+        let ib = s.route_index("s3-right").expect("route");
+        assert_eq!(s.pair(ia, ib).shared.len(), 1);
+        // Priority: the straight route keeps the lane.
+        assert!(s.has_priority(ia, ib, &s.pair(ia, ib).conflicts[0]));
+        assert!(!s.has_priority(ib, ia, &s.pair(ib, ia).conflicts[0]));
+    }
+
+    #[test]
+    fn roundabout_entries_merge_on_the_ring() {
+        let s = Scenario::build(ScenarioKind::Roundabout);
+        assert_eq!(s.routes.len(), 5);
+        // The south entry joins the ring at 300 degrees: (17.5 cos 300, 17.5 sin 300).
+        let expect = Vec2::from_angle(300f64.to_radians()).scale(17.5);
+        for west in ["w-e", "w-n"] {
+            for south in ["s-e", "s-n", "s-w"] {
+                let c = conflicts(&s, west, south);
+                assert_eq!(c.len(), 1, "{west} {south}: {c:?}");
+                assert_eq!(c[0].kind, ConflictKind::Merging);
+                assert!(
+                    c[0].point.distance(expect) < 0.7,
+                    "{west} {south}: {:?}",
+                    c[0].point
+                );
+                let iw = s.route_index(west).expect("route");
+                let is = s.route_index(south).expect("route");
+                // Traffic on the ring has the right of way.
+                assert!(s.has_priority(iw, is, &c[0]));
+            }
+        }
+        for r in &s.routes {
+            let p = r.path.pose_at(r.stop_line_s).position;
+            assert!((p.norm() - 21.0).abs() < 0.1, "{}: {:?}", r.name, p);
+        }
+    }
+
+    #[test]
+    fn merge_joins_at_x_100() {
+        let s = Scenario::build(ScenarioKind::Merge);
+        let c = conflicts(&s, "main", "ramp");
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert_eq!(c[0].kind, ConflictKind::Merging);
+        assert!(near(c[0].point, 100.0, 2.5, 0.6), "{:?}", c[0].point);
+        assert!((c[0].s_first - 100.0).abs() < 0.6);
+        assert!(s.has_priority(0, 1, &c[0]));
+        assert!(!s.has_priority(1, 0, &s.pair(1, 0).conflicts[0]));
+    }
+
+    #[test]
+    fn pair_tables_are_symmetric() {
+        for kind in ScenarioKind::ALL {
+            let s = Scenario::build(*kind);
+            for a in 0..s.routes.len() {
+                for b in 0..s.routes.len() {
+                    let ab = &s.pair(a, b).conflicts;
+                    let ba = &s.pair(b, a).conflicts;
+                    assert_eq!(ab.len(), ba.len());
+                }
+            }
+        }
+    }
+}

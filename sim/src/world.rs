@@ -1,0 +1,592 @@
+//! The simulated world: one AV and its human-driven neighbours moving along their routes.
+
+use crate::driver::{self, GameParams, Player, StyleParams};
+use crate::geometry::{OrientedRect, Pose};
+use crate::kinematics::{
+    self, CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M, VEHICLE_WIDTH_M,
+};
+use crate::rng::Rng;
+use crate::scenario::{ConflictPoint, Scenario};
+use crate::speech::{InstructionSource, SpeechSituation};
+use ipc_schema::{
+    ConflictData, DrivingStyle, HvIntent, MetaAction, ScenarioKind, SceneFrame, VehicleRole,
+    VehicleState,
+};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// A human with no conflict left accelerates at this rate up to its target speed.
+pub const HV_FREE_ACCEL_MPS2: f64 = 2.0;
+
+/// Simulation settings. Defaults are the reference's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorldConfig {
+    pub dt_s: f64,
+    pub max_steps: u32,
+    pub av_speed_limit_mps: f64,
+    pub av_max_accel_mps2: f64,
+    pub av_max_decel_mps2: f64,
+    pub hv_max_decel_mps2: f64,
+    pub game: GameParams,
+    /// Car following of human drivers behind a vehicle in their lane (an addition to the
+    /// reference, whose humans would otherwise drive into a slower leader after a merge).
+    pub hv_following: IdmParams,
+    /// A mutual standstill of the AV and an HV over an unresolved conflict lasting this long
+    /// is a deadlock.
+    pub deadlock_standstill_s: f64,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        Self {
+            dt_s: 0.1,
+            max_steps: 200,
+            av_speed_limit_mps: 8.0,
+            av_max_accel_mps2: 2.0,
+            av_max_decel_mps2: 4.0,
+            hv_max_decel_mps2: 4.0,
+            game: GameParams::reference(0.1),
+            hv_following: IdmParams {
+                desired_speed_mps: 10.0,
+                time_headway_s: 1.5,
+                min_gap_m: 2.0,
+                max_accel_mps2: 2.0,
+                comfortable_decel_mps2: 2.0,
+                max_decel_mps2: 4.0,
+            },
+            deadlock_standstill_s: 5.0,
+        }
+    }
+}
+
+/// What the AV is told to do for one step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AvCommand {
+    Meta(MetaAction),
+    /// Continuous acceleration, clamped to the AV's limits.
+    Acceleration(f64),
+}
+
+/// Initial state of one vehicle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VehicleSpec {
+    pub route: String,
+    pub start_s_m: f64,
+    pub start_speed_mps: f64,
+}
+
+/// Everything needed to replay an episode exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSpec {
+    pub scenario: ScenarioKind,
+    /// Seed of the episode's own random streams (speech phrasing).
+    pub seed: u64,
+    pub av: VehicleSpec,
+    pub hvs: Vec<(VehicleSpec, DrivingStyle)>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("scenario {scenario} has no route named {route:?}")]
+    UnknownRoute {
+        scenario: ScenarioKind,
+        route: String,
+    },
+    #[error("vehicle {vehicle}: {what} must be finite and non-negative, got {value}")]
+    BadInitialState {
+        vehicle: usize,
+        what: &'static str,
+        value: f64,
+    },
+    #[error("too many human drivers: {count} (at most {max})")]
+    TooManyVehicles { count: usize, max: usize },
+    #[error("world config: {0}")]
+    BadConfig(String),
+}
+
+/// One vehicle of the world. Index 0 of [`World::vehicles`] is the AV.
+#[derive(Clone, Debug)]
+pub struct Vehicle {
+    pub id: u32,
+    pub role: VehicleRole,
+    /// Ground truth for human drivers; `None` for the AV.
+    pub style: Option<DrivingStyle>,
+    pub route: usize,
+    pub s_m: f64,
+    pub speed_mps: f64,
+    /// Acceleration realised in the last step.
+    pub accel_mps2: f64,
+    pub speed_limit_mps: f64,
+    pub pose: Pose,
+    /// False once the vehicle has left the map or was towed after a collision.
+    pub active: bool,
+}
+
+impl Vehicle {
+    pub fn footprint(&self) -> OrientedRect {
+        OrientedRect {
+            center: self.pose.position,
+            heading_rad: self.pose.heading_rad,
+            length_m: VEHICLE_LENGTH_M,
+            width_m: VEHICLE_WIDTH_M,
+        }
+    }
+}
+
+/// A conflict between two vehicles that neither has cleared yet.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActiveConflict {
+    /// Seen from the first vehicle of the query (`s_first` is on its route).
+    pub point: ConflictPoint,
+    pub index_in_pair: usize,
+}
+
+/// Something a human driver said.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InstructionEvent {
+    pub step: u32,
+    pub time_s: f64,
+    pub vehicle_id: u32,
+    /// What the rule that made the human speak meant (ground truth).
+    pub intent: HvIntent,
+    pub text: String,
+}
+
+#[derive(Clone, Debug, Default)]
+struct SpeechState {
+    intent: Option<HvIntent>,
+}
+
+/// A collision seen in the last step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CollisionEvent {
+    pub time_s: f64,
+    pub first_id: u32,
+    pub second_id: u32,
+}
+
+pub struct World {
+    scenario: Arc<Scenario>,
+    config: WorldConfig,
+    vehicles: Vec<Vehicle>,
+    step: u32,
+    speech: Vec<SpeechState>,
+    speech_source: Box<dyn InstructionSource>,
+    speech_rng: Rng,
+    new_instructions: Vec<InstructionEvent>,
+    new_collisions: Vec<CollisionEvent>,
+    hv_accel_buffer: Vec<f64>,
+}
+
+impl World {
+    pub fn new(
+        spec: &EpisodeSpec,
+        config: WorldConfig,
+        speech_source: Box<dyn InstructionSource>,
+    ) -> Result<World, SimError> {
+        if !(config.dt_s > 0.0 && config.dt_s.is_finite()) {
+            return Err(SimError::BadConfig(format!(
+                "dt_s must be positive, got {}",
+                config.dt_s
+            )));
+        }
+        if spec.hvs.len() > ipc_schema::MAX_OTHER_VEHICLES {
+            return Err(SimError::TooManyVehicles {
+                count: spec.hvs.len(),
+                max: ipc_schema::MAX_OTHER_VEHICLES,
+            });
+        }
+        let scenario = Scenario::get(spec.scenario);
+        let mut vehicles = Vec::with_capacity(1 + spec.hvs.len());
+        let all =
+            std::iter::once((&spec.av, None)).chain(spec.hvs.iter().map(|(v, s)| (v, Some(*s))));
+        for (index, (vspec, style)) in all.enumerate() {
+            let route =
+                scenario
+                    .route_index(&vspec.route)
+                    .ok_or_else(|| SimError::UnknownRoute {
+                        scenario: spec.scenario,
+                        route: vspec.route.clone(),
+                    })?;
+            for (what, value) in [
+                ("start_s_m", vspec.start_s_m),
+                ("start_speed_mps", vspec.start_speed_mps),
+            ] {
+                if !(value.is_finite() && value >= 0.0) {
+                    return Err(SimError::BadInitialState {
+                        vehicle: index,
+                        what,
+                        value,
+                    });
+                }
+            }
+            let speed_limit_mps = match style {
+                None => config.av_speed_limit_mps,
+                Some(style) => config.game.style(style).target_speed_mps,
+            };
+            vehicles.push(Vehicle {
+                id: index as u32,
+                role: if style.is_none() {
+                    VehicleRole::Av
+                } else {
+                    VehicleRole::Hv
+                },
+                style,
+                route,
+                s_m: vspec.start_s_m,
+                speed_mps: vspec.start_speed_mps,
+                accel_mps2: 0.0,
+                speed_limit_mps,
+                pose: scenario.routes[route].path.pose_at(vspec.start_s_m),
+                active: true,
+            });
+        }
+        let n = vehicles.len();
+        Ok(World {
+            scenario,
+            config,
+            vehicles,
+            step: 0,
+            speech: vec![SpeechState::default(); n],
+            speech_source,
+            speech_rng: Rng::seed_from_u64(crate::rng::derive_seed(&[spec.seed, 0x5bee_c4])),
+            new_instructions: Vec::with_capacity(n),
+            new_collisions: Vec::with_capacity(n),
+            hv_accel_buffer: vec![0.0; n],
+        })
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    pub fn config(&self) -> &WorldConfig {
+        &self.config
+    }
+
+    pub fn vehicles(&self) -> &[Vehicle] {
+        &self.vehicles
+    }
+
+    pub fn av(&self) -> &Vehicle {
+        &self.vehicles[0]
+    }
+
+    pub fn step_count(&self) -> u32 {
+        self.step
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.step as f64 * self.config.dt_s
+    }
+
+    /// Instructions spoken during the last step.
+    pub fn new_instructions(&self) -> &[InstructionEvent] {
+        &self.new_instructions
+    }
+
+    /// Collisions that happened in the last step.
+    pub fn new_collisions(&self) -> &[CollisionEvent] {
+        &self.new_collisions
+    }
+
+    pub fn route_of(&self, vehicle: usize) -> &crate::scenario::Route {
+        &self.scenario.routes[self.vehicles[vehicle].route]
+    }
+
+    /// The first conflict between vehicles `a` and `b` that neither has cleared, seen from `a`.
+    pub fn active_conflict(&self, a: usize, b: usize) -> Option<ActiveConflict> {
+        let (va, vb) = (&self.vehicles[a], &self.vehicles[b]);
+        if !va.active || !vb.active {
+            return None;
+        }
+        self.scenario
+            .pair(va.route, vb.route)
+            .conflicts
+            .iter()
+            .enumerate()
+            .find(|(_, c)| {
+                va.s_m <= c.s_first + CONFLICT_ZONE_HALF_M
+                    && vb.s_m <= c.s_second + CONFLICT_ZONE_HALF_M
+            })
+            .map(|(index_in_pair, c)| ActiveConflict {
+                point: *c,
+                index_in_pair,
+            })
+    }
+
+    /// Time for vehicle `v` to reach arc length `s_target` at its current speed and acceleration.
+    pub fn ttcp(&self, v: usize, s_target: f64) -> f64 {
+        let veh = &self.vehicles[v];
+        kinematics::time_to_point(
+            s_target - veh.s_m,
+            veh.speed_mps,
+            veh.accel_mps2,
+            veh.speed_limit_mps,
+        )
+    }
+
+    /// The nearest vehicle ahead in `v`'s lane: (bumper-to-bumper gap, its speed).
+    pub fn leader_of(&self, v: usize) -> Option<(f64, f64)> {
+        let me = &self.vehicles[v];
+        let mut best: Option<(f64, f64)> = None;
+        for (j, other) in self.vehicles.iter().enumerate() {
+            if j == v || !other.active {
+                continue;
+            }
+            for section in &self.scenario.pair(me.route, other.route).shared {
+                let other_in_section =
+                    other.s_m >= section.s_second_start && other.s_m <= section.s_second_end;
+                if !other_in_section || me.s_m > section.s_first_end {
+                    continue;
+                }
+                let other_on_mine = section.second_to_first(other.s_m);
+                let gap = other_on_mine - me.s_m - VEHICLE_LENGTH_M;
+                if other_on_mine > me.s_m && best.is_none_or(|(g, _)| gap < g) {
+                    best = Some((gap, other.speed_mps));
+                }
+            }
+        }
+        best
+    }
+
+    fn player(&self, v: usize) -> Player<'_> {
+        let veh = &self.vehicles[v];
+        let path = &self.scenario.routes[veh.route].path;
+        Player {
+            path,
+            s_m: veh.s_m,
+            speed_mps: veh.speed_mps,
+            speed_limit_mps: veh.speed_limit_mps,
+            distance_to_destination_m: path.length_m() - veh.s_m,
+        }
+    }
+
+    /// The game player view of vehicle `v`, for policies that play the game themselves.
+    pub fn game_player(&self, v: usize) -> Player<'_> {
+        self.player(v)
+    }
+
+    /// The opponent a player picks: the vehicle with an unresolved conflict and the smallest
+    /// |delta TTCP|; `skip` can rule vehicles out (e.g. ones that visibly yield).
+    pub fn most_critical_opponent(
+        &self,
+        v: usize,
+        skip: impl Fn(usize, &ActiveConflict) -> bool,
+    ) -> Option<(usize, ActiveConflict)> {
+        let mut best: Option<(usize, ActiveConflict, f64)> = None;
+        for j in 0..self.vehicles.len() {
+            if j == v {
+                continue;
+            }
+            let Some(conflict) = self.active_conflict(v, j) else {
+                continue;
+            };
+            if skip(j, &conflict) {
+                continue;
+            }
+            let delta = (self.ttcp(j, conflict.point.s_second)
+                - self.ttcp(v, conflict.point.s_first))
+            .abs();
+            if best.as_ref().is_none_or(|(_, _, d)| delta < *d) {
+                best = Some((j, conflict, delta));
+            }
+        }
+        best.map(|(j, c, _)| (j, c))
+    }
+
+    /// The human driver's acceleration for this step.
+    fn human_decision(&self, v: usize, style: &StyleParams) -> f64 {
+        let me = &self.vehicles[v];
+        let route = &self.scenario.routes[me.route];
+        let mut accel = match self.most_critical_opponent(v, |_, _| false) {
+            // No unresolved conflict (e.g. past the conflict point): speed up, as in the reference.
+            None => HV_FREE_ACCEL_MPS2,
+            Some((opponent, _)) => {
+                let mut game_accel = driver::play(
+                    &self.player(v),
+                    style,
+                    &self.player(opponent),
+                    &self.config.game,
+                )
+                .accel_mps2;
+                let other = &self.vehicles[opponent];
+                // Two humans both waiting for the other: the one with the lower id goes,
+                // standing in for the wave of a hand that settles such standoffs.
+                if game_accel < 0.0
+                    && other.role == VehicleRole::Hv
+                    && me.speed_mps < STOPPED_SPEED_MPS
+                    && other.speed_mps < STOPPED_SPEED_MPS
+                    && me.id < other.id
+                {
+                    game_accel = 2.0;
+                }
+                let front_to_line = route.stop_line_s - (me.s_m + 0.5 * VEHICLE_LENGTH_M);
+                driver::approach_rule(
+                    game_accel,
+                    me.speed_mps,
+                    front_to_line,
+                    self.config.hv_max_decel_mps2,
+                )
+            }
+        };
+        if let Some(leader) = self.leader_of(v) {
+            let mut idm = self.config.hv_following;
+            idm.desired_speed_mps = me.speed_limit_mps;
+            accel = accel.min(idm.accel(me.speed_mps, Some(leader)));
+        }
+        accel
+    }
+
+    /// Advances the world by one step: the AV follows `command`, the humans play their game.
+    pub fn step(&mut self, command: AvCommand) {
+        self.new_instructions.clear();
+        self.new_collisions.clear();
+        // Decide on the state at the start of the step, then move everyone together.
+        for v in 1..self.vehicles.len() {
+            let veh = &self.vehicles[v];
+            self.hv_accel_buffer[v] = match (veh.active, veh.style) {
+                (true, Some(style)) => {
+                    let params = *self.config.game.style(style);
+                    self.human_decision(v, &params)
+                }
+                _ => 0.0,
+            };
+        }
+        self.hv_accel_buffer[0] = match command {
+            AvCommand::Meta(action) => action.acceleration_mps2(),
+            AvCommand::Acceleration(a) => {
+                if a.is_finite() {
+                    a
+                } else {
+                    -self.config.av_max_decel_mps2
+                }
+            }
+        }
+        .clamp(
+            -self.config.av_max_decel_mps2,
+            self.config.av_max_accel_mps2,
+        );
+        let dt = self.config.dt_s;
+        for (v, veh) in self.vehicles.iter_mut().enumerate() {
+            if !veh.active {
+                continue;
+            }
+            let commanded = self.hv_accel_buffer[v];
+            veh.accel_mps2 = kinematics::advance(
+                &mut veh.s_m,
+                &mut veh.speed_mps,
+                commanded,
+                veh.speed_limit_mps,
+                dt,
+            );
+            let path = &self.scenario.routes[veh.route].path;
+            veh.pose = path.pose_at(veh.s_m);
+            if veh.role == VehicleRole::Hv && veh.s_m >= path.length_m() {
+                veh.active = false;
+            }
+        }
+        self.step += 1;
+        self.detect_collisions();
+        self.update_speech();
+    }
+
+    fn detect_collisions(&mut self) {
+        let time_s = self.time_s();
+        for a in 0..self.vehicles.len() {
+            for b in (a + 1)..self.vehicles.len() {
+                let (va, vb) = (&self.vehicles[a], &self.vehicles[b]);
+                if va.active && vb.active && va.footprint().overlaps(&vb.footprint()) {
+                    self.new_collisions.push(CollisionEvent {
+                        time_s,
+                        first_id: va.id,
+                        second_id: vb.id,
+                    });
+                }
+            }
+        }
+        // Humans who collided with each other are towed away; an AV collision ends the episode
+        // in the runner.
+        for c in &self.new_collisions {
+            if c.first_id != 0 {
+                self.vehicles[c.first_id as usize].active = false;
+                self.vehicles[c.second_id as usize].active = false;
+            }
+        }
+    }
+
+    fn update_speech(&mut self) {
+        let time_s = self.time_s();
+        for v in 1..self.vehicles.len() {
+            if !self.vehicles[v].active {
+                continue;
+            }
+            // Humans speak to the AV about their conflict with it.
+            let situation = self.active_conflict(v, 0).map(|c| SpeechSituation {
+                distance_to_conflict_m: c.point.s_first - self.vehicles[v].s_m,
+                speed_mps: self.vehicles[v].speed_mps,
+            });
+            let intent = situation.and_then(|s| self.speech_source.intent(&s));
+            if intent != self.speech[v].intent {
+                self.speech[v].intent = intent;
+                if let Some(intent) = intent {
+                    let text = self.speech_source.phrase(intent, &mut self.speech_rng);
+                    self.new_instructions.push(InstructionEvent {
+                        step: self.step,
+                        time_s,
+                        vehicle_id: self.vehicles[v].id,
+                        intent,
+                        text,
+                    });
+                }
+            }
+        }
+    }
+
+    fn vehicle_state(&self, v: usize) -> VehicleState {
+        let veh = &self.vehicles[v];
+        let route = &self.scenario.routes[veh.route];
+        let mut state = VehicleState::new(veh.id, veh.role, &route.name);
+        state.arc_length_m = veh.s_m;
+        state.distance_to_destination_m = route.path.length_m() - veh.s_m;
+        state.position_x_m = veh.pose.position.x;
+        state.position_y_m = veh.pose.position.y;
+        state.heading_rad = veh.pose.heading_rad;
+        state.speed_mps = veh.speed_mps;
+        state.acceleration_mps2 = veh.accel_mps2;
+        state.length_m = VEHICLE_LENGTH_M;
+        state.width_m = VEHICLE_WIDTH_M;
+        state
+    }
+
+    /// The scene as the AV's perception would publish it.
+    pub fn scene_frame(&self, sequence: u64) -> SceneFrame {
+        let mut scene = SceneFrame::new(self.scenario.kind, self.vehicle_state(0));
+        scene.header.sequence = sequence;
+        scene.header.stamp_ns = (self.time_s() * 1e9).round() as u64;
+        for v in 1..self.vehicles.len() {
+            if !self.vehicles[v].active {
+                continue;
+            }
+            let other = self.vehicle_state(v);
+            let mut conflict = ConflictData::none(other.vehicle_id);
+            if let Some(active) = self.active_conflict(0, v) {
+                let cp = active.point;
+                conflict.set_kind(cp.kind);
+                conflict.conflict_x_m = cp.point.x;
+                conflict.conflict_y_m = cp.point.y;
+                conflict.ego_distance_to_conflict_m = cp.s_first - self.vehicles[0].s_m;
+                conflict.other_distance_to_conflict_m = cp.s_second - self.vehicles[v].s_m;
+                conflict.ego_ttcp_s = self.ttcp(0, cp.s_first);
+                conflict.other_ttcp_s = self.ttcp(v, cp.s_second);
+                conflict.delta_ttcp_s = conflict.other_ttcp_s - conflict.ego_ttcp_s;
+            }
+            // At most MAX_OTHER_VEHICLES humans exist (checked in `new`).
+            if scene.push_other(other, conflict).is_err() {
+                break;
+            }
+        }
+        scene
+    }
+}
