@@ -11,8 +11,11 @@ use serde::{Deserialize, Serialize};
 
 /// Initial speeds are drawn from [6, 9) m/s, as in the reference.
 pub const START_SPEED_RANGE_MPS: (f64, f64) = (6.0, 9.0);
-/// At the intersection and roundabout vehicles start 60 m from the centre plus 0..30 m.
-pub const START_DISTANCE_FROM_CENTRE_M: (f64, f64) = (60.0, 90.0);
+/// At the intersection vehicles start 60 m from the centre plus 0..30 m (the reference).
+pub const INTERSECTION_START_FROM_CENTRE_M: (f64, f64) = (60.0, 90.0);
+/// At the roundabout 25 m closer: the way round the ring is up to 64 m longer than the way
+/// across the intersection, and an episode still has to fit in 200 steps.
+pub const ROUNDABOUT_START_FROM_CENTRE_M: (f64, f64) = (35.0, 65.0);
 const ARM_LENGTH_M: f64 = 100.0;
 
 /// What kind of episode to draw.
@@ -89,12 +92,13 @@ impl EpisodeSpec {
         let vehicle = |route: usize, rng: &mut Rng| {
             let start_s_m = match kind.scenario {
                 ScenarioKind::Merge => 0.0,
-                _ => {
-                    ARM_LENGTH_M
-                        - rng.uniform(
-                            START_DISTANCE_FROM_CENTRE_M.0,
-                            START_DISTANCE_FROM_CENTRE_M.1,
-                        )
+                ScenarioKind::Intersection => {
+                    let (near, far) = INTERSECTION_START_FROM_CENTRE_M;
+                    ARM_LENGTH_M - rng.uniform(near, far)
+                }
+                ScenarioKind::Roundabout => {
+                    let (near, far) = ROUNDABOUT_START_FROM_CENTRE_M;
+                    ARM_LENGTH_M - rng.uniform(near, far)
                 }
             };
             VehicleSpec {

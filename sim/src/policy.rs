@@ -66,14 +66,6 @@ impl Policy for ConstantSpeed {
     }
 }
 
-/// True when `hv` stands still more than one vehicle length before the conflict zone:
-/// it visibly lets the other go (the reference's "it yields, go").
-fn visibly_yielding(world: &World, hv: usize, hv_conflict_s: f64) -> bool {
-    let veh = &world.vehicles()[hv];
-    let front_to_zone = hv_conflict_s - CONFLICT_ZONE_HALF_M - (veh.s_m + 0.5 * VEHICLE_LENGTH_M);
-    veh.speed_mps < STOPPED_SPEED_MPS && front_to_zone > VEHICLE_LENGTH_M
-}
-
 /// IDM car following with priority-aware gap acceptance at each conflict point (P-IDM-like).
 ///
 /// For every human with an unresolved conflict the AV goes first only when it is predicted
@@ -88,7 +80,10 @@ pub struct PriorityIdm {
     pub go_margin_with_priority_s: f64,
     /// Required arrival advantage without it.
     pub go_margin_without_priority_s: f64,
+    /// After standing this long in front of a standing human, the AV goes.
+    pub standoff_patience_s: f64,
     committed: Vec<bool>,
+    standoff_s: f64,
 }
 
 impl Default for PriorityIdm {
@@ -97,7 +92,9 @@ impl Default for PriorityIdm {
             idm: IdmParams::REFERENCE_AV,
             go_margin_with_priority_s: 1.5,
             go_margin_without_priority_s: 3.0,
+            standoff_patience_s: 2.0,
             committed: Vec::new(),
+            standoff_s: 0.0,
         }
     }
 }
@@ -110,6 +107,7 @@ impl Policy for PriorityIdm {
     fn reset(&mut self, world: &World) {
         self.committed.clear();
         self.committed.resize(world.vehicles().len(), false);
+        self.standoff_s = 0.0;
     }
 
     fn act(&mut self, world: &World) -> AvCommand {
@@ -121,19 +119,36 @@ impl Policy for PriorityIdm {
         let mut idm = self.idm;
         idm.desired_speed_mps = idm.desired_speed_mps.min(av.speed_limit_mps);
         let mut accel = idm.accel(av.speed_mps, world.leader_of(0));
+        let go_accel = idm.accel(av.speed_mps, None).max(0.0);
         let front = av.s_m + 0.5 * VEHICLE_LENGTH_M;
         let past_line = front > route.stop_line_s;
+        let standing = av.speed_mps < STOPPED_SPEED_MPS;
+        let impatient = self.standoff_s >= self.standoff_patience_s;
+        let mut waiting_for_standing_human = false;
         for hv in 1..world.vehicles().len() {
             let Some(conflict) = world.active_conflict(0, hv) else {
                 continue;
             };
             let cp = conflict.point;
-            if visibly_yielding(world, hv, cp.s_second) {
+            if world.visibly_yielding(hv, cp.s_second) {
                 continue;
             }
+            let hv_standing = world.vehicles()[hv].speed_mps < STOPPED_SPEED_MPS;
             let hv_in_zone = world.vehicles()[hv].s_m >= cp.s_second - CONFLICT_ZONE_HALF_M;
+            // Two standing vehicles that each wait for the other: after a while, go.
+            if standing && hv_standing && !hv_in_zone && impatient {
+                continue;
+            }
             let av_in_zone = av.s_m >= cp.s_first - CONFLICT_ZONE_HALF_M;
-            let advantage = world.ttcp(hv, cp.s_second) - world.ttcp(0, cp.s_first);
+            // The AV's arrival if it went now (its current braking is its own choice, not a
+            // reason to keep yielding).
+            let av_arrival = crate::kinematics::time_to_point(
+                cp.s_first - av.s_m,
+                av.speed_mps,
+                go_accel,
+                av.speed_limit_mps,
+            );
+            let advantage = world.ttcp(hv, cp.s_second) - av_arrival;
             let margin = if world
                 .scenario()
                 .has_priority(av.route, world.vehicles()[hv].route, &cp)
@@ -154,6 +169,7 @@ impl Policy for PriorityIdm {
                 continue;
             }
             self.committed[hv] = false;
+            waiting_for_standing_human |= hv_standing;
             let stop_at = if past_line {
                 cp.s_first - CONFLICT_ZONE_HALF_M
             } else {
@@ -163,6 +179,11 @@ impl Policy for PriorityIdm {
             // is added back so the bumper ends at the line, not 2 m short of it).
             let gap = stop_at - front + idm.min_gap_m;
             accel = accel.min(idm.accel(av.speed_mps, Some((gap.max(0.05), 0.0))));
+        }
+        if standing && (waiting_for_standing_human || impatient) {
+            self.standoff_s += world.config().dt_s;
+        } else {
+            self.standoff_s = 0.0;
         }
         AvCommand::Acceleration(accel)
     }
@@ -194,7 +215,7 @@ impl Policy for GamePolicy {
         let av = world.av();
         let route = world.route_of(0);
         let opponent =
-            world.most_critical_opponent(0, |hv, c| visibly_yielding(world, hv, c.point.s_second));
+            world.most_critical_opponent(0, |hv, c| world.visibly_yielding(hv, c.point.s_second));
         let mut accel = match opponent {
             None => world.config().av_max_accel_mps2,
             Some((hv, _)) => {

@@ -56,7 +56,11 @@ pub struct Route {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ConflictPoint {
     pub kind: ConflictKind,
+    /// Where the first route meets the conflict.
     pub point: Vec2,
+    /// Where the second route meets it (the same point for a crossing; for a merge the two
+    /// lanes are a vehicle width apart there).
+    pub point_on_second: Vec2,
     /// Arc length on the first route of the pair.
     pub s_first: f64,
     /// Arc length on the second route of the pair.
@@ -96,7 +100,8 @@ impl RoutePair {
                     .iter()
                     .map(|c| ConflictPoint {
                         kind: c.kind,
-                        point: c.point,
+                        point: c.point_on_second,
+                        point_on_second: c.point,
                         s_first: c.s_second,
                         s_second: c.s_first,
                     })
@@ -168,15 +173,14 @@ impl Scenario {
 
     /// Whether route `a` has the right of way over route `b` at conflict `c` (as seen from a).
     ///
-    /// Merge: the route that continues straighter through the merge point (the main road,
-    /// the ring) has priority. Crossing: straight before right before left turns; between
-    /// equal manoeuvres the vehicle coming from the other's right goes first.
+    /// Merge: the vehicle already in the junction (the merge lies farther past its own stop
+    /// line: the ring, the main road, the through lane) has priority. Crossing: straight
+    /// before right before left turns; between equal manoeuvres the vehicle coming from the
+    /// other's right goes first.
     pub fn has_priority(&self, a: usize, b: usize, c: &ConflictPoint) -> bool {
         let (ra, rb) = (&self.routes[a], &self.routes[b]);
         match c.kind {
-            ConflictKind::Merging => {
-                curvature_before(&ra.path, c.s_first) <= curvature_before(&rb.path, c.s_second)
-            }
+            ConflictKind::Merging => c.s_first - ra.stop_line_s >= c.s_second - rb.stop_line_s,
             _ => {
                 let rank = |t: Turn| match t {
                     Turn::Straight => 0,
@@ -193,11 +197,6 @@ impl Scenario {
             }
         }
     }
-}
-
-/// Heading change over the 10 m before `s`: how much a route bends into a merge.
-fn curvature_before(path: &Path, s: f64) -> f64 {
-    wrap_angle(path.heading_at(s - 0.25) - path.heading_at(s - 10.0)).abs()
 }
 
 /// Shared lanes and crossing points of two paths.
@@ -234,8 +233,7 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
         if s1_end - s1_start < MIN_SHARED_LENGTH_M {
             continue;
         }
-        let start_point = first.pose_at(s1_start).position;
-        let (s2_start, _) = second.project(start_point);
+        let (s2_start, _) = second.project(first.pose_at(s1_start).position);
         let (s2_end, _) = second.project(first.pose_at(s1_end).position);
         let section = SharedSection {
             s_first_start: s1_start,
@@ -246,11 +244,16 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
         // Starting together is a common entry (following), not a merge.
         let common_entry = section.s_first_start < 1e-6 && section.s_second_start < 1e-6;
         if !common_entry {
+            // Lanes that join tangentially touch long before they coincide: the conflict is
+            // where they come within a vehicle width of each other.
+            let s_first = converge_point(first, second, section.s_first_start);
+            let s_second = converge_point(second, first, section.s_second_start);
             pair.conflicts.push(ConflictPoint {
                 kind: ConflictKind::Merging,
-                point: start_point,
-                s_first: section.s_first_start,
-                s_second: section.s_second_start,
+                point: first.pose_at(s_first).position,
+                point_on_second: second.pose_at(s_second).position,
+                s_first,
+                s_second,
             });
         }
         pair.shared.push(section);
@@ -283,9 +286,11 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
             if near_shared(s1) || crossings.iter().any(|c| (c.s_first - s1).abs() < 1.0) {
                 continue;
             }
+            let point = pts[i].lerp(pts[i + 1], t);
             crossings.push(ConflictPoint {
                 kind: ConflictKind::Crossing,
-                point: pts[i].lerp(pts[i + 1], t),
+                point,
+                point_on_second: point,
                 s_first: s1,
                 s_second: s2,
             });
@@ -295,6 +300,20 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
     pair.conflicts
         .sort_by(|a, b| a.s_first.total_cmp(&b.s_first));
     pair
+}
+
+/// Walking back along `path` from `s_joined`, the last arc length still within one vehicle
+/// width of `other`.
+fn converge_point(path: &Path, other: &Path, s_joined: f64) -> f64 {
+    let mut s = s_joined;
+    while s > 0.0 {
+        let next = (s - 0.05).max(0.0);
+        if other.project(path.pose_at(next).position).1 >= crate::kinematics::VEHICLE_WIDTH_M {
+            break;
+        }
+        s = next;
+    }
+    s
 }
 
 /// First arc length at which `inside` turns false after having been true, plus `margin_m`.
@@ -454,7 +473,7 @@ fn roundabout_routes() -> Vec<Route> {
             let path = Path::new(pts);
             // The yield line sits 1 m outside the ring's outer edge.
             let stop_line_s = entry_arc_length(&path, |p| p.norm() < RING_OUTER_M + 1.0);
-            let exit_s = exit_arc_length(&path, on_ring_area, 10.0);
+            let exit_s = exit_arc_length(&path, on_ring_area, 5.0);
             let turn = match (entry, exit) {
                 ('w', 'e') | ('s', 'n') => Turn::Straight,
                 ('s', 'e') => Turn::Right,
@@ -574,8 +593,12 @@ mod tests {
     #[test]
     fn intersection_merge_into_same_lane() {
         let s = Scenario::build(ScenarioKind::Intersection);
-        // West outer straight goes east along y = -7.5; the south outer right turn ends in the
-        // same lane: they merge at the box edge (15, -7.5).
+        // West outer straight goes east along y = -7.5; the south outer right turn (quarter
+        // circle of radius 7.5 about (15, -15)) ends in the same lane at the box edge. They
+        // conflict from where the straight comes within 2 m of the arc:
+        // sqrt((x - 15)^2 + 7.5^2) - 7.5 = 2, x = 15 - sqrt(34) = 9.17; on the arc from where
+        // it comes within 2 m of the line: y = -9.5, x = 15 - sqrt(26) = 9.90. (Tolerance:
+        // the curve is sampled every 0.5 m and the search walks in 5 cm steps.)
         let c = conflicts(&s, "w3-straight", "s3-right");
         let merges: Vec<_> = c
             .iter()
@@ -583,9 +606,14 @@ mod tests {
             .collect();
         assert_eq!(merges.len(), 1, "{c:?}");
         assert!(
-            near(merges[0].point, 15.0, -7.5, 0.6),
+            near(merges[0].point, 15.0 - 34f64.sqrt(), -7.5, 0.15),
             "{:?}",
             merges[0].point
+        );
+        assert!(
+            near(merges[0].point_on_second, 15.0 - 26f64.sqrt(), -9.5, 0.15),
+            "{:?}",
+            merges[0].point_on_second
         );
         let ia = s.route_index("w3-straight").expect("route");
         let ib = s.route_index("s3-right").expect("route");
@@ -599,20 +627,24 @@ mod tests {
     fn roundabout_entries_merge_on_the_ring() {
         let s = Scenario::build(ScenarioKind::Roundabout);
         assert_eq!(s.routes.len(), 5);
-        // The south entry joins the ring at 300 degrees: (17.5 cos 300, 17.5 sin 300).
-        let expect = Vec2::from_angle(300f64.to_radians()).scale(17.5);
+        // The south entry joins the ring at 300 degrees; the conflict starts on the ring where
+        // the entry curve comes within a vehicle width (2 m) of it.
         for west in ["w-e", "w-n"] {
             for south in ["s-e", "s-n", "s-w"] {
                 let c = conflicts(&s, west, south);
                 assert_eq!(c.len(), 1, "{west} {south}: {c:?}");
                 assert_eq!(c[0].kind, ConflictKind::Merging);
-                assert!(
-                    c[0].point.distance(expect) < 0.7,
-                    "{west} {south}: {:?}",
-                    c[0].point
-                );
+                let angle = c[0]
+                    .point
+                    .y
+                    .atan2(c[0].point.x)
+                    .to_degrees()
+                    .rem_euclid(360.0);
+                assert!((c[0].point.norm() - 17.5).abs() < 0.01, "{:?}", c[0].point);
+                assert!((280.0..300.0).contains(&angle), "{angle}");
                 let iw = s.route_index(west).expect("route");
                 let is = s.route_index(south).expect("route");
+                assert!((s.routes[is].path.project(c[0].point).1 - 2.0).abs() < 0.06);
                 // Traffic on the ring has the right of way.
                 assert!(s.has_priority(iw, is, &c[0]));
             }
@@ -629,8 +661,15 @@ mod tests {
         let c = conflicts(&s, "main", "ramp");
         assert_eq!(c.len(), 1, "{c:?}");
         assert_eq!(c[0].kind, ConflictKind::Merging);
-        assert!(near(c[0].point, 100.0, 2.5, 0.6), "{:?}", c[0].point);
-        assert!((c[0].s_first - 100.0).abs() < 0.6);
+        // On the main road where the ramp's S-curve comes within 2 m (ramp at y = 0.5).
+        assert!(
+            (c[0].point.y - 2.5).abs() < 1e-9 && (85.0..100.0).contains(&c[0].point.x),
+            "{:?}",
+            c[0].point
+        );
+        let ramp = &s.routes[1].path;
+        assert!((ramp.project(c[0].point).1 - 2.0).abs() < 0.06);
+        assert!((ramp.pose_at(c[0].s_second).position.y - 0.5).abs() < 0.06);
         assert!(s.has_priority(0, 1, &c[0]));
         assert!(!s.has_priority(1, 0, &s.pair(1, 0).conflicts[0]));
     }

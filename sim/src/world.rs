@@ -15,6 +15,9 @@ use ipc_schema::{
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+/// A vehicle whose front is within this distance past its stop line still counts as at it.
+pub const STOP_LINE_SLACK_M: f64 = 0.5;
+
 /// A human with no conflict left accelerates at this rate up to its target speed.
 pub const HV_FREE_ACCEL_MPS2: f64 = 2.0;
 
@@ -396,11 +399,29 @@ impl World {
         best.map(|(j, c, _)| (j, c))
     }
 
+    /// True when vehicle `v` stands still where it visibly lets others go: at or before its
+    /// stop line, or more than one vehicle length before the conflict zone at `conflict_s`
+    /// (the reference's "it yields, go").
+    pub fn visibly_yielding(&self, v: usize, conflict_s: f64) -> bool {
+        let veh = &self.vehicles[v];
+        let front = veh.s_m + 0.5 * VEHICLE_LENGTH_M;
+        let at_line = front <= self.scenario.routes[veh.route].stop_line_s + STOP_LINE_SLACK_M;
+        let well_before_zone = conflict_s - CONFLICT_ZONE_HALF_M - front > VEHICLE_LENGTH_M;
+        veh.speed_mps < STOPPED_SPEED_MPS && (at_line || well_before_zone)
+    }
+
     /// The human driver's acceleration for this step.
     fn human_decision(&self, v: usize, style: &StyleParams) -> f64 {
         let me = &self.vehicles[v];
         let route = &self.scenario.routes[me.route];
-        let mut accel = match self.most_critical_opponent(v, |_, _| false) {
+        // Inside the junction (past its own line) a human does not wait for a vehicle that
+        // visibly waits for it; before its line it plays the game whatever the other does, so
+        // a standoff at the lines is for the AV to resolve, as in the reference.
+        let inside = me.s_m + 0.5 * VEHICLE_LENGTH_M > route.stop_line_s + STOP_LINE_SLACK_M;
+        let opponent = self.most_critical_opponent(v, |j, c| {
+            inside && self.visibly_yielding(j, c.point.s_second)
+        });
+        let mut accel = match opponent {
             // No unresolved conflict (e.g. past the conflict point): speed up, as in the reference.
             None => HV_FREE_ACCEL_MPS2,
             Some((opponent, _)) => {

@@ -1,1 +1,85 @@
-fn main() {}
+//! `actor-reasoner`: the user's command line. Thin: every command is library code.
+
+mod bench;
+mod eval;
+mod plots;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "actor-reasoner",
+    version,
+    about = "Actor-Reasoner: simulate, evaluate and benchmark AV-human interaction"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum ScenarioArg {
+    Intersection,
+    Roundabout,
+    Merge,
+    All,
+}
+
+impl ScenarioArg {
+    pub fn kinds(self) -> Vec<ipc_schema::ScenarioKind> {
+        use ipc_schema::ScenarioKind as K;
+        match self {
+            ScenarioArg::Intersection => vec![K::Intersection],
+            ScenarioArg::Roundabout => vec![K::Roundabout],
+            ScenarioArg::Merge => vec![K::Merge],
+            ScenarioArg::All => vec![K::Intersection, K::Roundabout, K::Merge],
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Evaluate AV policies over seeded episodes and summarise the paper's metrics.
+    Eval(eval::EvalArgs),
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Simulator throughput: episodes per second on one core and on all cores.
+    Sim(bench::BenchSimArgs),
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Eval(args) => eval::run(args),
+        Command::Bench { what } => match what {
+            BenchCommand::Sim(args) => bench::run_sim(args),
+        },
+    }
+}
+
+/// Where to write something, creating parent directories.
+pub fn prepare_output(path: &std::path::Path) -> Result<PathBuf> {
+    if let Some(parent) = path.parent()
+        && !parent.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(parent)
+            .map_err(|e| anyhow::anyhow!("cannot create directory {}: {e}", parent.display()))?;
+    }
+    Ok(path.to_path_buf())
+}
