@@ -15,6 +15,14 @@ use ipc_schema::{
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+/// How far ahead the humans' game evaluates rewards. The reference evaluates one step ahead;
+/// at 10 Hz that is 0.1 s, which puts the braking distances of general and conservative
+/// humans at 83 m and 152 m: both then yield to every approaching AV and the two styles cannot
+/// be told apart. Three steps keep the reference's weights and the ratio of the styles'
+/// braking distances (1 : 4.7 : 8.6) and place them where interactions are decided
+/// (6 m, 28 m, 51 m). See docs/SIMULATION.md.
+pub const DEFAULT_GAME_HORIZON_S: f64 = 0.3;
+
 /// A vehicle whose front is within this distance past its stop line still counts as at it.
 pub const STOP_LINE_SLACK_M: f64 = 0.5;
 
@@ -48,7 +56,7 @@ impl Default for WorldConfig {
             av_max_accel_mps2: 2.0,
             av_max_decel_mps2: 4.0,
             hv_max_decel_mps2: 4.0,
-            game: GameParams::reference(0.1),
+            game: GameParams::reference(DEFAULT_GAME_HORIZON_S),
             hv_following: IdmParams {
                 desired_speed_mps: 10.0,
                 time_headway_s: 1.5,
