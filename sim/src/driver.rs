@@ -228,9 +228,9 @@ pub fn play(
         other_action[t] = equilibrium_other_action(&own_rewards, &other_rewards);
     }
     let mut best = (0usize, f64::NEG_INFINITY);
-    for i in 0..4 {
+    for (i, row) in own_rewards.iter().enumerate() {
         let expected: f64 = (0..3)
-            .map(|t| params.type_prior[t] * own_rewards[i][other_action[t]])
+            .map(|t| params.type_prior[t] * row[other_action[t]])
             .sum();
         // Strictly greater: ties go to the earlier action in GAME_ACTIONS_MPS2.
         if expected > best.1 {

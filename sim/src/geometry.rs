@@ -17,11 +17,11 @@ impl Vec2 {
         Self::new(angle_rad.cos(), angle_rad.sin())
     }
 
-    pub fn add(self, o: Vec2) -> Vec2 {
+    pub fn plus(self, o: Vec2) -> Vec2 {
         Vec2::new(self.x + o.x, self.y + o.y)
     }
 
-    pub fn sub(self, o: Vec2) -> Vec2 {
+    pub fn minus(self, o: Vec2) -> Vec2 {
         Vec2::new(self.x - o.x, self.y - o.y)
     }
 
@@ -42,11 +42,11 @@ impl Vec2 {
     }
 
     pub fn distance(self, o: Vec2) -> f64 {
-        self.sub(o).norm()
+        self.minus(o).norm()
     }
 
     pub fn lerp(self, o: Vec2, t: f64) -> Vec2 {
-        self.add(o.sub(self).scale(t))
+        self.plus(o.minus(self).scale(t))
     }
 }
 
@@ -115,7 +115,7 @@ impl Path {
         let b = self.points[i + 1];
         let seg_len = self.cumulative_m[i + 1] - self.cumulative_m[i];
         let t = (s - self.cumulative_m[i]) / seg_len;
-        let d = b.sub(a);
+        let d = b.minus(a);
         Pose {
             position: a.lerp(b, t),
             heading_rad: d.y.atan2(d.x),
@@ -127,10 +127,10 @@ impl Path {
         let mut best = (0.0, f64::INFINITY);
         for i in 0..self.points.len() - 1 {
             let a = self.points[i];
-            let d = self.points[i + 1].sub(a);
+            let d = self.points[i + 1].minus(a);
             let len2 = d.dot(d);
-            let t = (p.sub(a).dot(d) / len2).clamp(0.0, 1.0);
-            let q = a.add(d.scale(t));
+            let t = (p.minus(a).dot(d) / len2).clamp(0.0, 1.0);
+            let q = a.plus(d.scale(t));
             let dist = q.distance(p);
             if dist < best.1 {
                 best = (self.cumulative_m[i] + t * len2.sqrt(), dist);
@@ -154,9 +154,9 @@ pub fn cubic_bezier(p0: Vec2, p1: Vec2, p2: Vec2, p3: Vec2, spacing_m: f64) -> V
             let t = k as f64 / n as f64;
             let u = 1.0 - t;
             p0.scale(u * u * u)
-                .add(p1.scale(3.0 * u * u * t))
-                .add(p2.scale(3.0 * u * t * t))
-                .add(p3.scale(t * t * t))
+                .plus(p1.scale(3.0 * u * u * t))
+                .plus(p2.scale(3.0 * u * t * t))
+                .plus(p3.scale(t * t * t))
         })
         .collect()
 }
@@ -181,8 +181,8 @@ pub fn smooth_connector(
         let radius = chord / (2.0 * (turn / 2.0).sin());
         4.0 / 3.0 * (turn / 4.0).tan() * radius
     };
-    let p1 = from.add(Vec2::from_angle(from_heading_rad).scale(arm));
-    let p2 = to.sub(Vec2::from_angle(to_heading_rad).scale(arm));
+    let p1 = from.plus(Vec2::from_angle(from_heading_rad).scale(arm));
+    let p2 = to.minus(Vec2::from_angle(to_heading_rad).scale(arm));
     cubic_bezier(from, p1, p2, to, spacing_m)
 }
 
@@ -204,7 +204,7 @@ pub fn ccw_arc(
     angles.push(end_deg);
     angles
         .into_iter()
-        .map(|deg| center.add(Vec2::from_angle(deg.to_radians()).scale(radius_m)))
+        .map(|deg| center.plus(Vec2::from_angle(deg.to_radians()).scale(radius_m)))
         .collect()
 }
 
@@ -221,13 +221,13 @@ pub fn wrap_angle(angle_rad: f64) -> f64 {
 
 /// Intersection of segments `a0-a1` and `b0-b1`: (t along a, u along b), both in [0, 1].
 pub fn segment_intersection(a0: Vec2, a1: Vec2, b0: Vec2, b1: Vec2) -> Option<(f64, f64)> {
-    let r = a1.sub(a0);
-    let q = b1.sub(b0);
+    let r = a1.minus(a0);
+    let q = b1.minus(b0);
     let denom = r.cross(q);
     if denom.abs() < 1e-12 {
         return None;
     }
-    let w = b0.sub(a0);
+    let w = b0.minus(a0);
     let t = w.cross(q) / denom;
     let u = w.cross(r) / denom;
     ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then_some((t, u))
@@ -258,7 +258,7 @@ impl OrientedRect {
     /// edges do not count.
     pub fn overlaps(&self, other: &OrientedRect) -> bool {
         let bound = 0.5 * (self.length_m.hypot(self.width_m) + other.length_m.hypot(other.width_m));
-        let offset = other.center.sub(self.center);
+        let offset = other.center.minus(self.center);
         if offset.norm() >= bound {
             return false;
         }

@@ -262,12 +262,11 @@ impl EpisodeMonitor {
             }
         }
         // Minimum TTC and standstill over unresolved conflicts.
-        for hv in 1..vehicles.len() {
+        for (hv, h) in vehicles.iter().enumerate().skip(1) {
             let Some(conflict) = world.active_conflict(0, hv) else {
                 self.standstill_s[hv] = 0.0;
                 continue;
             };
-            let h = &vehicles[hv];
             if av.speed_mps < STOPPED_SPEED_MPS && h.speed_mps < STOPPED_SPEED_MPS {
                 self.standstill_s[hv] += dt;
                 if self.standstill_s[hv] >= world.config().deadlock_standstill_s - 1e-9 {

@@ -15,7 +15,7 @@ pub fn splitmix64(state: &mut u64) -> u64 {
 
 /// Mixes several words into one seed (e.g. run seed, episode index, stream id).
 pub fn derive_seed(parts: &[u64]) -> u64 {
-    let mut state = 0x5EED_0F_AC70_5EA5_u64;
+    let mut state = 0x5EED_0FAC_705E_A5A5_u64;
     let mut out = 0;
     for part in parts {
         state ^= part.wrapping_mul(0xD6E8_FEB8_6659_FD93);

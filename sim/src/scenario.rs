@@ -275,8 +275,8 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
             else {
                 continue;
             };
-            let d1 = pts[i + 1].sub(pts[i]);
-            let d2 = pts2[j + 1].sub(pts2[j]);
+            let d1 = pts[i + 1].minus(pts[i]);
+            let d2 = pts2[j + 1].minus(pts2[j]);
             let angle = (d1.cross(d2) / (d1.norm() * d2.norm())).asin().abs();
             if angle < MIN_CROSSING_ANGLE_RAD {
                 continue;
@@ -364,7 +364,7 @@ fn arm_point(arm: char, along: f64, right_of_inbound: f64) -> Vec2 {
     let inbound_heading = out.scale(-1.0);
     // Right of heading (hx, hy) is (hy, -hx).
     let right = Vec2::new(inbound_heading.y, -inbound_heading.x);
-    out.scale(along).add(right.scale(right_of_inbound))
+    out.scale(along).plus(right.scale(right_of_inbound))
 }
 
 fn intersection_routes() -> Vec<Route> {

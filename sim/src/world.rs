@@ -261,7 +261,7 @@ impl World {
             step: 0,
             speech: vec![SpeechState::default(); n],
             speech_source,
-            speech_rng: Rng::seed_from_u64(crate::rng::derive_seed(&[spec.seed, 0x5bee_c4])),
+            speech_rng: Rng::seed_from_u64(crate::rng::derive_seed(&[spec.seed, 0x005B_EEC4])),
             new_instructions: Vec::with_capacity(n),
             new_collisions: Vec::with_capacity(n),
             hv_accel_buffer: vec![0.0; n],

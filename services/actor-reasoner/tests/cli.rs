@@ -1,0 +1,168 @@
+//! The command line as a user meets it: real runs, real files, clear errors.
+
+use std::process::Command;
+
+fn cli() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_actor-reasoner"))
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("ar-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    dir
+}
+
+#[test]
+fn eval_writes_table_json_lines_and_plots() {
+    let dir = scratch("eval");
+    let out = dir.join("runs/eval.jsonl");
+    let plots = dir.join("plots");
+    let result = cli()
+        .args([
+            "eval",
+            "--scenario",
+            "all",
+            "--hvs",
+            "1",
+            "--policy",
+            "idm,naive",
+            "--episodes",
+            "12",
+            "--seed",
+            "3",
+            "--quiet",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .arg("--plots")
+        .arg(&plots)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(
+        result.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    for needle in [
+        "| intersection",
+        "| roundabout",
+        "| merge",
+        "success",
+        "dangerous",
+        "PET p5/p50/p95",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out)
+        .expect("jsonl written")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("each line is JSON"))
+        .collect();
+    assert_eq!(lines.len(), 3 * 2 * 12);
+    assert!(
+        lines
+            .iter()
+            .all(|l| l["metrics"]["outcome"].is_string() && l["spec"]["av"]["route"].is_string())
+    );
+    let svgs: Vec<_> = std::fs::read_dir(&plots)
+        .expect("plots dir")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "svg"))
+        .collect();
+    // Per scenario: one PET histogram and one episode plot per policy.
+    assert_eq!(svgs.len(), 3 * 3, "{svgs:?}");
+    for svg in svgs {
+        let text = std::fs::read_to_string(&svg).expect("svg");
+        assert!(
+            text.starts_with("<svg") && text.contains("</svg>"),
+            "{}",
+            svg.display()
+        );
+    }
+    // Same seed, same results.
+    let again = cli()
+        .args([
+            "eval",
+            "--scenario",
+            "all",
+            "--policy",
+            "idm,naive",
+            "--episodes",
+            "12",
+            "--seed",
+            "3",
+            "--quiet",
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(
+        String::from_utf8_lossy(&again.stdout)
+            .lines()
+            .filter(|l| l.starts_with("| "))
+            .collect::<Vec<_>>(),
+        stdout
+            .lines()
+            .filter(|l| l.starts_with("| "))
+            .collect::<Vec<_>>()
+    );
+}
+
+fn fails_with(args: &[&str], needle: &str) {
+    let result = cli().args(args).output().expect("runs");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success(), "{args:?} should fail");
+    assert!(
+        stderr.contains(needle),
+        "{args:?}: expected {needle:?} in\n{stderr}"
+    );
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    fails_with(
+        &["eval", "--scenario", "roundabout", "--hvs", "3"],
+        "only available with --scenario intersection",
+    );
+    fails_with(&["eval", "--policy", "ppo"], "invalid value 'ppo'");
+    fails_with(&["eval", "--episodes", "0"], "--episodes");
+    fails_with(&["eval", "--hvs", "4"], "--hvs");
+    fails_with(
+        &["eval", "--scenario", "highway"],
+        "invalid value 'highway'",
+    );
+    let dir = scratch("badout");
+    let blocker = dir.join("file");
+    std::fs::write(&blocker, "x").expect("write");
+    let target = blocker.join("sub/out.jsonl");
+    fails_with(
+        &[
+            "eval",
+            "--episodes",
+            "1",
+            "--quiet",
+            "--out",
+            target.to_str().expect("utf8"),
+        ],
+        "cannot create",
+    );
+}
+
+#[test]
+fn bench_sim_reports_throughput() {
+    let result = cli()
+        .args(["bench", "sim", "--scenario", "merge", "--episodes", "20"])
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    assert!(
+        stdout.contains("episodes/s") && stdout.contains("| merge | 200 steps (forced) | 1 |"),
+        "{stdout}"
+    );
+}
