@@ -6,8 +6,10 @@
 //!   when its centre passes the zone's end (its rear is then clear of a crossing vehicle).
 //! - **PET** (post-encroachment time): time from the first vehicle leaving the zone to the
 //!   second entering it; negative when both were in the zone at once.
-//! - **Dangerous interaction** (the paper's definition): when the first vehicle leaves the
-//!   zone, the second is less than one vehicle length from entering it (or already inside).
+//! - **Dangerous interaction** (the paper's definition, made precise): when the first vehicle
+//!   leaves the zone, the second is already inside it, or is less than one vehicle length
+//!   from it and still moving towards it (a vehicle standing at its line is waiting, not
+//!   encroaching).
 //! - **Deadlock**: the AV and a human stand still (< 0.2 m/s) with their conflict unresolved
 //!   for `deadlock_standstill_s` (5 s by default).
 //! - **Timeout**: the step limit is reached before the AV reaches its exit.
@@ -247,17 +249,24 @@ impl EpisodeMonitor {
             }
             if z.dangerous.is_none() {
                 // Judged when the first vehicle leaves: how far is the second from the zone?
-                let second_gap = if z.av_leave.is_some() && z.hv_leave.is_none() {
-                    Some(z.s_hv - CONFLICT_ZONE_HALF_M - sh1)
+                // (gap of the second to the zone, its speed)
+                let second = if z.av_leave.is_some() && z.hv_leave.is_none() {
+                    Some((
+                        z.s_hv - CONFLICT_ZONE_HALF_M - sh1,
+                        vehicles[z.hv].speed_mps,
+                    ))
                 } else if z.hv_leave.is_some() && z.av_leave.is_none() {
-                    Some(z.s_av - CONFLICT_ZONE_HALF_M - sa1)
+                    Some((z.s_av - CONFLICT_ZONE_HALF_M - sa1, av.speed_mps))
                 } else if z.hv_leave.is_some() && z.av_leave.is_some() {
-                    Some(-1.0) // both left within one step: they were in the zone together
+                    Some((-1.0, 0.0)) // both left within one step: they shared the zone
                 } else {
                     None
                 };
-                if let Some(gap) = second_gap {
-                    z.dangerous = Some(gap < VEHICLE_LENGTH_M);
+                if let Some((gap, speed)) = second {
+                    // Inside the zone is always dangerous; close to it only when still moving
+                    // towards it (a vehicle standing at its line is waiting, not encroaching).
+                    z.dangerous =
+                        Some(gap < 0.0 || (gap < VEHICLE_LENGTH_M && speed >= STOPPED_SPEED_MPS));
                 }
             }
         }

@@ -192,7 +192,8 @@ impl Policy for PriorityIdm {
 /// The AV plays the same Bayesian game as the humans, from its own side.
 #[derive(Clone, Debug)]
 pub struct GamePolicy {
-    /// The AV's own reward parameters (its "style").
+    /// The AV's own reward parameters. Conservative by default: the safest of the three
+    /// (with the general weights it collided in 10 of 300 seeded roundabout episodes).
     pub own_style: StyleParams,
     pub following: IdmParams,
 }
@@ -200,7 +201,7 @@ pub struct GamePolicy {
 impl Default for GamePolicy {
     fn default() -> Self {
         Self {
-            own_style: StyleParams::reference(DrivingStyle::General),
+            own_style: StyleParams::reference(DrivingStyle::Conservative),
             following: IdmParams::REFERENCE_AV,
         }
     }

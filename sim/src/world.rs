@@ -432,6 +432,11 @@ impl World {
         let mut accel = match opponent {
             // No unresolved conflict (e.g. past the conflict point): speed up, as in the reference.
             None => HV_FREE_ACCEL_MPS2,
+            // Once in the conflict zone a human clears it rather than stop inside (the
+            // reference's "past the conflict point, accelerate", from the zone's start).
+            Some((_, conflict)) if me.s_m >= conflict.point.s_first - CONFLICT_ZONE_HALF_M => {
+                HV_FREE_ACCEL_MPS2
+            }
             Some((opponent, _)) => {
                 let mut game_accel = driver::play(
                     &self.player(v),
