@@ -246,7 +246,9 @@ impl World {
                 style,
                 route,
                 s_m: vspec.start_s_m,
-                speed_mps: vspec.start_speed_mps,
+                // Drawn speeds reach 9 m/s (the reference's range); nobody starts above
+                // their own limit (8 m/s for the AV and conservative humans).
+                speed_mps: vspec.start_speed_mps.min(speed_limit_mps),
                 accel_mps2: 0.0,
                 speed_limit_mps,
                 pose: scenario.routes[route].path.pose_at(vspec.start_s_m),

@@ -18,6 +18,9 @@ pub struct BenchSimArgs {
     pub episodes: u64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Human drivers per episode (more than 1 only at the intersection).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
+    pub hvs: u8,
 }
 
 struct Measured {
@@ -71,16 +74,20 @@ fn measure(
 
 pub fn run_sim(args: BenchSimArgs) -> Result<()> {
     let cores = rayon::current_num_threads();
+    let hv_count = args.hvs as usize;
+    if hv_count > 1 && args.scenario != ScenarioArg::Intersection {
+        anyhow::bail!("--hvs {hv_count} is only available with --scenario intersection");
+    }
     println!(
-        "simulator throughput, policy {:?}, 1 human, {} episodes per row, {} core(s) available",
-        args.policy, args.episodes, cores
+        "simulator throughput, policy {:?}, {} human(s), {} episodes per row, {} core(s) available",
+        args.policy, hv_count, args.episodes, cores
     );
     println!("| scenario | episode length | cores | episodes/s | steps/s | µs/step | mean steps |");
     println!("|---|---|---|---|---|---|---|");
     for scenario in args.scenario.kinds() {
         let kind = EpisodeKind {
             scenario,
-            hv_count: 1,
+            hv_count,
             style: None,
         };
         // Warm-up: builds the scenario geometry once, outside the timing.

@@ -222,6 +222,7 @@ pub fn summary_table(summaries: &[Summary]) -> String {
         "dangerous",
         "PET<1.5s",
         "PET p5/p50/p95 (s)",
+        "min TTC p50 (s)",
         "speed avg/max/min (m/s)",
         "exit (s)",
     ];
@@ -242,6 +243,9 @@ pub fn summary_table(summaries: &[Summary]) -> String {
                 pct(s.risky_pet_rate()),
                 s.pet_quantiles_s
                     .map(|q| format!("{:.2}/{:.2}/{:.2}", q[0], q[2], q[4]))
+                    .unwrap_or_else(|| "-".into()),
+                s.min_ttc_median_s
+                    .map(|t| format!("{t:.2}"))
                     .unwrap_or_else(|| "-".into()),
                 format!(
                     "{:.2}/{:.2}/{:.2}",

@@ -1,7 +1,7 @@
 //! SVG plots of an evaluation: PET histograms per policy, one episode's trajectories and speeds.
 
 use anyhow::{Result, anyhow};
-use ipc_schema::{DrivingStyle, ScenarioKind, VehicleRole};
+use ipc_schema::{DrivingStyle, ScenarioKind};
 use plotters::prelude::*;
 use sim::episode::TrajectoryPoint;
 use sim::scenario::Scenario;
@@ -141,6 +141,13 @@ fn pet_histogram(path: &Path, scenario: ScenarioKind, group: &[&Summary]) -> Res
     Ok(())
 }
 
+fn vehicle_label(id: u32, style: Option<DrivingStyle>) -> String {
+    match style {
+        None => "AV".to_string(),
+        Some(style) => format!("HV {id} ({style})"),
+    }
+}
+
 fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
     let record = &run.record;
     let scenario = Scenario::get(record.scenario);
@@ -196,10 +203,7 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
     for &id in &ids {
         let colour = style_colour(style_of(id));
         let points = trace(id);
-        let name = match style_of(id) {
-            None => "AV".to_string(),
-            Some(style) => format!("HV {id} ({style})"),
-        };
+        let name = vehicle_label(id, style_of(id));
         map.draw_series(LineSeries::new(
             points.iter().map(|p| (p.x_m, p.y_m)),
             colour.stroke_width(2),
@@ -243,18 +247,13 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
         .map_err(plot_err)?;
     for &id in &ids {
         let colour = style_colour(style_of(id));
-        let role = if id == 0 {
-            VehicleRole::Av
-        } else {
-            VehicleRole::Hv
-        };
         speed
             .draw_series(LineSeries::new(
                 trace(id).iter().map(|p| (p.time_s, p.speed_mps)),
                 colour.stroke_width(2),
             ))
             .map_err(plot_err)?
-            .label(format!("{role} {id}"))
+            .label(vehicle_label(id, style_of(id)))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
             });
