@@ -2,8 +2,7 @@
 //! SCENARIO HV_COUNT POLICY RUN_SEED EPISODE`.
 
 use ipc_schema::ScenarioKind;
-use sim::speech::ReferenceSpeech;
-use sim::{BaselineKind, EpisodeKind, EpisodeSpec, RunOptions, WorldConfig};
+use sim::{BaselineKind, EpisodeKind, WorldConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -19,22 +18,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         hv_count: hvs.parse()?,
         style: None,
     };
-    let spec = EpisodeSpec::draw(kind, sim::episode_seed(seed.parse()?, episode))?;
-    println!("{}", serde_json::to_string_pretty(&spec)?);
     let config = WorldConfig::default();
-    let mut driver = policy.build();
-    let run = sim::run_episode(
-        &spec,
-        episode,
-        kind.hv_count,
-        driver.as_mut(),
-        RunOptions {
-            config: &config,
-            full_length: false,
-            record_trajectory: true,
-            speech: Box::new(ReferenceSpeech::default()),
-        },
-    )?;
+    let run =
+        sim::run_baseline_episode(kind, policy, seed.parse()?, episode, &config, false, true)?;
+    println!("{}", serde_json::to_string_pretty(&run.record.spec)?);
     for p in &run.trajectory {
         println!(
             "t={:5.1} id={} x={:7.2} y={:7.2} v={:5.2} a={:5.2} active={}",

@@ -35,7 +35,17 @@ pub enum SpecError {
         requested: usize,
         supported: &'static str,
     },
+    #[error(
+        "no drawing of routes for {scenario} with {hv_count} humans put a human in conflict with the AV"
+    )]
+    NoConflictingRoutes {
+        scenario: ScenarioKind,
+        hv_count: usize,
+    },
 }
+
+/// Rejection sampling of routes gives up after this many draws.
+const MAX_ROUTE_DRAWS: usize = 10_000;
 
 /// Seed of episode `index` of a run seeded with `run_seed`.
 pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
@@ -67,7 +77,15 @@ impl EpisodeSpec {
         let n_routes = scenario.routes.len();
         let conflicts = |a: usize, b: usize| !scenario.pair(a, b).conflicts.is_empty();
         // Rejection sampling: routes on distinct entries, at least one conflict with the AV.
+        let mut draws = 0;
         let routes: Vec<usize> = loop {
+            draws += 1;
+            if draws > MAX_ROUTE_DRAWS {
+                return Err(SpecError::NoConflictingRoutes {
+                    scenario: kind.scenario,
+                    hv_count: kind.hv_count,
+                });
+            }
             let av = rng.below(n_routes);
             let mut chosen = vec![av];
             let mut ok = true;
@@ -212,4 +230,39 @@ pub fn run_episode(
         },
         trajectory,
     })
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Sim(#[from] SimError),
+}
+
+/// Draws episode `episode` of run seed `run_seed` and drives it with a baseline, the humans
+/// speaking the reference's sentences: what `eval`, the benchmarks and the tests share.
+pub fn run_baseline_episode(
+    kind: EpisodeKind,
+    baseline: crate::policy::BaselineKind,
+    run_seed: u64,
+    episode: u64,
+    config: &WorldConfig,
+    full_length: bool,
+    record_trajectory: bool,
+) -> Result<EpisodeRun, EpisodeError> {
+    let spec = EpisodeSpec::draw(kind, episode_seed(run_seed, episode))?;
+    let mut driver = baseline.build();
+    Ok(run_episode(
+        &spec,
+        episode,
+        kind.hv_count,
+        driver.as_mut(),
+        RunOptions {
+            config,
+            full_length,
+            record_trajectory,
+            speech: Box::new(crate::speech::ReferenceSpeech::default()),
+        },
+    )?)
 }

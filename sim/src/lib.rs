@@ -22,7 +22,10 @@ pub mod scenario;
 pub mod speech;
 pub mod world;
 
-pub use episode::{EpisodeKind, EpisodeRun, RunOptions, episode_seed, run_episode};
+pub use episode::{
+    EpisodeError, EpisodeKind, EpisodeRun, RunOptions, episode_seed, run_baseline_episode,
+    run_episode,
+};
 pub use metrics::{EpisodeMetrics, EpisodeRecord, Summary};
 pub use policy::{BaselineKind, Policy};
 pub use world::{AvCommand, EpisodeSpec, World, WorldConfig};

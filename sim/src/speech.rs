@@ -45,8 +45,9 @@ pub const REFERENCE_YIELD_PHRASES: [&str; 5] = [
 /// yields; otherwise it says nothing. Humans never lie (the paper's assumption).
 #[derive(Clone, Debug)]
 pub struct ReferenceSpeech {
-    pub rush_phrases: Vec<String>,
-    pub yield_phrases: Vec<String>,
+    // Private so that both lists stay non-empty (see `with_phrases`).
+    rush_phrases: Vec<String>,
+    yield_phrases: Vec<String>,
 }
 
 impl Default for ReferenceSpeech {

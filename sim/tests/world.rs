@@ -3,23 +3,17 @@
 use ipc_schema::{ConflictKind, DrivingStyle, MetaAction, ScenarioKind};
 use sim::speech::{ReferenceSpeech, Silent};
 use sim::world::{SimError, VehicleSpec};
-use sim::{AvCommand, BaselineKind, EpisodeKind, EpisodeSpec, RunOptions, World, WorldConfig};
+use sim::{AvCommand, BaselineKind, EpisodeKind, EpisodeSpec, World, WorldConfig};
 
 fn run(kind: EpisodeKind, policy: BaselineKind, run_seed: u64, episode: u64) -> (String, String) {
-    let config = WorldConfig::default();
-    let spec = EpisodeSpec::draw(kind, sim::episode_seed(run_seed, episode)).expect("spec");
-    let mut driver = policy.build();
-    let out = sim::run_episode(
-        &spec,
+    let out = sim::run_baseline_episode(
+        kind,
+        policy,
+        run_seed,
         episode,
-        kind.hv_count,
-        driver.as_mut(),
-        RunOptions {
-            config: &config,
-            full_length: false,
-            record_trajectory: true,
-            speech: Box::new(ReferenceSpeech::default()),
-        },
+        &WorldConfig::default(),
+        false,
+        true,
     )
     .expect("run");
     (

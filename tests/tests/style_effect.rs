@@ -4,8 +4,7 @@
 
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use sim::metrics::FirstThrough;
-use sim::speech::ReferenceSpeech;
-use sim::{BaselineKind, EpisodeKind, EpisodeSpec, RunOptions, WorldConfig};
+use sim::{BaselineKind, EpisodeKind, WorldConfig};
 
 const ENCOUNTERS: u64 = 240;
 
@@ -21,21 +20,8 @@ fn human_first_share(scenario: ScenarioKind, style: DrivingStyle, policy: Baseli
             style: Some(style),
         };
         // Same seeds for every style: the encounters differ only in the human's style.
-        let spec = EpisodeSpec::draw(kind, sim::episode_seed(2026, episode)).expect("valid kind");
-        let mut driver = policy.build();
-        let run = sim::run_episode(
-            &spec,
-            episode,
-            1,
-            driver.as_mut(),
-            RunOptions {
-                config: &config,
-                full_length: false,
-                record_trajectory: false,
-                speech: Box::new(ReferenceSpeech::default()),
-            },
-        )
-        .expect("episode runs");
+        let run = sim::run_baseline_episode(kind, policy, 2026, episode, &config, false, false)
+            .expect("episode runs");
         if let Some(first) = run.record.metrics.interactions.first() {
             match first.first_through {
                 FirstThrough::Hv => {

@@ -6,10 +6,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ipc_schema::ScenarioKind;
 use rayon::prelude::*;
-use sim::speech::ReferenceSpeech;
-use sim::{
-    BaselineKind, EpisodeKind, EpisodeRecord, EpisodeSpec, RunOptions, Summary, WorldConfig,
-};
+use sim::{BaselineKind, EpisodeKind, EpisodeRecord, Summary, WorldConfig};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -58,7 +55,7 @@ pub struct EvalArgs {
     pub quiet: bool,
 }
 
-/// Runs one episode of a baseline; public for the benchmark.
+/// Runs one episode of a baseline; shared with the benchmark.
 pub fn run_one(
     kind: EpisodeKind,
     policy: BaselineKind,
@@ -68,21 +65,15 @@ pub fn run_one(
     full_length: bool,
     record_trajectory: bool,
 ) -> Result<sim::EpisodeRun> {
-    let spec = EpisodeSpec::draw(kind, sim::episode_seed(run_seed, episode))?;
-    let mut driver = policy.build();
-    let run = sim::run_episode(
-        &spec,
+    Ok(sim::run_baseline_episode(
+        kind,
+        policy,
+        run_seed,
         episode,
-        kind.hv_count,
-        driver.as_mut(),
-        RunOptions {
-            config,
-            full_length,
-            record_trajectory,
-            speech: Box::new(ReferenceSpeech::default()),
-        },
-    )?;
-    Ok(run)
+        config,
+        full_length,
+        record_trajectory,
+    )?)
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
