@@ -2,7 +2,7 @@
 
 use crate::driver::{self, StyleParams};
 use crate::kinematics::{CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M};
-use crate::world::{AvCommand, World};
+use crate::world::{AvCommand, World, committed_to_conflict};
 use ipc_schema::DrivingStyle;
 use serde::{Deserialize, Serialize};
 
@@ -133,8 +133,16 @@ impl Policy for PriorityIdm {
             if world.visibly_yielding(hv, cp.s_second) {
                 continue;
             }
-            let hv_standing = world.vehicles()[hv].speed_mps < STOPPED_SPEED_MPS;
-            let hv_in_zone = world.vehicles()[hv].s_m >= cp.s_second - CONFLICT_ZONE_HALF_M;
+            let human = &world.vehicles()[hv];
+            let hv_standing = human.speed_mps < STOPPED_SPEED_MPS;
+            // A human whose front reaches the zone goes through, so one braking to a stop at
+            // the zone's edge is still coming: judge where it will stop.
+            let stop_s = if human.accel_mps2 < -1e-6 {
+                human.s_m + human.speed_mps * human.speed_mps / (-2.0 * human.accel_mps2)
+            } else {
+                human.s_m
+            };
+            let hv_in_zone = committed_to_conflict(stop_s, cp.s_second);
             // Two standing vehicles that each wait for the other: after a while, go.
             if standing && hv_standing && !hv_in_zone && impatient {
                 continue;

@@ -27,6 +27,8 @@ const SAME_LANE_TOLERANCE_M: f64 = 0.02;
 const SHARED_SAMPLE_STEP_M: f64 = 0.25;
 /// Shared stretches shorter than this are touch points, not shared lanes.
 const MIN_SHARED_LENGTH_M: f64 = 1.0;
+/// Gap between a stop line and the first conflict zone behind it.
+const STOP_LINE_CLEARANCE_M: f64 = 0.5;
 /// Crossings at angles flatter than this are the tangential end of a merge.
 const MIN_CROSSING_ANGLE_RAD: f64 = 0.1;
 
@@ -142,7 +144,7 @@ impl Scenario {
     }
 
     pub fn build(kind: ScenarioKind) -> Scenario {
-        let routes = match kind {
+        let mut routes = match kind {
             ScenarioKind::Intersection => intersection_routes(),
             ScenarioKind::Roundabout => roundabout_routes(),
             ScenarioKind::Merge => merge_routes(),
@@ -155,6 +157,15 @@ impl Scenario {
                 pairs[b * n + a] = pair.swapped();
                 pairs[a * n + b] = pair;
             }
+        }
+        // A vehicle waiting at its line must be clear of every conflict zone on its route
+        // (at the roundabout the ring's zone reaches past the painted yield line).
+        for (a, route) in routes.iter_mut().enumerate() {
+            let first_zone = (0..n)
+                .flat_map(|b| pairs[a * n + b].conflicts.iter())
+                .map(|c| c.s_first - crate::kinematics::CONFLICT_ZONE_HALF_M)
+                .fold(f64::INFINITY, f64::min);
+            route.stop_line_s = route.stop_line_s.min(first_zone - STOP_LINE_CLEARANCE_M);
         }
         Scenario {
             kind,
@@ -650,8 +661,18 @@ mod tests {
             }
         }
         for r in &s.routes {
+            // At or outside the yield line 1 m beyond the ring's edge, and clear of the zone.
             let p = r.path.pose_at(r.stop_line_s).position;
-            assert!((p.norm() - 21.0).abs() < 0.1, "{}: {:?}", r.name, p);
+            assert!(p.norm() > 20.9, "{}: {:?}", r.name, p);
+            for other in 0..s.routes.len() {
+                let idx = s.route_index(&r.name).expect("route");
+                for c in &s.pair(idx, other).conflicts {
+                    assert!(
+                        r.stop_line_s
+                            <= c.s_first - crate::kinematics::CONFLICT_ZONE_HALF_M - 0.5 + 1e-9
+                    );
+                }
+            }
         }
     }
 

@@ -29,6 +29,12 @@ pub const STOP_LINE_SLACK_M: f64 = 0.5;
 /// A human with no conflict left accelerates at this rate up to its target speed.
 pub const HV_FREE_ACCEL_MPS2: f64 = 2.0;
 
+/// True once a vehicle at arc length `s_m` has its front in the conflict zone around
+/// `conflict_s`: a human then clears the zone, and a careful AV treats it as coming through.
+pub fn committed_to_conflict(s_m: f64, conflict_s: f64) -> bool {
+    s_m + 0.5 * VEHICLE_LENGTH_M >= conflict_s - CONFLICT_ZONE_HALF_M
+}
+
 /// Simulation settings. Defaults are the reference's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WorldConfig {
@@ -434,9 +440,10 @@ impl World {
         let mut accel = match opponent {
             // No unresolved conflict (e.g. past the conflict point): speed up, as in the reference.
             None => HV_FREE_ACCEL_MPS2,
-            // Once in the conflict zone a human clears it rather than stop inside (the
-            // reference's "past the conflict point, accelerate", from the zone's start).
-            Some((_, conflict)) if me.s_m >= conflict.point.s_first - CONFLICT_ZONE_HALF_M => {
+            // Once its front reaches the conflict zone a human clears it rather than stop with
+            // its nose in the other's path (the reference's "past the conflict point,
+            // accelerate", from the zone's edge).
+            Some((_, conflict)) if committed_to_conflict(me.s_m, conflict.point.s_first) => {
                 HV_FREE_ACCEL_MPS2
             }
             Some((opponent, _)) => {
