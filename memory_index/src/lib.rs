@@ -1,4 +1,28 @@
-//! The Actor's memory: records, style partitions, two-layer retrieval, HNSW, persistence.
+//! The Actor's memory: what the Reasoner decided in simulation, partitioned by the human's
+//! style, searched in two layers, kept safe on disk.
 //!
-//! Nothing is implemented here yet (issue 4). The crate exists so that the workspace has the
-//! layout of the design; it exports no API, so nothing can mistake it for a working memory.
+//! - [`features`]: the numeric scenario description S (relative to the conflict point).
+//! - [`record`]: experience E, action, provenance.
+//! - [`kdtree`]: exact, allocation-free layer-1 search (k nearest within a weighted-Manhattan
+//!   radius).
+//! - [`memory`]: blocks per (scenario kind, style), two-layer retrieval and the paper's two
+//!   ablations as modes of the same code.
+//! - [`store`]: the SQLite file (WAL, checksummed rows, versioned schema).
+//! - [`insertion`]: which training decisions are kept.
+
+#![forbid(unsafe_code)]
+
+pub mod features;
+pub mod insertion;
+pub mod kdtree;
+pub mod memory;
+pub mod record;
+pub mod store;
+
+pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures, select_opponent};
+pub use insertion::{InsertionDecision, InsertionPolicy};
+pub use memory::{
+    EmptyLayerRule, Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode,
+};
+pub use record::{Experience, MemoryRecord, NewRecord, Provenance, RecordJson};
+pub use store::{MemoryStore, StoreError};

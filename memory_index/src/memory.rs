@@ -1,0 +1,397 @@
+//! The in-memory Actor memory: blocks per (scenario kind, style) and two-layer retrieval.
+
+use crate::features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
+use crate::kdtree::{Candidates, KdTree, MAX_CANDIDATES, Point};
+use crate::record::{MemoryRecord, NewRecord, normalise};
+use ipc_schema::{DrivingStyle, MetaAction, ScenarioKind};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// How the Actor searches: the paper's full method and its two ablations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RetrievalMode {
+    /// Block of the inferred style; layer 1 scenario distance, layer 2 experience cosine.
+    TwoLayer,
+    /// "Without memory partition": one block for every style, otherwise two-layer.
+    NoPartition,
+    /// "Without two-layer retrieval": scenario and experience concatenated, one cosine search
+    /// in the style's block.
+    Concatenated,
+}
+
+/// What to do when layer 1 finds nothing within the radius.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EmptyLayerRule {
+    /// Take SLOWER and say it was a fallback (the reference's behaviour, and the safe one).
+    Slower,
+    /// Use the nearest records whatever their distance.
+    NearestAnyway,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RetrievalConfig {
+    pub weights: [f32; SCENARIO_DIM],
+    /// Layer 1 keeps records with weighted Manhattan distance below this.
+    pub radius: f32,
+    /// ...and at most this many of the nearest of them (the reference keeps 10).
+    pub max_candidates: usize,
+    pub empty_rule: EmptyLayerRule,
+    /// Weight of the scenario part against the unit embedding in the concatenated ablation.
+    pub concatenated_scenario_scale: f32,
+}
+
+impl Default for RetrievalConfig {
+    fn default() -> Self {
+        Self {
+            weights: REFERENCE_WEIGHTS,
+            radius: 8.0,
+            max_candidates: 10,
+            empty_rule: EmptyLayerRule::Slower,
+            concatenated_scenario_scale: 1.0 / 20.0,
+        }
+    }
+}
+
+/// Which block a retrieval searched.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BlockKey {
+    pub scenario: ScenarioKind,
+    /// `None`: the block of all styles.
+    pub style: Option<DrivingStyle>,
+}
+
+/// The outcome of one retrieval, traceable to the memory it used.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Retrieval {
+    pub action: MetaAction,
+    /// `None` when no memory applied and the fallback action was taken.
+    pub record_id: Option<u64>,
+    pub scenario_distance: f32,
+    pub cosine: f32,
+    pub candidates: u32,
+    pub block: BlockKey,
+}
+
+impl Retrieval {
+    pub fn is_fallback(&self) -> bool {
+        self.record_id.is_none()
+    }
+}
+
+/// The current situation as the Actor describes it.
+#[derive(Clone, Copy, Debug)]
+pub struct Query<'a> {
+    pub scenario: ScenarioKind,
+    /// The Reasoner's latest style estimate (General before the first verdict).
+    pub style: DrivingStyle,
+    pub features: ScenarioFeatures,
+    /// Unit embedding of the current experience text (computed when the text changes).
+    pub experience_embedding: &'a [f32],
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MemoryError {
+    #[error("embedding has {found} dimensions, this memory uses {expected}")]
+    DimensionMismatch { expected: usize, found: usize },
+    #[error("embedding is zero or not finite")]
+    BadEmbedding,
+    #[error("scenario features are not finite: {0:?}")]
+    BadFeatures([f32; SCENARIO_DIM]),
+}
+
+#[derive(Clone, Debug, Default)]
+struct Block {
+    /// Positions in `Memory::records`, in slot order.
+    records: Vec<u32>,
+    tree: KdTree,
+    /// Concatenated, normalised [scenario * scale, embedding] rows for the ablation.
+    concatenated: Vec<f32>,
+}
+
+const KINDS: usize = 3;
+const STYLE_SLOTS: usize = 4; // three styles + "all"
+
+fn block_index(scenario: ScenarioKind, style: Option<DrivingStyle>) -> usize {
+    scenario.code() as usize * STYLE_SLOTS + style.map_or(3, |s| s.code() as usize)
+}
+
+/// Every record plus the indexes over them.
+#[derive(Clone, Debug)]
+pub struct Memory {
+    dim: usize,
+    config: RetrievalConfig,
+    records: Vec<MemoryRecord>,
+    experience_texts: Vec<String>,
+    experience_lookup: HashMap<String, u32>,
+    /// One unit embedding per distinct experience text, `dim` floats each.
+    embeddings: Vec<f32>,
+    blocks: Vec<Block>,
+}
+
+impl Memory {
+    /// An empty memory for embeddings of `dim` dimensions.
+    pub fn new(dim: usize, config: RetrievalConfig) -> Self {
+        Self {
+            dim,
+            config,
+            records: Vec::new(),
+            experience_texts: Vec::new(),
+            experience_lookup: HashMap::new(),
+            embeddings: Vec::new(),
+            blocks: vec![Block::default(); KINDS * STYLE_SLOTS],
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    pub fn config(&self) -> &RetrievalConfig {
+        &self.config
+    }
+
+    pub fn records(&self) -> &[MemoryRecord] {
+        &self.records
+    }
+
+    pub fn len(&self) -> usize {
+        self.records.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.records.is_empty()
+    }
+
+    pub fn experience_count(&self) -> usize {
+        self.experience_texts.len()
+    }
+
+    pub fn experience_text(&self, experience_index: u32) -> &str {
+        &self.experience_texts[experience_index as usize]
+    }
+
+    pub fn embedding(&self, experience_index: u32) -> &[f32] {
+        let start = experience_index as usize * self.dim;
+        &self.embeddings[start..start + self.dim]
+    }
+
+    pub fn block_len(&self, scenario: ScenarioKind, style: Option<DrivingStyle>) -> usize {
+        self.blocks[block_index(scenario, style)].records.len()
+    }
+
+    /// Adds a record with the id the store gave it. Indexes are stale until [`Memory::rebuild`].
+    pub fn push(&mut self, id: u64, record: NewRecord) -> Result<(), MemoryError> {
+        if record.embedding.len() != self.dim {
+            return Err(MemoryError::DimensionMismatch {
+                expected: self.dim,
+                found: record.embedding.len(),
+            });
+        }
+        if !record.features.is_finite() {
+            return Err(MemoryError::BadFeatures(record.features.0));
+        }
+        let text = record.experience.text();
+        let experience_index = match self.experience_lookup.get(&text) {
+            Some(&i) => i,
+            None => {
+                let mut e = record.embedding.clone();
+                if !normalise(&mut e) {
+                    return Err(MemoryError::BadEmbedding);
+                }
+                self.embeddings.extend_from_slice(&e);
+                let index = self.experience_texts.len() as u32;
+                self.experience_lookup.insert(text.clone(), index);
+                self.experience_texts.push(text);
+                index
+            }
+        };
+        self.records.push(MemoryRecord {
+            id,
+            block_style: record.block_style,
+            features: record.features,
+            experience: record.experience,
+            experience_index,
+            action: record.action,
+            provenance: record.provenance,
+        });
+        Ok(())
+    }
+
+    /// Rebuilds every block's indexes from the records.
+    pub fn rebuild(&mut self) {
+        let mut blocks = vec![Block::default(); KINDS * STYLE_SLOTS];
+        for (pos, r) in self.records.iter().enumerate() {
+            blocks[block_index(r.provenance.scenario, Some(r.block_style))]
+                .records
+                .push(pos as u32);
+            blocks[block_index(r.provenance.scenario, None)]
+                .records
+                .push(pos as u32);
+        }
+        for block in &mut blocks {
+            let points: Vec<Point> = block
+                .records
+                .iter()
+                .map(|&p| {
+                    self.records[p as usize]
+                        .features
+                        .weighted(&self.config.weights)
+                })
+                .collect();
+            block.tree = KdTree::build(&points);
+            let width = SCENARIO_DIM + self.dim;
+            block.concatenated = Vec::with_capacity(block.records.len() * width);
+            for &p in &block.records {
+                let r = &self.records[p as usize];
+                let row = concatenated_row(
+                    &r.features.weighted(&self.config.weights),
+                    self.embedding(r.experience_index),
+                    self.config.concatenated_scenario_scale,
+                );
+                block.concatenated.extend_from_slice(&row);
+            }
+        }
+        self.blocks = blocks;
+    }
+
+    /// Finds the action for `query`. Allocation-free; `linear` scans instead of using the tree
+    /// (same answer, the reference for tests and benchmarks).
+    pub fn retrieve(
+        &self,
+        query: &Query,
+        mode: RetrievalMode,
+        linear: bool,
+    ) -> Result<Retrieval, MemoryError> {
+        if query.experience_embedding.len() != self.dim {
+            return Err(MemoryError::DimensionMismatch {
+                expected: self.dim,
+                found: query.experience_embedding.len(),
+            });
+        }
+        if !query.features.is_finite() {
+            return Err(MemoryError::BadFeatures(query.features.0));
+        }
+        let style = match mode {
+            RetrievalMode::NoPartition => None,
+            _ => Some(query.style),
+        };
+        let key = BlockKey {
+            scenario: query.scenario,
+            style,
+        };
+        let block = &self.blocks[block_index(query.scenario, style)];
+        let fallback = Retrieval {
+            action: MetaAction::Slower,
+            record_id: None,
+            scenario_distance: f32::INFINITY,
+            cosine: 0.0,
+            candidates: 0,
+            block: key,
+        };
+        if block.records.is_empty() {
+            return Ok(fallback);
+        }
+        let weighted = query.features.weighted(&self.config.weights);
+        if mode == RetrievalMode::Concatenated {
+            return Ok(self.concatenated_search(block, key, query));
+        }
+        let mut candidates = Candidates::new(self.config.max_candidates.min(MAX_CANDIDATES));
+        let search = |radius: f32, out: &mut Candidates| {
+            if linear {
+                block.tree.nearest_within_linear(&weighted, radius, out);
+            } else {
+                block.tree.nearest_within(&weighted, radius, out);
+            }
+        };
+        search(self.config.radius, &mut candidates);
+        if candidates.as_slice().is_empty() {
+            match self.config.empty_rule {
+                EmptyLayerRule::Slower => return Ok(fallback),
+                EmptyLayerRule::NearestAnyway => search(f32::INFINITY, &mut candidates),
+            }
+        }
+        // Layer 2: highest cosine; ties to the nearer scenario (earlier in the list).
+        let mut best: Option<(f32, f32, u32)> = None;
+        for &(distance, slot) in candidates.as_slice() {
+            let record = &self.records[block.records[slot as usize] as usize];
+            let cosine = dot(
+                self.embedding(record.experience_index),
+                query.experience_embedding,
+            );
+            if best.is_none_or(|(c, _, _)| cosine > c) {
+                best = Some((cosine, distance, slot));
+            }
+        }
+        let Some((cosine, distance, slot)) = best else {
+            return Ok(fallback);
+        };
+        let record = &self.records[block.records[slot as usize] as usize];
+        Ok(Retrieval {
+            action: record.action,
+            record_id: Some(record.id),
+            scenario_distance: distance,
+            cosine,
+            candidates: candidates.as_slice().len() as u32,
+            block: key,
+        })
+    }
+
+    fn concatenated_search(&self, block: &Block, key: BlockKey, query: &Query) -> Retrieval {
+        let width = SCENARIO_DIM + self.dim;
+        let scale = self.config.concatenated_scenario_scale;
+        let weighted = query.features.weighted(&self.config.weights);
+        let embedding = query.experience_embedding;
+        // Rows are unit length; the query is normalised once: cosine = dot / |query|.
+        let scenario_part: f32 = weighted.iter().map(|x| (x * scale).powi(2)).sum();
+        let norm = (scenario_part + dot(embedding, embedding))
+            .sqrt()
+            .max(1e-12);
+        let mut best = (f32::NEG_INFINITY, 0usize);
+        for (slot, row) in block.concatenated.chunks_exact(width).enumerate() {
+            let mut d = 0.0;
+            for k in 0..SCENARIO_DIM {
+                d += row[k] * weighted[k] * scale;
+            }
+            d += dot(&row[SCENARIO_DIM..], embedding);
+            if d > best.0 {
+                best = (d, slot);
+            }
+        }
+        let record = &self.records[block.records[best.1] as usize];
+        Retrieval {
+            action: record.action,
+            record_id: Some(record.id),
+            scenario_distance: record
+                .features
+                .distance(&query.features, &self.config.weights),
+            cosine: best.0 / norm,
+            candidates: block.records.len() as u32,
+            block: key,
+        }
+    }
+}
+
+fn concatenated_row(weighted: &Point, embedding: &[f32], scale: f32) -> Vec<f32> {
+    let mut row: Vec<f32> = weighted.iter().map(|x| x * scale).collect();
+    row.extend_from_slice(embedding);
+    normalise(&mut row);
+    row
+}
+
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    // Four accumulators let the compiler vectorise without reassociation rules.
+    let mut acc = [0.0f32; 4];
+    let chunks = a.len() / 4;
+    for i in 0..chunks {
+        for j in 0..4 {
+            acc[j] += a[4 * i + j] * b[4 * i + j];
+        }
+    }
+    let mut total = acc[0] + acc[1] + acc[2] + acc[3];
+    for i in chunks * 4..a.len() {
+        total += a[i] * b[i];
+    }
+    total
+}

@@ -1,0 +1,96 @@
+//! What one memory holds: scenario, experience, action, provenance.
+
+use crate::features::ScenarioFeatures;
+use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
+use serde::{Deserialize, Serialize};
+
+/// The Reasoner's reading of an interaction: the paper's E = [intent, style, instruction, eHMI].
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Experience {
+    pub intent: HvIntent,
+    pub style: DrivingStyle,
+    /// What the human said (empty when silent).
+    pub instruction: String,
+    /// What the AV showed on its display.
+    pub ehmi: String,
+}
+
+impl Experience {
+    /// The experience description that is embedded: fixed phrasing, numbers removed (as the
+    /// reference does), so that equal experiences share one text and one embedding.
+    pub fn text(&self) -> String {
+        let said = if self.instruction.trim().is_empty() {
+            "nothing".to_string()
+        } else {
+            self.instruction.trim().to_string()
+        };
+        let raw = format!(
+            "The other driver intends to {}. The other driver is {}. The other driver said: {}. The AV displays: {}.",
+            self.intent,
+            self.style,
+            said,
+            self.ehmi.trim()
+        );
+        raw.chars().filter(|c| !c.is_ascii_digit()).collect()
+    }
+}
+
+/// Where a memory came from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Provenance {
+    pub scenario: ScenarioKind,
+    pub episode_seed: u64,
+    pub step: u32,
+    /// Which Reasoner model made the decision.
+    pub model_tag: String,
+}
+
+/// A memory before it is stored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NewRecord {
+    /// The block it goes to: the HV style the Reasoner inferred.
+    pub block_style: DrivingStyle,
+    pub features: ScenarioFeatures,
+    pub experience: Experience,
+    /// Unit-length embedding of `experience.text()`.
+    pub embedding: Vec<f32>,
+    pub action: MetaAction,
+    pub provenance: Provenance,
+}
+
+/// A stored memory. Its embedding lives once per distinct experience text in the [`Memory`].
+///
+/// [`Memory`]: crate::Memory
+#[derive(Clone, Debug, PartialEq)]
+pub struct MemoryRecord {
+    pub id: u64,
+    pub block_style: DrivingStyle,
+    pub features: ScenarioFeatures,
+    pub experience: Experience,
+    pub experience_index: u32,
+    pub action: MetaAction,
+    pub provenance: Provenance,
+}
+
+/// A record as one JSON line (export / import): the embedding travels with it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecordJson {
+    /// Ignored on import (the store assigns ids).
+    #[serde(default)]
+    pub id: Option<u64>,
+    #[serde(flatten)]
+    pub record: NewRecord,
+}
+
+/// Normalises `v` in place; false if it has no length or is not finite.
+pub fn normalise(v: &mut [f32]) -> bool {
+    let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    if !(norm.is_finite() && norm > 1e-12) {
+        return false;
+    }
+    // Already unit (e.g. loaded from the store): leave the bits alone.
+    if (norm - 1.0).abs() > 1e-6 {
+        v.iter_mut().for_each(|x| *x /= norm);
+    }
+    true
+}

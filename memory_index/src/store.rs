@@ -1,0 +1,543 @@
+//! The memory on disk: one SQLite file in WAL mode.
+//!
+//! - Appends are transactions (one per batch) with `synchronous = FULL`: a crash or power loss
+//!   loses at most the batch being written, never what was committed, and readers can open the
+//!   file while a trainer appends.
+//! - The file says what it is: `application_id` = "ARME" and `user_version` = schema version;
+//!   a foreign SQLite file or another format is refused by name.
+//! - Every row carries a CRC-32 of its content, checked on load, and `PRAGMA quick_check` runs
+//!   at open, so a flipped byte or a truncated file is an error naming the file, never a panic
+//!   or a silently smaller memory.
+
+use crate::features::{SCENARIO_DIM, ScenarioFeatures};
+use crate::memory::{Memory, RetrievalConfig};
+use crate::record::{Experience, NewRecord, Provenance};
+use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
+use rusqlite::{Connection, OpenFlags, params};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// "ARME": Actor-Reasoner MEmory.
+pub const APPLICATION_ID: i32 = 0x4152_4D45;
+pub const SCHEMA_VERSION: i32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{path}: no such memory file")]
+    Missing { path: PathBuf },
+    #[error("{path}: already exists; refusing to overwrite it")]
+    Exists { path: PathBuf },
+    #[error("{path}: not an Actor-Reasoner memory file ({reason})")]
+    NotAMemory { path: PathBuf, reason: String },
+    #[error("{path}: memory schema version {found}, this build reads version {supported}")]
+    UnsupportedVersion {
+        path: PathBuf,
+        found: i32,
+        supported: i32,
+    },
+    #[error("{path}: corrupt memory file: {detail}")]
+    Corrupt { path: PathBuf, detail: String },
+    #[error("{path}: record rejected: {detail}")]
+    BadRecord { path: PathBuf, detail: String },
+    #[error("{path}: {source}")]
+    Sqlite {
+        path: PathBuf,
+        #[source]
+        source: rusqlite::Error,
+    },
+}
+
+const SCHEMA: &str = "
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE experiences (
+    id INTEGER PRIMARY KEY,
+    text TEXT NOT NULL UNIQUE,
+    embedding BLOB NOT NULL,
+    crc INTEGER NOT NULL
+);
+CREATE TABLE records (
+    id INTEGER PRIMARY KEY,
+    scenario INTEGER NOT NULL,
+    block_style INTEGER NOT NULL,
+    features BLOB NOT NULL,
+    experience_id INTEGER NOT NULL REFERENCES experiences(id),
+    intent INTEGER NOT NULL,
+    style INTEGER NOT NULL,
+    instruction TEXT NOT NULL,
+    ehmi TEXT NOT NULL,
+    action INTEGER NOT NULL,
+    episode_seed INTEGER NOT NULL,
+    step INTEGER NOT NULL,
+    model_tag TEXT NOT NULL,
+    crc INTEGER NOT NULL
+);
+CREATE INDEX records_by_block ON records (scenario, block_style);
+";
+
+pub struct MemoryStore {
+    conn: Connection,
+    path: PathBuf,
+    dim: usize,
+    experience_ids: HashMap<String, i64>,
+}
+
+fn f32_bytes(values: &[f32]) -> Vec<u8> {
+    values.iter().flat_map(|v| v.to_le_bytes()).collect()
+}
+
+fn bytes_f32(bytes: &[u8]) -> Option<Vec<f32>> {
+    bytes.len().is_multiple_of(4).then(|| {
+        bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    })
+}
+
+fn experience_crc(text: &str, embedding: &[u8]) -> i64 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(text.as_bytes());
+    h.update(&[0]);
+    h.update(embedding);
+    h.finalize() as i64
+}
+
+struct RecordRow<'a> {
+    scenario: u8,
+    block_style: u8,
+    features: &'a [u8],
+    experience_id: i64,
+    intent: u8,
+    style: u8,
+    instruction: &'a str,
+    ehmi: &'a str,
+    action: u8,
+    episode_seed: i64,
+    step: i64,
+    model_tag: &'a str,
+}
+
+impl RecordRow<'_> {
+    fn crc(&self) -> i64 {
+        let mut h = crc32fast::Hasher::new();
+        h.update(&[
+            self.scenario,
+            self.block_style,
+            self.intent,
+            self.style,
+            self.action,
+        ]);
+        h.update(self.features);
+        h.update(&self.experience_id.to_le_bytes());
+        for text in [self.instruction, self.ehmi, self.model_tag] {
+            h.update(text.as_bytes());
+            h.update(&[0]);
+        }
+        h.update(&self.episode_seed.to_le_bytes());
+        h.update(&self.step.to_le_bytes());
+        h.finalize() as i64
+    }
+}
+
+impl MemoryStore {
+    fn sqlite(&self) -> impl Fn(rusqlite::Error) -> StoreError + '_ {
+        |source| classify(&self.path, source)
+    }
+
+    /// Creates a new memory file for embeddings of `dim` dimensions.
+    pub fn create(path: &Path, dim: usize) -> Result<Self, StoreError> {
+        if path.exists() {
+            return Err(StoreError::Exists {
+                path: path.to_path_buf(),
+            });
+        }
+        let conn = Connection::open(path).map_err(|e| classify(path, e))?;
+        let setup = || -> rusqlite::Result<()> {
+            conn.pragma_update(None, "journal_mode", "WAL")?;
+            conn.pragma_update(None, "synchronous", "FULL")?;
+            conn.pragma_update(None, "application_id", APPLICATION_ID)?;
+            conn.pragma_update(None, "user_version", SCHEMA_VERSION)?;
+            conn.execute_batch(SCHEMA)?;
+            conn.execute(
+                "INSERT INTO meta (key, value) VALUES ('embedding_dim', ?1)",
+                params![dim.to_string()],
+            )?;
+            Ok(())
+        };
+        setup().map_err(|e| classify(path, e))?;
+        Ok(Self {
+            conn,
+            path: path.to_path_buf(),
+            dim,
+            experience_ids: HashMap::new(),
+        })
+    }
+
+    /// Opens an existing memory for appending.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        Self::open_with(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+    }
+
+    /// Opens an existing memory read-only (a trainer may be appending meanwhile).
+    pub fn open_read_only(path: &Path) -> Result<Self, StoreError> {
+        Self::open_with(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+    }
+
+    pub fn open_or_create(path: &Path, dim: usize) -> Result<Self, StoreError> {
+        if path.exists() {
+            let store = Self::open(path)?;
+            if store.dim != dim {
+                return Err(StoreError::BadRecord {
+                    path: path.to_path_buf(),
+                    detail: format!(
+                        "the file holds {}-d embeddings, {dim}-d were given",
+                        store.dim
+                    ),
+                });
+            }
+            Ok(store)
+        } else {
+            Self::create(path, dim)
+        }
+    }
+
+    fn open_with(path: &Path, flags: OpenFlags) -> Result<Self, StoreError> {
+        if !path.exists() {
+            return Err(StoreError::Missing {
+                path: path.to_path_buf(),
+            });
+        }
+        let conn = Connection::open_with_flags(path, flags).map_err(|e| classify(path, e))?;
+        let not_memory = |reason: String| StoreError::NotAMemory {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let app: i32 = conn
+            .query_row("PRAGMA application_id", [], |r| r.get(0))
+            .map_err(|e| classify(path, e))?;
+        if app != APPLICATION_ID {
+            return Err(not_memory(format!(
+                "application id {app:#x}, expected {APPLICATION_ID:#x}"
+            )));
+        }
+        let version: i32 = conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .map_err(|e| classify(path, e))?;
+        if version != SCHEMA_VERSION {
+            return Err(StoreError::UnsupportedVersion {
+                path: path.to_path_buf(),
+                found: version,
+                supported: SCHEMA_VERSION,
+            });
+        }
+        let check: String = conn
+            .query_row("PRAGMA quick_check", [], |r| r.get(0))
+            .map_err(|e| classify(path, e))?;
+        if check != "ok" {
+            return Err(StoreError::Corrupt {
+                path: path.to_path_buf(),
+                detail: format!("integrity check: {check}"),
+            });
+        }
+        if !flags.contains(OpenFlags::SQLITE_OPEN_READ_ONLY) {
+            conn.pragma_update(None, "synchronous", "FULL")
+                .map_err(|e| classify(path, e))?;
+        }
+        let dim_text: String = conn
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'embedding_dim'",
+                [],
+                |r| r.get(0),
+            )
+            .map_err(|e| classify(path, e))?;
+        let dim = dim_text.parse::<usize>().map_err(|_| StoreError::Corrupt {
+            path: path.to_path_buf(),
+            detail: format!("embedding_dim is {dim_text:?}"),
+        })?;
+        let mut store = Self {
+            conn,
+            path: path.to_path_buf(),
+            dim,
+            experience_ids: HashMap::new(),
+        };
+        store.experience_ids = {
+            let mut stmt = store
+                .conn
+                .prepare("SELECT id, text FROM experiences")
+                .map_err(store.sqlite())?;
+            let rows = stmt
+                .query_map([], |r| Ok((r.get::<_, String>(1)?, r.get::<_, i64>(0)?)))
+                .map_err(store.sqlite())?;
+            rows.collect::<rusqlite::Result<HashMap<_, _>>>()
+                .map_err(store.sqlite())?
+        };
+        Ok(store)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    pub fn count(&self) -> Result<u64, StoreError> {
+        self.conn
+            .query_row("SELECT COUNT(*) FROM records", [], |r| r.get::<_, i64>(0))
+            .map(|n| n as u64)
+            .map_err(self.sqlite())
+    }
+
+    fn bad(&self, detail: String) -> StoreError {
+        StoreError::BadRecord {
+            path: self.path.clone(),
+            detail,
+        }
+    }
+
+    /// Appends `records` in one transaction; returns their ids. Nothing is written when any
+    /// record is invalid.
+    pub fn append(&mut self, records: &[NewRecord]) -> Result<Vec<u64>, StoreError> {
+        for (i, r) in records.iter().enumerate() {
+            if r.embedding.len() != self.dim {
+                return Err(self.bad(format!(
+                    "record {i}: {}-d embedding, the file holds {}-d",
+                    r.embedding.len(),
+                    self.dim
+                )));
+            }
+            if !r.features.is_finite() || r.embedding.iter().any(|x| !x.is_finite()) {
+                return Err(self.bad(format!("record {i}: features or embedding not finite")));
+            }
+        }
+        let path = self.path.clone();
+        let tx = self.conn.transaction().map_err(|e| classify(&path, e))?;
+        let mut ids = Vec::with_capacity(records.len());
+        let mut new_experiences: Vec<(String, i64)> = Vec::new();
+        {
+            let mut insert_exp = tx
+                .prepare_cached(
+                    "INSERT INTO experiences (text, embedding, crc) VALUES (?1, ?2, ?3)",
+                )
+                .map_err(|e| classify(&path, e))?;
+            let mut insert_rec = tx
+                .prepare_cached(
+                    "INSERT INTO records (scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                )
+                .map_err(|e| classify(&path, e))?;
+            for r in records {
+                let text = r.experience.text();
+                let known = self.experience_ids.get(&text).copied().or_else(|| {
+                    new_experiences
+                        .iter()
+                        .find(|(t, _)| *t == text)
+                        .map(|(_, id)| *id)
+                });
+                let experience_id = match known {
+                    Some(id) => id,
+                    None => {
+                        let mut unit = r.embedding.clone();
+                        if !crate::record::normalise(&mut unit) {
+                            return Err(StoreError::BadRecord {
+                                path,
+                                detail: "zero embedding".into(),
+                            });
+                        }
+                        let blob = f32_bytes(&unit);
+                        insert_exp
+                            .execute(params![text, blob, experience_crc(&text, &blob)])
+                            .map_err(|e| classify(&path, e))?;
+                        let id = tx.last_insert_rowid();
+                        new_experiences.push((text, id));
+                        id
+                    }
+                };
+                let features = f32_bytes(&r.features.0);
+                let row = RecordRow {
+                    scenario: r.provenance.scenario.code(),
+                    block_style: r.block_style.code(),
+                    features: &features,
+                    experience_id,
+                    intent: r.experience.intent.code(),
+                    style: r.experience.style.code(),
+                    instruction: &r.experience.instruction,
+                    ehmi: &r.experience.ehmi,
+                    action: r.action.code(),
+                    episode_seed: r.provenance.episode_seed as i64,
+                    step: r.provenance.step as i64,
+                    model_tag: &r.provenance.model_tag,
+                };
+                insert_rec
+                    .execute(params![
+                        row.scenario,
+                        row.block_style,
+                        row.features,
+                        row.experience_id,
+                        row.intent,
+                        row.style,
+                        row.instruction,
+                        row.ehmi,
+                        row.action,
+                        row.episode_seed,
+                        row.step,
+                        row.model_tag,
+                        row.crc()
+                    ])
+                    .map_err(|e| classify(&path, e))?;
+                ids.push(tx.last_insert_rowid() as u64);
+            }
+        }
+        tx.commit().map_err(|e| classify(&path, e))?;
+        self.experience_ids.extend(new_experiences);
+        Ok(ids)
+    }
+
+    /// Reads every record, checks it, and builds the in-memory indexes.
+    pub fn load(&self, config: RetrievalConfig) -> Result<Memory, StoreError> {
+        let corrupt = |detail: String| StoreError::Corrupt {
+            path: self.path.clone(),
+            detail,
+        };
+        let mut embeddings: HashMap<i64, Vec<f32>> = HashMap::new();
+        {
+            let mut stmt = self
+                .conn
+                .prepare("SELECT id, text, embedding, crc FROM experiences")
+                .map_err(self.sqlite())?;
+            let mut rows = stmt.query([]).map_err(self.sqlite())?;
+            while let Some(row) = rows.next().map_err(self.sqlite())? {
+                let id: i64 = row.get(0).map_err(self.sqlite())?;
+                let text: String = row.get(1).map_err(self.sqlite())?;
+                let blob: Vec<u8> = row.get(2).map_err(self.sqlite())?;
+                let crc: i64 = row.get(3).map_err(self.sqlite())?;
+                if experience_crc(&text, &blob) != crc {
+                    return Err(corrupt(format!("experience {id}: checksum mismatch")));
+                }
+                let e = bytes_f32(&blob)
+                    .filter(|e| e.len() == self.dim)
+                    .ok_or_else(|| {
+                        corrupt(format!(
+                            "experience {id}: embedding of {} bytes",
+                            blob.len()
+                        ))
+                    })?;
+                embeddings.insert(id, e);
+            }
+        }
+        let mut memory = Memory::new(self.dim, config);
+        let mut stmt = self
+            .conn
+            .prepare("SELECT id, scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc FROM records ORDER BY id")
+            .map_err(self.sqlite())?;
+        let mut rows = stmt.query([]).map_err(self.sqlite())?;
+        while let Some(row) = rows.next().map_err(self.sqlite())? {
+            let id: i64 = row.get(0).map_err(self.sqlite())?;
+            let get_u8 = |i: usize| -> Result<u8, StoreError> {
+                let v: i64 = row.get(i).map_err(self.sqlite())?;
+                u8::try_from(v).map_err(|_| corrupt(format!("record {id}: column {i} holds {v}")))
+            };
+            let (scenario, block_style, intent, style, action) =
+                (get_u8(1)?, get_u8(2)?, get_u8(5)?, get_u8(6)?, get_u8(9)?);
+            let features_blob: Vec<u8> = row.get(3).map_err(self.sqlite())?;
+            let experience_id: i64 = row.get(4).map_err(self.sqlite())?;
+            let instruction: String = row.get(7).map_err(self.sqlite())?;
+            let ehmi: String = row.get(8).map_err(self.sqlite())?;
+            let episode_seed: i64 = row.get(10).map_err(self.sqlite())?;
+            let step: i64 = row.get(11).map_err(self.sqlite())?;
+            let model_tag: String = row.get(12).map_err(self.sqlite())?;
+            let crc: i64 = row.get(13).map_err(self.sqlite())?;
+            let check = RecordRow {
+                scenario,
+                block_style,
+                features: &features_blob,
+                experience_id,
+                intent,
+                style,
+                instruction: &instruction,
+                ehmi: &ehmi,
+                action,
+                episode_seed,
+                step,
+                model_tag: &model_tag,
+            };
+            if check.crc() != crc {
+                return Err(corrupt(format!("record {id}: checksum mismatch")));
+            }
+            let bad_code = |e: ipc_schema::SchemaError| corrupt(format!("record {id}: {e}"));
+            let features = bytes_f32(&features_blob)
+                .filter(|f| f.len() == SCENARIO_DIM)
+                .map(|f| ScenarioFeatures(std::array::from_fn(|k| f[k])))
+                .ok_or_else(|| {
+                    corrupt(format!(
+                        "record {id}: features of {} bytes",
+                        features_blob.len()
+                    ))
+                })?;
+            let embedding = embeddings.get(&experience_id).cloned().ok_or_else(|| {
+                corrupt(format!(
+                    "record {id}: experience {experience_id} is missing"
+                ))
+            })?;
+            let record = NewRecord {
+                block_style: DrivingStyle::try_from(block_style).map_err(bad_code)?,
+                features,
+                experience: Experience {
+                    intent: HvIntent::try_from(intent).map_err(bad_code)?,
+                    style: DrivingStyle::try_from(style).map_err(bad_code)?,
+                    instruction,
+                    ehmi,
+                },
+                embedding,
+                action: MetaAction::try_from(action).map_err(bad_code)?,
+                provenance: Provenance {
+                    scenario: ScenarioKind::try_from(scenario).map_err(bad_code)?,
+                    episode_seed: episode_seed as u64,
+                    step: u32::try_from(step)
+                        .map_err(|_| corrupt(format!("record {id}: step {step}")))?,
+                    model_tag,
+                },
+            };
+            memory
+                .push(id as u64, record)
+                .map_err(|e| corrupt(format!("record {id}: {e}")))?;
+        }
+        memory.rebuild();
+        Ok(memory)
+    }
+}
+
+/// Turns SQLite's answers about a bad file into errors that say so.
+fn classify(path: &Path, source: rusqlite::Error) -> StoreError {
+    use rusqlite::ErrorCode;
+    if let rusqlite::Error::SqliteFailure(e, ref message) = source {
+        match e.code {
+            ErrorCode::NotADatabase => {
+                return StoreError::NotAMemory {
+                    path: path.to_path_buf(),
+                    reason: "not an SQLite database".into(),
+                };
+            }
+            ErrorCode::DatabaseCorrupt => {
+                return StoreError::Corrupt {
+                    path: path.to_path_buf(),
+                    detail: message
+                        .clone()
+                        .unwrap_or_else(|| "database disk image is malformed".into()),
+                };
+            }
+            _ => {}
+        }
+    }
+    StoreError::Sqlite {
+        path: path.to_path_buf(),
+        source,
+    }
+}

@@ -1,0 +1,342 @@
+//! Retrieval against an independent brute-force reference, and the ablation modes.
+
+mod common;
+
+use common::*;
+use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
+use memory_index::*;
+
+/// The paper's definition, written as plainly as possible: layer 1 = the k nearest records of
+/// the block strictly within the radius (ties: earlier record first), layer 2 = the highest
+/// cosine among them (ties: the nearer one).
+fn reference(memory: &Memory, q: &Query, style: Option<DrivingStyle>) -> Option<u64> {
+    let cfg = memory.config();
+    let mut layer1: Vec<(f32, usize)> = memory
+        .records()
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| {
+            r.provenance.scenario == q.scenario && style.is_none_or(|s| r.block_style == s)
+        })
+        .map(|(i, r)| (r.features.distance(&q.features, &cfg.weights), i))
+        .filter(|(d, _)| *d < cfg.radius)
+        .collect();
+    // Records are visited in block order; block order is insertion order.
+    layer1.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    layer1.truncate(cfg.max_candidates);
+    let mut best: Option<(f32, usize)> = None;
+    for &(_, i) in &layer1 {
+        let r = &memory.records()[i];
+        let e = memory.embedding(r.experience_index);
+        let cos: f32 = e
+            .iter()
+            .zip(q.experience_embedding)
+            .map(|(a, b)| a * b)
+            .sum();
+        if best.is_none_or(|(c, _)| cos > c + 1e-6) {
+            best = Some((cos, i));
+        }
+    }
+    best.map(|(_, i)| memory.records()[i].id)
+}
+
+fn build(n: usize, quantised: bool, seed: u64) -> Memory {
+    let mut g = Gen(seed);
+    let mut memory = Memory::new(DIM, RetrievalConfig::default());
+    for id in 0..n {
+        let scenario = g.pick(ScenarioKind::ALL);
+        memory
+            .push(id as u64 + 1, record(&mut g, scenario, quantised))
+            .expect("push");
+    }
+    memory.rebuild();
+    memory
+}
+
+fn check_against_reference(memory: &Memory, seed: u64) {
+    let mut g = Gen(seed);
+    let mut hits = 0;
+    for _ in 0..2000 {
+        let scenario = g.pick(ScenarioKind::ALL);
+        let probe = record(&mut g, scenario, false);
+        let q = Query {
+            scenario: probe.provenance.scenario,
+            style: probe.block_style,
+            features: probe.features,
+            experience_embedding: &probe.embedding,
+        };
+        for (mode, style) in [
+            (RetrievalMode::TwoLayer, Some(q.style)),
+            (RetrievalMode::NoPartition, None),
+        ] {
+            let tree = memory.retrieve(&q, mode, false).expect("retrieve");
+            let scan = memory.retrieve(&q, mode, true).expect("retrieve");
+            assert_eq!(tree, scan, "tree and scan differ");
+            assert_eq!(tree.record_id, reference(memory, &q, style));
+            hits += usize::from(tree.record_id.is_some());
+        }
+    }
+    assert!(hits > 500, "queries should mostly find memories ({hits})");
+}
+
+#[test]
+fn retrieval_equals_brute_force_on_random_data() {
+    check_against_reference(&build(20_000, false, 11), 5);
+}
+
+#[test]
+fn retrieval_equals_brute_force_on_structured_data_with_ties() {
+    // Integer features: many exact ties in distance, the hard case for tie-breaking.
+    check_against_reference(&build(20_000, true, 13), 17);
+}
+
+fn one(
+    features: [f32; 5],
+    style: DrivingStyle,
+    action: MetaAction,
+    instruction: &str,
+    emb_seed: u64,
+) -> NewRecord {
+    NewRecord {
+        block_style: style,
+        features: ScenarioFeatures(features),
+        experience: Experience {
+            intent: HvIntent::Yield,
+            style,
+            instruction: instruction.into(),
+            ehmi: "I will go first".into(),
+        },
+        embedding: embedding(emb_seed),
+        action,
+        provenance: Provenance {
+            scenario: ScenarioKind::Intersection,
+            episode_seed: 1,
+            step: 0,
+            model_tag: "t".into(),
+        },
+    }
+}
+
+#[test]
+fn ablation_modes_behave_as_defined() {
+    let mut memory = Memory::new(DIM, RetrievalConfig::default());
+    // Conservative block: near and matching text says FASTER.
+    memory
+        .push(
+            1,
+            one(
+                [-1.0, 20.0, 3.0, 5.0, 0.0],
+                DrivingStyle::Conservative,
+                MetaAction::Faster,
+                "I will stop",
+                1,
+            ),
+        )
+        .expect("push");
+    // General block: nearer still, says SLOWER.
+    memory
+        .push(
+            2,
+            one(
+                [-1.0, 20.0, 3.0, 4.5, 0.0],
+                DrivingStyle::General,
+                MetaAction::Slower,
+                "I will stop",
+                1,
+            ),
+        )
+        .expect("push");
+    // Conservative block: also near, other text, IDLE.
+    memory
+        .push(
+            3,
+            one(
+                [-1.0, 21.0, 3.0, 5.0, 0.0],
+                DrivingStyle::Conservative,
+                MetaAction::Idle,
+                "whatever",
+                2,
+            ),
+        )
+        .expect("push");
+    memory.rebuild();
+    let probe = embedding(1);
+    let q = Query {
+        scenario: ScenarioKind::Intersection,
+        style: DrivingStyle::Conservative,
+        features: ScenarioFeatures([-1.0, 20.0, 3.0, 4.6, 0.0]),
+        experience_embedding: &probe,
+    };
+    // Two-layer in the conservative block: records 1 and 3 pass layer 1; 1 matches the text.
+    let full = memory
+        .retrieve(&q, RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert_eq!((full.record_id, full.action), (Some(1), MetaAction::Faster));
+    assert_eq!(full.candidates, 2);
+    assert!((full.cosine - 1.0).abs() < 1e-5);
+    // Without partition the general record (same text, nearer) wins.
+    let pooled = memory
+        .retrieve(&q, RetrievalMode::NoPartition, false)
+        .expect("r");
+    assert_eq!(pooled.record_id, Some(2));
+    assert_eq!(pooled.block.style, None);
+    // Concatenated: one cosine over [scenario, experience] in the style's block.
+    let concat = memory
+        .retrieve(&q, RetrievalMode::Concatenated, false)
+        .expect("r");
+    assert_eq!(concat.record_id, Some(1));
+    assert_eq!(concat.candidates, 2);
+    // Nothing within the radius: the safe fallback, marked as such.
+    let far = Query {
+        features: ScenarioFeatures([1.0, 90.0, -15.0, 40.0, 3.0]),
+        ..q
+    };
+    let fallback = memory
+        .retrieve(&far, RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert!(fallback.is_fallback());
+    assert_eq!(fallback.action, MetaAction::Slower);
+    // An empty block (aggressive) falls back too.
+    let empty = Query {
+        style: DrivingStyle::Aggressive,
+        ..q
+    };
+    assert!(
+        memory
+            .retrieve(&empty, RetrievalMode::TwoLayer, false)
+            .expect("r")
+            .is_fallback()
+    );
+    // The other empty-layer rule takes the nearest anyway.
+    let mut anyway = Memory::new(
+        DIM,
+        RetrievalConfig {
+            empty_rule: EmptyLayerRule::NearestAnyway,
+            ..RetrievalConfig::default()
+        },
+    );
+    for r in memory.records() {
+        anyway
+            .push(
+                r.id,
+                one(
+                    r.features.0,
+                    r.block_style,
+                    r.action,
+                    &r.experience.instruction,
+                    if r.id == 3 { 2 } else { 1 },
+                ),
+            )
+            .expect("push");
+    }
+    anyway.rebuild();
+    assert!(
+        anyway
+            .retrieve(&far, RetrievalMode::TwoLayer, false)
+            .expect("r")
+            .record_id
+            .is_some()
+    );
+}
+
+#[test]
+fn bad_queries_are_errors_not_panics() {
+    let memory = build(100, false, 3);
+    let short = vec![0.5f32; DIM - 1];
+    let q = Query {
+        scenario: ScenarioKind::Merge,
+        style: DrivingStyle::General,
+        features: ScenarioFeatures([0.0; 5]),
+        experience_embedding: &short,
+    };
+    assert!(matches!(
+        memory.retrieve(&q, RetrievalMode::TwoLayer, false),
+        Err(MemoryError::DimensionMismatch { .. })
+    ));
+    let e = embedding(1);
+    let nan = Query {
+        features: ScenarioFeatures([f32::NAN, 0.0, 0.0, 0.0, 0.0]),
+        experience_embedding: &e,
+        ..q
+    };
+    assert!(matches!(
+        memory.retrieve(&nan, RetrievalMode::TwoLayer, false),
+        Err(MemoryError::BadFeatures(_))
+    ));
+}
+
+#[test]
+fn equal_experiences_share_one_embedding() {
+    let memory = build(5_000, false, 21);
+    // 3 intents x 3 styles x 4 instructions x 2 eHMI texts at most.
+    assert!(
+        memory.experience_count() <= 72,
+        "{}",
+        memory.experience_count()
+    );
+}
+
+#[test]
+fn insertion_filter_follows_the_reference_rule() {
+    let mut memory = Memory::new(DIM, RetrievalConfig::default());
+    let base = one(
+        [-1.0, 20.0, 3.0, 5.0, 0.0],
+        DrivingStyle::General,
+        MetaAction::Faster,
+        "I will stop",
+        1,
+    );
+    memory.push(1, base.clone()).expect("push");
+    memory.rebuild();
+    let policy = InsertionPolicy::default();
+    let e = embedding(1);
+    let candidate = |features: [f32; 5], action, now: f64, next: f64| insertion::Candidate {
+        scenario: ScenarioKind::Intersection,
+        block_style: DrivingStyle::General,
+        features: Box::leak(Box::new(ScenarioFeatures(features))),
+        embedding: &e,
+        action,
+        delta_ttcp_now_s: now,
+        delta_ttcp_next_s: next,
+    };
+    use memory_index::insertion;
+    // Tight conflict made tighter: skipped.
+    assert_eq!(
+        policy.decide(
+            &memory,
+            &candidate([0.0, 50.0, 2.0, 0.0, 0.0], MetaAction::Idle, 2.0, 1.5)
+        ),
+        InsertionDecision::SkipTightens
+    );
+    // Tight conflict loosened: kept.
+    assert_eq!(
+        policy.decide(
+            &memory,
+            &candidate([0.0, 50.0, 2.0, 0.0, 0.0], MetaAction::Idle, 2.0, 2.5)
+        ),
+        InsertionDecision::Keep
+    );
+    // Loose conflict: kept even if it tightens.
+    assert_eq!(
+        policy.decide(
+            &memory,
+            &candidate([0.0, 50.0, 8.0, 0.0, 0.0], MetaAction::Idle, 8.0, 7.0)
+        ),
+        InsertionDecision::Keep
+    );
+    // Near-duplicate with the same action: skipped; with another action: kept.
+    assert_eq!(
+        policy.decide(
+            &memory,
+            &candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Faster, 8.0, 8.0)
+        ),
+        InsertionDecision::SkipDuplicate { record_id: 1 }
+    );
+    assert_eq!(
+        policy.decide(
+            &memory,
+            &candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Slower, 8.0, 8.0)
+        ),
+        InsertionDecision::Keep
+    );
+}

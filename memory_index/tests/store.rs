@@ -1,0 +1,166 @@
+//! The SQLite file: round trips, concurrent reading, and bad files reported by name.
+
+mod common;
+
+use common::*;
+use ipc_schema::ScenarioKind;
+use memory_index::*;
+
+fn filled(path: &std::path::Path, n: usize) -> Vec<NewRecord> {
+    let mut g = Gen(99);
+    let records: Vec<NewRecord> = (0..n)
+        .map(|_| {
+            let scenario = g.pick(ScenarioKind::ALL);
+            record(&mut g, scenario, false)
+        })
+        .collect();
+    let mut store = MemoryStore::create(path, DIM).expect("create");
+    for batch in records.chunks(250) {
+        store.append(batch).expect("append");
+    }
+    records
+}
+
+#[test]
+fn records_round_trip_and_retrieve_the_same() {
+    let dir = scratch("roundtrip");
+    let path = dir.join("memory.sqlite");
+    let records = filled(&path, 1000);
+    let store = MemoryStore::open_read_only(&path).expect("open");
+    assert_eq!(store.count().expect("count"), 1000);
+    let loaded = store.load(RetrievalConfig::default()).expect("load");
+    let mut direct = Memory::new(DIM, RetrievalConfig::default());
+    for (i, r) in records.iter().enumerate() {
+        direct.push(i as u64 + 1, r.clone()).expect("push");
+    }
+    direct.rebuild();
+    assert_eq!(loaded.len(), 1000);
+    for (a, b) in loaded.records().iter().zip(direct.records()) {
+        assert_eq!(a.id, b.id);
+        assert_eq!(a.features, b.features);
+        assert_eq!(a.experience, b.experience);
+        assert_eq!(a.action, b.action);
+        assert_eq!(a.provenance, b.provenance);
+        assert_eq!(
+            loaded.embedding(a.experience_index),
+            direct.embedding(b.experience_index)
+        );
+    }
+    let mut g = Gen(5);
+    for _ in 0..200 {
+        let scenario = g.pick(ScenarioKind::ALL);
+        let probe = record(&mut g, scenario, false);
+        let q = Query {
+            scenario,
+            style: probe.block_style,
+            features: probe.features,
+            experience_embedding: &probe.embedding,
+        };
+        assert_eq!(
+            loaded
+                .retrieve(&q, RetrievalMode::TwoLayer, false)
+                .expect("r"),
+            direct
+                .retrieve(&q, RetrievalMode::TwoLayer, false)
+                .expect("r")
+        );
+    }
+    // Creating over an existing file is refused; a reader sees appends made while it is open.
+    assert!(matches!(
+        MemoryStore::create(&path, DIM),
+        Err(StoreError::Exists { .. })
+    ));
+    let mut writer = MemoryStore::open(&path).expect("open rw");
+    writer.append(&records[..10]).expect("append");
+    assert_eq!(store.count().expect("count"), 1010);
+    // Appending an invalid batch writes nothing.
+    let mut bad = records[..3].to_vec();
+    bad[2].embedding.pop();
+    assert!(matches!(
+        writer.append(&bad),
+        Err(StoreError::BadRecord { .. })
+    ));
+    assert_eq!(store.count().expect("count"), 1010);
+}
+
+fn error_of(path: &std::path::Path) -> String {
+    let result = MemoryStore::open_read_only(path).and_then(|s| s.load(RetrievalConfig::default()));
+    match result {
+        Ok(m) => panic!("{} opened with {} records", path.display(), m.len()),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_files_are_reported_by_name() {
+    let dir = scratch("bad");
+    // Missing.
+    let missing = dir.join("nope.sqlite");
+    assert!(
+        error_of(&missing).contains("no such memory file")
+            && error_of(&missing).contains("nope.sqlite")
+    );
+    // Another file type.
+    let text = dir.join("notes.sqlite");
+    std::fs::write(&text, "this is a text file, not a database\n".repeat(200)).expect("write");
+    let e = error_of(&text);
+    assert!(
+        e.contains("notes.sqlite") && e.contains("not an Actor-Reasoner memory"),
+        "{e}"
+    );
+    // A foreign SQLite database.
+    let foreign = dir.join("foreign.sqlite");
+    {
+        let c = rusqlite::Connection::open(&foreign).expect("open");
+        c.execute_batch("CREATE TABLE t (x); INSERT INTO t VALUES (1);")
+            .expect("sql");
+    }
+    let e = error_of(&foreign);
+    assert!(
+        e.contains("foreign.sqlite") && e.contains("application id"),
+        "{e}"
+    );
+
+    let good = dir.join("good.sqlite");
+    let records = filled(&good, 400);
+    let bytes = std::fs::read(&good).expect("read");
+    // Truncated to half.
+    let truncated = dir.join("truncated.sqlite");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).expect("write");
+    let e = error_of(&truncated);
+    assert!(
+        e.contains("truncated.sqlite") && (e.contains("corrupt") || e.contains("malformed")),
+        "{e}"
+    );
+    // One flipped byte inside a stored embedding: found by the row checksum.
+    let needle: Vec<u8> = {
+        let mut unit = records[0].embedding.clone();
+        let n = unit.iter().map(|x| x * x).sum::<f32>().sqrt();
+        unit.iter_mut().for_each(|x| *x /= n);
+        unit.iter().flat_map(|v| v.to_le_bytes()).collect()
+    };
+    let at = bytes
+        .windows(needle.len())
+        .position(|w| w == needle.as_slice())
+        .expect("embedding bytes are in the file");
+    let mut flipped = bytes.clone();
+    flipped[at + 5] ^= 0x10;
+    let flipped_path = dir.join("flipped.sqlite");
+    std::fs::write(&flipped_path, &flipped).expect("write");
+    let e = error_of(&flipped_path);
+    assert!(
+        e.contains("flipped.sqlite") && e.contains("checksum"),
+        "{e}"
+    );
+    // A flipped byte in the b-tree structure of a page: found by SQLite's check.
+    let mut broken = bytes.clone();
+    let page = 4096;
+    broken[page + 3] ^= 0xFF; // cell count of page 2
+    let broken_path = dir.join("broken.sqlite");
+    std::fs::write(&broken_path, &broken).expect("write");
+    let e = error_of(&broken_path);
+    assert!(
+        e.contains("broken.sqlite") && (e.contains("corrupt") || e.contains("malformed")),
+        "{e}"
+    );
+}
