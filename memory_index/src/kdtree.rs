@@ -1,7 +1,7 @@
 //! Layer 1: an exact k-nearest-within-radius search under the weighted Manhattan distance.
 //!
 //! Points are stored pre-multiplied by the weights, so the weighted distance is a plain L1
-//! distance. The tree is implicit (a permuted array, median split, dimension = depth mod 5,
+//! distance. The tree is implicit (a permuted array, median split along the widest dimension,
 //! small ranges scanned linearly), built once, and queried without allocating: the result
 //! buffer is a fixed-capacity array on the stack.
 
@@ -76,15 +76,19 @@ impl Candidates {
 pub struct KdTree {
     points: Vec<Point>,
     slots: Vec<u32>,
+    /// Split dimension of the node whose median sits at each position (widest spread).
+    split_dims: Vec<u8>,
 }
 
 impl KdTree {
     pub fn build(points: &[Point]) -> Self {
         let mut order: Vec<u32> = (0..points.len() as u32).collect();
-        build_range(points, &mut order, 0);
+        let mut split_dims = vec![0u8; points.len()];
+        build_range(points, &mut order, &mut split_dims);
         Self {
             points: order.iter().map(|&i| points[i as usize]).collect(),
             slots: order,
+            split_dims,
         }
     }
 
@@ -98,17 +102,22 @@ impl KdTree {
 
     /// The `out.k` nearest points strictly within `radius` of `query`.
     pub fn nearest_within(&self, query: &Point, radius: f32, out: &mut Candidates) {
-        self.search(0, self.points.len(), 0, query, radius, out);
+        let mut offsets = [0.0f32; SCENARIO_DIM];
+        self.search(0, self.points.len(), query, radius, out, &mut offsets, 0.0);
     }
 
+    /// `offsets[k]` is a lower bound of |query[k] - x[k]| for every point x of the range, and
+    /// `lower_bound` their sum: a lower bound of the L1 distance to the whole range (Arya and
+    /// Mount's incremental distance), which prunes far better than the split distance alone.
     fn search(
         &self,
         lo: usize,
         hi: usize,
-        depth: usize,
         q: &Point,
         radius: f32,
         out: &mut Candidates,
+        offsets: &mut Point,
+        lower_bound: f32,
     ) {
         if hi - lo <= LEAF_SIZE {
             for i in lo..hi {
@@ -120,7 +129,7 @@ impl KdTree {
             return;
         }
         let mid = lo + (hi - lo) / 2;
-        let dim = depth % SCENARIO_DIM;
+        let dim = self.split_dims[mid] as usize;
         let diff = q[dim] - self.points[mid][dim];
         let d = l1(&self.points[mid], q);
         if d < radius {
@@ -131,10 +140,14 @@ impl KdTree {
         } else {
             ((mid + 1, hi), (lo, mid))
         };
-        self.search(near.0, near.1, depth + 1, q, radius, out);
-        // Every point across the split is at least |diff| away in L1.
-        if diff.abs() < radius && diff.abs() <= out.bound() {
-            self.search(far.0, far.1, depth + 1, q, radius, out);
+        self.search(near.0, near.1, q, radius, out, offsets, lower_bound);
+        // Every point across the split is at least |diff| away along `dim`.
+        let old = offsets[dim];
+        let far_bound = lower_bound - old + diff.abs();
+        if far_bound < radius && far_bound <= out.bound() {
+            offsets[dim] = diff.abs();
+            self.search(far.0, far.1, q, radius, out, offsets, far_bound);
+            offsets[dim] = old;
         }
     }
 
@@ -149,18 +162,36 @@ impl KdTree {
     }
 }
 
-fn build_range(points: &[Point], order: &mut [u32], depth: usize) {
+fn build_range(points: &[Point], order: &mut [u32], split_dims: &mut [u8]) {
     if order.len() <= LEAF_SIZE {
         return;
     }
-    let dim = depth % SCENARIO_DIM;
+    // Split the widest dimension: cycling through dimensions wastes levels on the discrete
+    // instruction sign and on narrow features.
+    let mut low = [f32::INFINITY; SCENARIO_DIM];
+    let mut high = [f32::NEG_INFINITY; SCENARIO_DIM];
+    for &i in order.iter() {
+        for k in 0..SCENARIO_DIM {
+            low[k] = low[k].min(points[i as usize][k]);
+            high[k] = high[k].max(points[i as usize][k]);
+        }
+    }
+    let dim = (0..SCENARIO_DIM)
+        .max_by(|&a, &b| {
+            (high[a] - low[a])
+                .total_cmp(&(high[b] - low[b]))
+                .then(b.cmp(&a))
+        })
+        .unwrap_or(0);
     let mid = order.len() / 2;
     order.select_nth_unstable_by(mid, |&a, &b| {
         points[a as usize][dim].total_cmp(&points[b as usize][dim])
     });
+    split_dims[mid] = dim as u8;
     let (left, rest) = order.split_at_mut(mid);
-    build_range(points, left, depth + 1);
-    build_range(points, &mut rest[1..], depth + 1);
+    let (left_dims, rest_dims) = split_dims.split_at_mut(mid);
+    build_range(points, left, left_dims);
+    build_range(points, &mut rest[1..], &mut rest_dims[1..]);
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@ use crate::ScenarioArg;
 use crate::eval::{PolicyArg, run_one};
 use anyhow::Result;
 use clap::Args;
+use memory_index::MemoryStore;
 use rayon::prelude::*;
 use sim::{EpisodeKind, WorldConfig};
 use std::time::Instant;
@@ -118,6 +119,287 @@ pub fn run_sim(args: BenchSimArgs) -> Result<()> {
                 );
             }
         }
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct BenchRetrievalArgs {
+    /// Records per style block (the unpartitioned memory holds three blocks' worth).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1000,10000,100000,1000000"
+    )]
+    pub sizes: Vec<usize>,
+    /// Queries timed per configuration (fewer for the linear scan of large memories).
+    #[arg(long, default_value_t = 20_000)]
+    pub queries: usize,
+    /// Embedding dimensions (all-MiniLM-L6-v2: 384).
+    #[arg(long, default_value_t = 384)]
+    pub dim: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Also time writing and loading the SQLite file up to this many records.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub store_up_to: usize,
+}
+
+/// Scenario features as the Actor would compute them, from simulated episodes.
+fn feature_pool(seed: u64) -> Result<Vec<memory_index::ScenarioFeatures>> {
+    use ipc_schema::HvIntent;
+    let config = WorldConfig::default();
+    let mut pool = Vec::new();
+    for scenario in ipc_schema::ScenarioKind::ALL {
+        let kind = EpisodeKind {
+            scenario: *scenario,
+            hv_count: 1,
+            style: None,
+        };
+        for episode in 0..300 {
+            let spec = sim::EpisodeSpec::draw(kind, sim::episode_seed(seed, episode))?;
+            let mut world = sim::World::new(
+                &spec,
+                config.clone(),
+                Box::new(sim::speech::ReferenceSpeech::default()),
+            )?;
+            let mut policy = sim::BaselineKind::Idm.build();
+            policy.reset(&world);
+            let mut intent = HvIntent::Unknown;
+            while world.step_count() < config.max_steps && world.av().s_m < world.route_of(0).exit_s
+            {
+                let command = policy.act(&world);
+                world.step(command);
+                if let Some(said) = world.new_instructions().last() {
+                    intent = said.intent;
+                }
+                let scene = world.scene_frame(world.step_count() as u64);
+                if let Some(opponent) = memory_index::select_opponent(&scene)?
+                    && let Ok(f) =
+                        memory_index::ScenarioFeatures::from_scene(&scene, opponent, intent)
+                {
+                    pool.push(f);
+                }
+            }
+        }
+    }
+    Ok(pool)
+}
+
+struct Synthetic {
+    next: u64,
+}
+
+impl Synthetic {
+    fn u64(&mut self) -> u64 {
+        sim::rng::splitmix64(&mut self.next)
+    }
+    fn unit(&mut self) -> f32 {
+        (self.u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
+fn synthetic_memory(
+    pool: &[memory_index::ScenarioFeatures],
+    experiences: &[(memory_index::Experience, Vec<f32>)],
+    per_block: usize,
+    dim: usize,
+    seed: u64,
+) -> Result<memory_index::Memory> {
+    let mut g = Synthetic { next: seed };
+    let mut memory = memory_index::Memory::new(dim, memory_index::RetrievalConfig::default());
+    let actions = [
+        ipc_schema::MetaAction::Idle,
+        ipc_schema::MetaAction::Faster,
+        ipc_schema::MetaAction::Slower,
+    ];
+    let mut id = 0;
+    for style in ipc_schema::DrivingStyle::ALL {
+        for _ in 0..per_block {
+            id += 1;
+            let mut f = pool[(g.u64() % pool.len() as u64) as usize];
+            // Jitter the continuous features so large memories are not mere copies of the pool.
+            for x in &mut f.0[1..] {
+                *x += g.unit() - 0.5;
+            }
+            let (experience, embedding) =
+                &experiences[(g.u64() % experiences.len() as u64) as usize];
+            memory.push(
+                id,
+                memory_index::NewRecord {
+                    block_style: *style,
+                    features: f,
+                    experience: experience.clone(),
+                    embedding: embedding.clone(),
+                    action: actions[(g.u64() % 3) as usize],
+                    provenance: memory_index::Provenance {
+                        scenario: ipc_schema::ScenarioKind::Intersection,
+                        episode_seed: g.u64(),
+                        step: (g.u64() % 200) as u32,
+                        model_tag: "synthetic".into(),
+                    },
+                },
+            )?;
+        }
+    }
+    Ok(memory)
+}
+
+fn percentile_us(samples: &mut [f64], q: f64) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    sim::metrics::quantile(samples, q) * 1e6
+}
+
+pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
+    use memory_index::{Query, RetrievalMode};
+    let start = Instant::now();
+    let pool = feature_pool(args.seed)?;
+    // Distinct experience texts: what the memory really holds few of; embeddings are random
+    // unit vectors (the cost of layer 2 does not depend on their values).
+    let mut g = Synthetic {
+        next: args.seed ^ 0xE3,
+    };
+    let mut experiences = Vec::new();
+    for intent in ipc_schema::HvIntent::ALL {
+        for style in ipc_schema::DrivingStyle::ALL {
+            for said in sim::speech::REFERENCE_RUSH_PHRASES
+                .iter()
+                .chain(&sim::speech::REFERENCE_YIELD_PHRASES)
+                .chain(&[""])
+            {
+                for ehmi in ["I will go first", "I will yield"] {
+                    let mut e: Vec<f32> = (0..args.dim).map(|_| g.unit() - 0.5).collect();
+                    memory_index::record::normalise(&mut e);
+                    experiences.push((
+                        memory_index::Experience {
+                            intent: *intent,
+                            style: *style,
+                            instruction: said.to_string(),
+                            ehmi: ehmi.to_string(),
+                        },
+                        e,
+                    ));
+                }
+            }
+        }
+    }
+    println!(
+        "retrieval benchmark: {} scenario vectors from simulated IDM episodes, {} distinct experiences, {}-d embeddings, 1 thread (prepared in {:.1} s)",
+        pool.len(),
+        experiences.len(),
+        args.dim,
+        start.elapsed().as_secs_f64()
+    );
+    println!(
+        "| records per block | memory | search | queries | p50 (µs) | p99 (µs) | mean candidates | fallbacks |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    let mut build_rows = Vec::new();
+    for &n in &args.sizes {
+        let mut memory = synthetic_memory(&pool, &experiences, n, args.dim, args.seed ^ n as u64)?;
+        let t = Instant::now();
+        memory.rebuild();
+        let build_s = t.elapsed().as_secs_f64();
+        let mut p50 = [0.0f64; 2];
+        for (m, (label, mode)) in [
+            ("partitioned", RetrievalMode::TwoLayer),
+            ("unpartitioned", RetrievalMode::NoPartition),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for linear in [false, true] {
+                let records = if mode == RetrievalMode::NoPartition {
+                    3 * n
+                } else {
+                    n
+                };
+                let queries = if linear {
+                    args.queries.min((200_000_000 / records.max(1)).max(200))
+                } else {
+                    args.queries
+                };
+                let mut times = Vec::with_capacity(queries);
+                let (mut candidates, mut fallbacks) = (0u64, 0u64);
+                for q in 0..queries {
+                    let features = pool[(g.u64() % pool.len() as u64) as usize];
+                    let (_, embedding) = &experiences[q % experiences.len()];
+                    let query = Query {
+                        scenario: ipc_schema::ScenarioKind::Intersection,
+                        style: ipc_schema::DrivingStyle::ALL[q % 3],
+                        features,
+                        experience_embedding: embedding,
+                    };
+                    let t = Instant::now();
+                    let r = memory.retrieve(&query, mode, linear)?;
+                    times.push(t.elapsed().as_secs_f64());
+                    candidates += r.candidates as u64;
+                    fallbacks += u64::from(r.is_fallback());
+                }
+                let median = percentile_us(&mut times, 0.5);
+                if !linear {
+                    p50[m] = median;
+                }
+                println!(
+                    "| {n} | {label} ({records}) | {} | {queries} | {:.2} | {:.2} | {:.1} | {:.1}% |",
+                    if linear { "linear scan" } else { "k-d tree" },
+                    median,
+                    percentile_us(&mut times, 0.99),
+                    candidates as f64 / queries as f64,
+                    100.0 * fallbacks as f64 / queries as f64
+                );
+            }
+        }
+        let (write_s, load_s) = if n <= args.store_up_to {
+            let dir =
+                std::env::temp_dir().join(format!("ar-bench-retrieval-{}", std::process::id()));
+            std::fs::create_dir_all(&dir)?;
+            let path = dir.join(format!("memory-{n}.sqlite"));
+            let _ = std::fs::remove_file(&path);
+            let t = Instant::now();
+            let mut store = MemoryStore::create(&path, args.dim)?;
+            let block: Vec<memory_index::NewRecord> = memory
+                .records()
+                .iter()
+                .take(n)
+                .map(|r| memory_index::NewRecord {
+                    block_style: r.block_style,
+                    features: r.features,
+                    experience: r.experience.clone(),
+                    embedding: memory.embedding(r.experience_index).to_vec(),
+                    action: r.action,
+                    provenance: r.provenance.clone(),
+                })
+                .collect();
+            for batch in block.chunks(10_000) {
+                store.append(batch)?;
+            }
+            let write_s = t.elapsed().as_secs_f64();
+            drop(store);
+            let t = Instant::now();
+            let loaded = MemoryStore::open_read_only(&path)?
+                .load(memory_index::RetrievalConfig::default())?;
+            let load_s = t.elapsed().as_secs_f64();
+            anyhow::ensure!(loaded.len() == n, "loaded {} of {n} records", loaded.len());
+            let _ = std::fs::remove_dir_all(&dir);
+            (Some(write_s), Some(load_s))
+        } else {
+            (None, None)
+        };
+        build_rows.push((n, build_s, write_s, load_s, p50));
+    }
+    println!(
+        "\n| records per block | index build, all blocks (s) | SQLite write of one block (s) | SQLite open + check + load + index (s) | partition speed-up at p50 |"
+    );
+    println!("|---|---|---|---|---|");
+    for (n, build_s, write_s, load_s, p50) in build_rows {
+        let fmt = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+        println!(
+            "| {n} | {build_s:.2} | {} | {} | {:.0}% |",
+            fmt(write_s),
+            fmt(load_s),
+            100.0 * (p50[1] - p50[0]) / p50[1]
+        );
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 
 mod bench;
 mod eval;
+mod memory_cmd;
 mod plots;
 
 use anyhow::Result;
@@ -43,6 +44,11 @@ impl ScenarioArg {
 enum Command {
     /// Evaluate AV policies over seeded episodes and summarise the paper's metrics.
     Eval(eval::EvalArgs),
+    /// Inspect and move memory files.
+    Memory {
+        #[command(subcommand)]
+        what: memory_cmd::MemoryCommand,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -54,6 +60,8 @@ enum Command {
 enum BenchCommand {
     /// Simulator throughput: episodes per second on one core and on all cores.
     Sim(bench::BenchSimArgs),
+    /// Actor retrieval latency against memory size, partitioned and not, tree and linear scan.
+    Retrieval(bench::BenchRetrievalArgs),
 }
 
 fn main() -> Result<()> {
@@ -67,8 +75,10 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Eval(args) => eval::run(args),
+        Command::Memory { what } => memory_cmd::run(what),
         Command::Bench { what } => match what {
             BenchCommand::Sim(args) => bench::run_sim(args),
+            BenchCommand::Retrieval(args) => bench::run_retrieval(args),
         },
     }
 }
