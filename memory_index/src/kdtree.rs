@@ -71,6 +71,14 @@ impl Candidates {
     }
 }
 
+/// State of one query while it walks the tree.
+struct Search<'a> {
+    query: &'a Point,
+    radius: f32,
+    out: &'a mut Candidates,
+    offsets: Point,
+}
+
 /// Static tree over points; `slot` values returned by queries index the caller's arrays.
 #[derive(Clone, Debug, Default)]
 pub struct KdTree {
@@ -102,52 +110,49 @@ impl KdTree {
 
     /// The `out.k` nearest points strictly within `radius` of `query`.
     pub fn nearest_within(&self, query: &Point, radius: f32, out: &mut Candidates) {
-        let mut offsets = [0.0f32; SCENARIO_DIM];
-        self.search(0, self.points.len(), query, radius, out, &mut offsets, 0.0);
+        let mut search = Search {
+            query,
+            radius,
+            out,
+            offsets: [0.0; SCENARIO_DIM],
+        };
+        self.search(0, self.points.len(), &mut search, 0.0);
     }
 
-    /// `offsets[k]` is a lower bound of |query[k] - x[k]| for every point x of the range, and
-    /// `lower_bound` their sum: a lower bound of the L1 distance to the whole range (Arya and
-    /// Mount's incremental distance), which prunes far better than the split distance alone.
-    fn search(
-        &self,
-        lo: usize,
-        hi: usize,
-        q: &Point,
-        radius: f32,
-        out: &mut Candidates,
-        offsets: &mut Point,
-        lower_bound: f32,
-    ) {
+    /// `search.offsets[k]` is a lower bound of |query[k] - x[k]| for every point x of the
+    /// range, and `lower_bound` their sum: a lower bound of the L1 distance to the whole range
+    /// (Arya and Mount's incremental distance), which prunes far better than the split distance
+    /// alone.
+    fn search(&self, lo: usize, hi: usize, s: &mut Search, lower_bound: f32) {
         if hi - lo <= LEAF_SIZE {
             for i in lo..hi {
-                let d = l1(&self.points[i], q);
-                if d < radius {
-                    out.offer(d, self.slots[i]);
+                let d = l1(&self.points[i], s.query);
+                if d < s.radius {
+                    s.out.offer(d, self.slots[i]);
                 }
             }
             return;
         }
         let mid = lo + (hi - lo) / 2;
         let dim = self.split_dims[mid] as usize;
-        let diff = q[dim] - self.points[mid][dim];
-        let d = l1(&self.points[mid], q);
-        if d < radius {
-            out.offer(d, self.slots[mid]);
+        let diff = s.query[dim] - self.points[mid][dim];
+        let d = l1(&self.points[mid], s.query);
+        if d < s.radius {
+            s.out.offer(d, self.slots[mid]);
         }
         let (near, far) = if diff < 0.0 {
             ((lo, mid), (mid + 1, hi))
         } else {
             ((mid + 1, hi), (lo, mid))
         };
-        self.search(near.0, near.1, q, radius, out, offsets, lower_bound);
+        self.search(near.0, near.1, s, lower_bound);
         // Every point across the split is at least |diff| away along `dim`.
-        let old = offsets[dim];
+        let old = s.offsets[dim];
         let far_bound = lower_bound - old + diff.abs();
-        if far_bound < radius && far_bound <= out.bound() {
-            offsets[dim] = diff.abs();
-            self.search(far.0, far.1, q, radius, out, offsets, far_bound);
-            offsets[dim] = old;
+        if far_bound < s.radius && far_bound <= s.out.bound() {
+            s.offsets[dim] = diff.abs();
+            self.search(far.0, far.1, s, far_bound);
+            s.offsets[dim] = old;
         }
     }
 
