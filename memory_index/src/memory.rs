@@ -106,8 +106,9 @@ struct Block {
     /// Positions in `Memory::records`, in slot order.
     records: Vec<u32>,
     tree: KdTree,
-    /// Concatenated, normalised [scenario * scale, embedding] rows for the ablation.
-    concatenated: Vec<f32>,
+    /// For the concatenated ablation: 1 / |[weighted scenario * scale, embedding]| per slot
+    /// (the rows themselves are never stored: the embedding is shared per experience).
+    concatenated_inverse_norm: Vec<f32>,
 }
 
 const KINDS: usize = 3;
@@ -241,17 +242,15 @@ impl Memory {
                 })
                 .collect();
             block.tree = KdTree::build(&points);
-            let width = SCENARIO_DIM + self.dim;
-            block.concatenated = Vec::with_capacity(block.records.len() * width);
-            for &p in &block.records {
-                let r = &self.records[p as usize];
-                let row = concatenated_row(
-                    &r.features.weighted(&self.config.weights),
-                    self.embedding(r.experience_index),
-                    self.config.concatenated_scenario_scale,
-                );
-                block.concatenated.extend_from_slice(&row);
-            }
+            let scale = self.config.concatenated_scenario_scale;
+            block.concatenated_inverse_norm = points
+                .iter()
+                .map(|p| {
+                    // Embeddings are unit length.
+                    let scenario: f32 = p.iter().map(|x| (x * scale).powi(2)).sum();
+                    1.0 / (scenario + 1.0).sqrt()
+                })
+                .collect();
         }
         self.blocks = blocks;
     }
@@ -339,24 +338,26 @@ impl Memory {
     }
 
     fn concatenated_search(&self, block: &Block, key: BlockKey, query: &Query) -> Retrieval {
-        let width = SCENARIO_DIM + self.dim;
         let scale = self.config.concatenated_scenario_scale;
         let weighted = query.features.weighted(&self.config.weights);
         let embedding = query.experience_embedding;
-        // Rows are unit length; the query is normalised once: cosine = dot / |query|.
         let scenario_part: f32 = weighted.iter().map(|x| (x * scale).powi(2)).sum();
-        let norm = (scenario_part + dot(embedding, embedding))
-            .sqrt()
-            .max(1e-12);
+        let inverse_query_norm = 1.0
+            / (scenario_part + dot(embedding, embedding))
+                .sqrt()
+                .max(1e-12);
         let mut best = (f32::NEG_INFINITY, 0usize);
-        for (slot, row) in block.concatenated.chunks_exact(width).enumerate() {
+        for (slot, &position) in block.records.iter().enumerate() {
+            let record = &self.records[position as usize];
+            let row = record.features.weighted(&self.config.weights);
             let mut d = 0.0;
             for k in 0..SCENARIO_DIM {
-                d += row[k] * weighted[k] * scale;
+                d += row[k] * weighted[k] * scale * scale;
             }
-            d += dot(&row[SCENARIO_DIM..], embedding);
-            if d > best.0 {
-                best = (d, slot);
+            d += dot(self.embedding(record.experience_index), embedding);
+            let cosine = d * block.concatenated_inverse_norm[slot] * inverse_query_norm;
+            if cosine > best.0 {
+                best = (cosine, slot);
             }
         }
         let record = &self.records[block.records[best.1] as usize];
@@ -366,18 +367,11 @@ impl Memory {
             scenario_distance: record
                 .features
                 .distance(&query.features, &self.config.weights),
-            cosine: best.0 / norm,
+            cosine: best.0,
             candidates: block.records.len() as u32,
             block: key,
         }
     }
-}
-
-fn concatenated_row(weighted: &Point, embedding: &[f32], scale: f32) -> Vec<f32> {
-    let mut row: Vec<f32> = weighted.iter().map(|x| x * scale).collect();
-    row.extend_from_slice(embedding);
-    normalise(&mut row);
-    row
 }
 
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {

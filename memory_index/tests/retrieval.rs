@@ -40,6 +40,35 @@ fn reference(memory: &Memory, q: &Query, style: Option<DrivingStyle>) -> Option<
     best.map(|(_, i)| memory.records()[i].id)
 }
 
+/// The concatenated ablation spelled out: build each [scenario * scale, embedding] vector,
+/// normalise, take the highest cosine in the style's block (ties: earlier record).
+fn reference_concatenated(memory: &Memory, q: &Query) -> Option<(u64, f32)> {
+    let cfg = memory.config();
+    let vector = |f: &ScenarioFeatures, e: &[f32]| {
+        let mut v: Vec<f32> = f
+            .weighted(&cfg.weights)
+            .iter()
+            .map(|x| x * cfg.concatenated_scenario_scale)
+            .collect();
+        v.extend_from_slice(e);
+        let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        v.into_iter().map(|x| x / n).collect::<Vec<f32>>()
+    };
+    let query = vector(&q.features, q.experience_embedding);
+    let mut best: Option<(f32, u64)> = None;
+    for r in memory.records() {
+        if r.provenance.scenario != q.scenario || r.block_style != q.style {
+            continue;
+        }
+        let v = vector(&r.features, memory.embedding(r.experience_index));
+        let cos: f32 = v.iter().zip(&query).map(|(a, b)| a * b).sum();
+        if best.is_none_or(|(c, _)| cos > c + 1e-5) {
+            best = Some((cos, r.id));
+        }
+    }
+    best.map(|(c, id)| (id, c))
+}
+
 fn build(n: usize, quantised: bool, seed: u64) -> Memory {
     let mut g = Gen(seed);
     let mut memory = Memory::new(DIM, RetrievalConfig::default());
@@ -74,6 +103,18 @@ fn check_against_reference(memory: &Memory, seed: u64) {
             assert_eq!(tree, scan, "tree and scan differ");
             assert_eq!(tree.record_id, reference(memory, &q, style));
             hits += usize::from(tree.record_id.is_some());
+        }
+        let concatenated = memory
+            .retrieve(&q, RetrievalMode::Concatenated, false)
+            .expect("retrieve");
+        match reference_concatenated(memory, &q) {
+            None => assert!(concatenated.is_fallback()),
+            // Equal up to float summation order: near-ties may pick another record of the
+            // same score.
+            Some((id, cosine)) => assert!(
+                concatenated.record_id == Some(id) || (concatenated.cosine - cosine).abs() < 1e-5,
+                "{concatenated:?} vs {id} at {cosine}"
+            ),
         }
     }
     assert!(hits > 500, "queries should mostly find memories ({hits})");
