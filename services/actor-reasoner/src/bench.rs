@@ -143,6 +143,9 @@ pub struct BenchRetrievalArgs {
     /// Also time writing and loading the SQLite file up to this many records.
     #[arg(long, default_value_t = 1_000_000)]
     pub store_up_to: usize,
+    /// Also build and measure an HNSW index (hnsw_rs) for layer 1 up to this block size.
+    #[arg(long, default_value_t = 100_000)]
+    pub hnsw_up_to: usize,
 }
 
 /// Scenario features as the Actor would compute them, from simulated episodes.
@@ -388,6 +391,7 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
         };
         build_rows.push((n, build_s, write_s, load_s, p50));
     }
+    hnsw_comparison(&args, &pool, &experiences)?;
     println!(
         "\n| records per block | index build, all blocks (s) | SQLite write of one block (s) | SQLite open + check + load + index (s) | partition speed-up at p50 |"
     );
@@ -399,6 +403,95 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
             fmt(write_s),
             fmt(load_s),
             100.0 * (p50[1] - p50[0]) / p50[1]
+        );
+    }
+    Ok(())
+}
+
+/// Layer 1 alone, exact k-d tree against HNSW on the same block: latency, build, recall.
+fn hnsw_comparison(
+    args: &BenchRetrievalArgs,
+    pool: &[memory_index::ScenarioFeatures],
+    experiences: &[(memory_index::Experience, Vec<f32>)],
+) -> Result<()> {
+    use hnsw_rs::prelude::{DistL1, Hnsw};
+    use memory_index::kdtree::{Candidates, KdTree};
+    let config = memory_index::RetrievalConfig::default();
+    println!(
+        "\nlayer 1 alone (k = {}, radius {}), one style block:",
+        config.max_candidates, config.radius
+    );
+    println!(
+        "| records | index | build (s) | p50 (µs) | p99 (µs) | recall of the exact candidate set |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for &n in args.sizes.iter().filter(|&&n| n <= args.hnsw_up_to) {
+        let memory = synthetic_memory(pool, experiences, n, args.dim, args.seed ^ n as u64)?;
+        let points: Vec<[f32; 5]> = memory.records()[..n]
+            .iter()
+            .map(|r| r.features.weighted(&config.weights))
+            .collect();
+        let t = Instant::now();
+        let tree = KdTree::build(&points);
+        let tree_build = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let hnsw = Hnsw::<f32, DistL1>::new(16, n, 16, 200, DistL1 {});
+        let owned: Vec<Vec<f32>> = points.iter().map(|p| p.to_vec()).collect();
+        let batch: Vec<(&Vec<f32>, usize)> =
+            owned.iter().enumerate().map(|(i, p)| (p, i)).collect();
+        hnsw.parallel_insert(&batch);
+        let hnsw_build = t.elapsed().as_secs_f64();
+        let mut g = Synthetic {
+            next: args.seed ^ 0x4E5,
+        };
+        let queries = args.queries.min(5000);
+        let (mut tree_times, mut hnsw_times) =
+            (Vec::with_capacity(queries), Vec::with_capacity(queries));
+        let (mut found, mut expected) = (0usize, 0usize);
+        for _ in 0..queries {
+            let q = pool[(g.u64() % pool.len() as u64) as usize].weighted(&config.weights);
+            let mut exact = Candidates::new(config.max_candidates);
+            let t = Instant::now();
+            tree.nearest_within(&q, config.radius, &mut exact);
+            tree_times.push(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            let approx: Vec<usize> = hnsw
+                .search(&q, config.max_candidates, 64)
+                .into_iter()
+                .filter(|nb| nb.distance < config.radius)
+                .map(|nb| nb.d_id)
+                .collect();
+            hnsw_times.push(t.elapsed().as_secs_f64());
+            // Recall by distance: ties make ids ambiguous, so count exact candidates whose
+            // distance HNSW also reached.
+            let exact_d: Vec<f32> = exact.as_slice().iter().map(|(d, _)| *d).collect();
+            let mut approx_d: Vec<f32> = approx
+                .iter()
+                .map(|&i| points[i].iter().zip(&q).map(|(a, b)| (a - b).abs()).sum())
+                .collect();
+            approx_d.sort_by(f32::total_cmp);
+            expected += exact_d.len();
+            found += exact_d
+                .iter()
+                .zip(&approx_d)
+                .filter(|(e, a)| (**a - **e).abs() < 1e-4)
+                .count();
+        }
+        let recall = if expected == 0 {
+            1.0
+        } else {
+            found as f64 / expected as f64
+        };
+        println!(
+            "| {n} | exact k-d tree | {tree_build:.2} | {:.2} | {:.2} | 1.000 |",
+            percentile_us(&mut tree_times, 0.5),
+            percentile_us(&mut tree_times, 0.99)
+        );
+        println!(
+            "| {n} | HNSW (M 16, ef_c 200, ef 64, {} threads) | {hnsw_build:.2} | {:.2} | {:.2} | {recall:.3} |",
+            rayon::current_num_threads(),
+            percentile_us(&mut hnsw_times, 0.5),
+            percentile_us(&mut hnsw_times, 0.99)
         );
     }
     Ok(())
