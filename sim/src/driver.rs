@@ -110,11 +110,32 @@ impl GameParams {
     }
 }
 
+/// Where a player will be after driving a given distance.
+#[derive(Clone, Copy, Debug)]
+pub enum Track<'a> {
+    /// Along its route, as the simulator knows it.
+    Route { path: &'a Path, s_m: f64 },
+    /// Straight ahead from where it is, as an observer that sees only poses predicts it
+    /// (over a game horizon of a few tenths of a second the difference is centimetres).
+    Heading { position: Vec2, heading_rad: f64 },
+}
+
+impl Track<'_> {
+    pub fn position_after(&self, distance_m: f64) -> Vec2 {
+        match *self {
+            Track::Route { path, s_m } => path.pose_at(s_m + distance_m).position,
+            Track::Heading {
+                position,
+                heading_rad,
+            } => position.plus(Vec2::from_angle(heading_rad).scale(distance_m)),
+        }
+    }
+}
+
 /// One player's kinematic state as the game sees it.
 #[derive(Clone, Copy, Debug)]
 pub struct Player<'a> {
-    pub path: &'a Path,
-    pub s_m: f64,
+    pub track: Track<'a>,
     pub speed_mps: f64,
     pub speed_limit_mps: f64,
     pub distance_to_destination_m: f64,
@@ -137,7 +158,7 @@ fn predict(player: &Player, horizon_s: f64) -> Prediction {
         let v0 = player.speed_mps;
         let v1 = (v0 + a * horizon_s).clamp(0.0, player.speed_limit_mps.max(v0));
         let travelled = 0.5 * (v0 + v1) * horizon_s;
-        out.position[k] = player.path.pose_at(player.s_m + travelled).position;
+        out.position[k] = player.track.position_after(travelled);
         out.speed_mps[k] = v1;
         out.distance_to_destination_m[k] = player.distance_to_destination_m - travelled;
     }
@@ -202,13 +223,15 @@ pub struct GameDecision {
     pub expected_other_accel_mps2: [f64; 3],
 }
 
-/// Solves the Bayesian game for player `me` with style `me_style` against `other`.
-pub fn play(
+/// Expected reward of each of `me`'s actions ([`GAME_ACTIONS_MPS2`] order) against the
+/// other's equilibrium action under each of its types, weighted by the prior; also the
+/// equilibrium actions themselves.
+pub fn expected_rewards(
     me: &Player,
     me_style: &StyleParams,
     other: &Player,
     params: &GameParams,
-) -> GameDecision {
+) -> ([f64; 4], [usize; 3]) {
     let own = predict(me, params.horizon_s);
     let theirs = predict(other, params.horizon_s);
     let mut own_rewards = [[0.0; 4]; 4];
@@ -227,14 +250,27 @@ pub fn play(
         }
         other_action[t] = equilibrium_other_action(&own_rewards, &other_rewards);
     }
+    let expected = std::array::from_fn(|i| {
+        (0..3)
+            .map(|t| params.type_prior[t] * own_rewards[i][other_action[t]])
+            .sum()
+    });
+    (expected, other_action)
+}
+
+/// Solves the Bayesian game for player `me` with style `me_style` against `other`.
+pub fn play(
+    me: &Player,
+    me_style: &StyleParams,
+    other: &Player,
+    params: &GameParams,
+) -> GameDecision {
+    let (expected, other_action) = expected_rewards(me, me_style, other, params);
     let mut best = (0usize, f64::NEG_INFINITY);
-    for (i, row) in own_rewards.iter().enumerate() {
-        let expected: f64 = (0..3)
-            .map(|t| params.type_prior[t] * row[other_action[t]])
-            .sum();
+    for (i, &value) in expected.iter().enumerate() {
         // Strictly greater: ties go to the earlier action in GAME_ACTIONS_MPS2.
-        if expected > best.1 {
-            best = (i, expected);
+        if value > best.1 {
+            best = (i, value);
         }
     }
     GameDecision {
@@ -280,15 +316,19 @@ mod tests {
         let hv_path = straight(Vec2::new(0.0, -200.0), Vec2::new(0.0, 200.0));
         let av_path = straight(Vec2::new(-200.0, 0.0), Vec2::new(200.0, 0.0));
         let hv = Player {
-            path: &hv_path,
-            s_m: 200.0 - d,
+            track: Track::Route {
+                path: &hv_path,
+                s_m: 200.0 - d,
+            },
             speed_mps: 6.0,
             speed_limit_mps: 10.0,
             distance_to_destination_m: 200.0 + d,
         };
         let av = Player {
-            path: &av_path,
-            s_m: 200.0 - d,
+            track: Track::Route {
+                path: &av_path,
+                s_m: 200.0 - d,
+            },
             speed_mps: 6.0,
             speed_limit_mps: 8.0,
             distance_to_destination_m: 200.0 + d,

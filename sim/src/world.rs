@@ -374,8 +374,7 @@ impl World {
         let veh = &self.vehicles[v];
         let path = &self.scenario.routes[veh.route].path;
         Player {
-            path,
-            s_m: veh.s_m,
+            track: driver::Track::Route { path, s_m: veh.s_m },
             speed_mps: veh.speed_mps,
             speed_limit_mps: veh.speed_limit_mps,
             distance_to_destination_m: path.length_m() - veh.s_m,
