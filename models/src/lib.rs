@@ -1,4 +1,14 @@
-//! The Reasoner's models: a GGUF Llama-family LLM and the MiniLM sentence embedder, on candle.
+//! The Reasoner's models and evidence.
 //!
-//! Nothing is implemented here yet (issue 3). The crate exists so that the workspace has the
-//! layout of the design; it exports no API, so nothing can mistake it for a working Reasoner.
+//! - [`observer`]: the style (and intent) of a human from its own motion, as a
+//!   maximum-entropy likelihood under each style's reward (issue 8).
+//!
+//! The LLM runtime (GGUF Llama-family models through candle) and the MiniLM sentence embedder
+//! are not implemented yet (issue 3): nothing here pretends to be a Reasoner.
+
+#![forbid(unsafe_code)]
+
+pub mod observer;
+pub mod observer_eval;
+
+pub use observer::{Observation, ObserverConfig, StyleBelief, StyleObserver};

@@ -143,6 +143,8 @@ impl EpisodeSpec {
 
 /// Options of one episode run.
 pub struct RunOptions<'a> {
+    /// Called after every step (observers, recorders).
+    pub on_step: Option<&'a mut dyn FnMut(&World)>,
     pub config: &'a WorldConfig,
     /// Keep stepping to the step limit even after the AV has left (for benchmarks).
     pub full_length: bool,
@@ -193,8 +195,12 @@ pub fn run_episode(
     policy: &mut dyn Policy,
     options: RunOptions,
 ) -> Result<EpisodeRun, SimError> {
+    let mut options = options;
     let mut world = World::new(spec, options.config.clone(), options.speech)?;
     policy.reset(&world);
+    if let Some(hook) = options.on_step.as_mut() {
+        hook(&world);
+    }
     let mut monitor = EpisodeMonitor::new(&world);
     let mut trajectory = Vec::new();
     let mut instructions = Vec::new();
@@ -205,6 +211,9 @@ pub fn run_episode(
         let command = policy.act(&world);
         world.step(command);
         monitor.observe(&world);
+        if let Some(hook) = options.on_step.as_mut() {
+            hook(&world);
+        }
         instructions.extend_from_slice(world.new_instructions());
         if options.record_trajectory {
             snapshot(&world, &mut trajectory);
@@ -251,6 +260,30 @@ pub fn run_baseline_episode(
     full_length: bool,
     record_trajectory: bool,
 ) -> Result<EpisodeRun, EpisodeError> {
+    run_baseline_episode_observed(
+        kind,
+        baseline,
+        run_seed,
+        episode,
+        config,
+        full_length,
+        record_trajectory,
+        None,
+    )
+}
+
+/// [`run_baseline_episode`] with a hook called at the start and after every step.
+#[allow(clippy::too_many_arguments)]
+pub fn run_baseline_episode_observed<'a>(
+    kind: EpisodeKind,
+    baseline: crate::policy::BaselineKind,
+    run_seed: u64,
+    episode: u64,
+    config: &'a WorldConfig,
+    full_length: bool,
+    record_trajectory: bool,
+    on_step: Option<&'a mut dyn FnMut(&World)>,
+) -> Result<EpisodeRun, EpisodeError> {
     let spec = EpisodeSpec::draw(kind, episode_seed(run_seed, episode))?;
     let mut driver = baseline.build();
     Ok(run_episode(
@@ -259,6 +292,7 @@ pub fn run_baseline_episode(
         kind.hv_count,
         driver.as_mut(),
         RunOptions {
+            on_step,
             config,
             full_length,
             record_trajectory,

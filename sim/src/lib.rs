@@ -24,7 +24,7 @@ pub mod world;
 
 pub use episode::{
     EpisodeError, EpisodeKind, EpisodeRun, RunOptions, episode_seed, run_baseline_episode,
-    run_episode,
+    run_baseline_episode_observed, run_episode,
 };
 pub use metrics::{EpisodeMetrics, EpisodeRecord, Summary};
 pub use policy::{BaselineKind, Policy};

@@ -1,0 +1,200 @@
+//! Running style observers alongside simulated episodes and scoring them against the
+//! simulator's ground truth.
+
+use crate::observer::{Observation, ObserverConfig, StyleBelief, StyleObserver};
+use ipc_schema::{DrivingStyle, HvIntent, SceneFrame};
+use serde::{Deserialize, Serialize};
+use sim::World;
+use sim::kinematics::VEHICLE_LENGTH_M;
+use sim::metrics::{EpisodeRecord, FirstThrough};
+
+/// One observer per human, fed from scene frames as the Reasoner process would be.
+pub struct ObserverRun {
+    observers: Vec<(u32, StyleObserver)>,
+    previous: Option<(SceneFrame, Vec<Option<f64>>)>,
+    /// (human id, time since the interaction began, belief after that step)
+    pub beliefs: Vec<(u32, f64, StyleBelief)>,
+    started_at: Vec<(u32, f64)>,
+}
+
+impl ObserverRun {
+    pub fn new(config: &ObserverConfig, world: &World) -> Self {
+        Self {
+            observers: world
+                .vehicles()
+                .iter()
+                .skip(1)
+                .map(|v| (v.id, StyleObserver::new(config.clone())))
+                .collect(),
+            previous: None,
+            beliefs: Vec::new(),
+            started_at: Vec::new(),
+        }
+    }
+
+    /// Call at the start of the episode and after every step.
+    pub fn on_step(&mut self, world: &World) {
+        let scene = world.scene_frame(world.step_count() as u64);
+        let time_s = world.time_s();
+        if let Some((previous, to_line)) = self.previous.take()
+            && let (Ok(others), Ok(conflicts)) = (previous.others(), previous.conflicts())
+        {
+            for (i, hv) in others.iter().enumerate() {
+                let Some(now) = world
+                    .vehicles()
+                    .iter()
+                    .find(|v| v.id == hv.vehicle_id && v.active)
+                else {
+                    continue;
+                };
+                let Ok(Some(obs)) =
+                    Observation::from_scene(&previous, i, now.accel_mps2, to_line[i])
+                else {
+                    continue;
+                };
+                // The interaction begins when the human first has a conflict with the AV.
+                if conflicts[i]
+                    .kind()
+                    .is_ok_and(|k| k != ipc_schema::ConflictKind::None)
+                    && !self.started_at.iter().any(|(id, _)| *id == hv.vehicle_id)
+                {
+                    self.started_at
+                        .push((hv.vehicle_id, time_s - world.config().dt_s));
+                }
+                let Some(start) = self
+                    .started_at
+                    .iter()
+                    .find(|(id, _)| *id == hv.vehicle_id)
+                    .map(|(_, t)| *t)
+                else {
+                    continue;
+                };
+                if let Some((_, observer)) = self
+                    .observers
+                    .iter_mut()
+                    .find(|(id, _)| *id == hv.vehicle_id)
+                {
+                    let belief = observer.update(&obs);
+                    self.beliefs.push((hv.vehicle_id, time_s - start, belief));
+                }
+            }
+        }
+        // The simulator knows the map: distances from each human's front to its stop line.
+        let to_line = scene
+            .others()
+            .map(|others| {
+                others
+                    .iter()
+                    .map(|hv| {
+                        world
+                            .vehicles()
+                            .iter()
+                            .find(|v| v.id == hv.vehicle_id)
+                            .map(|v| {
+                                world.scenario().routes[v.route].stop_line_s
+                                    - (v.s_m + 0.5 * VEHICLE_LENGTH_M)
+                            })
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        self.previous = Some((scene, to_line));
+    }
+}
+
+/// Accuracy of the observer at given times since the interaction began.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObserverScore {
+    pub at_s: Vec<f64>,
+    pub style_correct: Vec<usize>,
+    pub intent_correct: Vec<usize>,
+    pub style_total: Vec<usize>,
+    pub intent_total: Vec<usize>,
+}
+
+impl ObserverScore {
+    pub fn new(at_s: &[f64]) -> Self {
+        Self {
+            at_s: at_s.to_vec(),
+            style_correct: vec![0; at_s.len()],
+            intent_correct: vec![0; at_s.len()],
+            style_total: vec![0; at_s.len()],
+            intent_total: vec![0; at_s.len()],
+        }
+    }
+
+    /// Scores one episode: the true style is the simulator's; the true intent is whether the
+    /// human went through the conflict before the AV.
+    pub fn add(&mut self, run: &ObserverRun, record: &EpisodeRecord) {
+        for (k, &at) in self.at_s.iter().enumerate() {
+            for (hv_index, (_, truth)) in record.spec.hvs.iter().enumerate() {
+                let id = hv_index as u32 + 1;
+                // The belief after the last step at or before `at`.
+                let Some(belief) = run
+                    .beliefs
+                    .iter()
+                    .filter(|(hv, t, _)| *hv == id && *t <= at + 1e-9)
+                    .map(|(_, _, b)| b)
+                    .next_back()
+                else {
+                    continue;
+                };
+                self.style_total[k] += 1;
+                self.style_correct[k] += usize::from(belief.style == *truth);
+                let went_first = record
+                    .metrics
+                    .interactions
+                    .iter()
+                    .find(|i| i.hv_id == id)
+                    .map(|i| i.first_through);
+                let true_intent = match went_first {
+                    Some(FirstThrough::Hv) => HvIntent::Rush,
+                    Some(FirstThrough::Av) => HvIntent::Yield,
+                    _ => continue,
+                };
+                self.intent_total[k] += 1;
+                self.intent_correct[k] += usize::from(belief.intent == true_intent);
+            }
+        }
+    }
+
+    pub fn merge(&mut self, other: &ObserverScore) {
+        for k in 0..self.at_s.len() {
+            self.style_correct[k] += other.style_correct[k];
+            self.intent_correct[k] += other.intent_correct[k];
+            self.style_total[k] += other.style_total[k];
+            self.intent_total[k] += other.intent_total[k];
+        }
+    }
+
+    pub fn style_accuracy(&self, k: usize) -> f64 {
+        self.style_correct[k] as f64 / self.style_total[k].max(1) as f64
+    }
+
+    pub fn intent_accuracy(&self, k: usize) -> f64 {
+        self.intent_correct[k] as f64 / self.intent_total[k].max(1) as f64
+    }
+}
+
+/// Confusion counts of final beliefs: `[truth][estimate]` in [`DrivingStyle::ALL`] order.
+pub fn confusion(runs: &[(ObserverRun, EpisodeRecord)], at_s: f64) -> [[usize; 3]; 3] {
+    let mut m = [[0usize; 3]; 3];
+    for (run, record) in runs {
+        for (hv_index, (_, truth)) in record.spec.hvs.iter().enumerate() {
+            let id = hv_index as u32 + 1;
+            if let Some((_, _, b)) = run
+                .beliefs
+                .iter()
+                .filter(|(hv, t, _)| *hv == id && *t <= at_s)
+                .next_back()
+            {
+                m[truth.code() as usize][b.style.code() as usize] += 1;
+            }
+        }
+    }
+    m
+}
+
+pub fn style_name(k: usize) -> DrivingStyle {
+    DrivingStyle::ALL[k]
+}
