@@ -348,12 +348,13 @@ impl StyleObserver {
     pub fn belief(&self) -> StyleBelief {
         let posterior = self.posterior();
         // Ties (e.g. before any evidence) go to general, the paper's default block.
-        let (k, confidence) = posterior
-            .iter()
-            .enumerate()
-            .fold((1usize, posterior[1]), |best, (k, &p)| {
-                if p > best.1 { (k, p) } else { best }
-            });
+        let (k, confidence) =
+            posterior
+                .iter()
+                .enumerate()
+                .fold((1usize, posterior[1]), |best, (k, &p)| {
+                    if p > best.1 { (k, p) } else { best }
+                });
         StyleBelief {
             posterior,
             style: DrivingStyle::ALL[k],

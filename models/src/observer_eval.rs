@@ -133,9 +133,8 @@ impl ObserverScore {
                 let Some(belief) = run
                     .beliefs
                     .iter()
-                    .filter(|(hv, t, _)| *hv == id && *t <= at + 1e-9)
+                    .rfind(|(hv, t, _)| *hv == id && *t <= at + 1e-9)
                     .map(|(_, _, b)| b)
-                    .next_back()
                 else {
                     continue;
                 };
@@ -185,8 +184,7 @@ pub fn confusion(runs: &[(ObserverRun, EpisodeRecord)], at_s: f64) -> [[usize; 3
             if let Some((_, _, b)) = run
                 .beliefs
                 .iter()
-                .filter(|(hv, t, _)| *hv == id && *t <= at_s)
-                .next_back()
+                .rfind(|(hv, t, _)| *hv == id && *t <= at_s)
             {
                 m[truth.code() as usize][b.style.code() as usize] += 1;
             }
