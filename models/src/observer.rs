@@ -309,9 +309,8 @@ impl StyleObserver {
         // A step every style explains equally (free driving, say) teaches nothing and must not
         // make the observer forget what it learnt.
         if spread > 1e-9 {
-            for k in 0..3 {
-                self.log_evidence[k] =
-                    self.config.forgetting * self.log_evidence[k] + log_likelihood[k];
+            for (evidence, step) in self.log_evidence.iter_mut().zip(log_likelihood) {
+                *evidence = self.config.forgetting * *evidence + step;
             }
             let max = self
                 .log_evidence
