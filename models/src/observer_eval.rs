@@ -126,8 +126,21 @@ impl ObserverScore {
     /// Scores one episode: the true style is the simulator's; the true intent is whether the
     /// human went through the conflict before the AV.
     pub fn add(&mut self, run: &ObserverRun, record: &EpisodeRecord) {
+        self.add_only(run, record, None);
+    }
+
+    /// [`ObserverScore::add`] for the humans of one true style only.
+    pub fn add_only(
+        &mut self,
+        run: &ObserverRun,
+        record: &EpisodeRecord,
+        only: Option<DrivingStyle>,
+    ) {
         for (k, &at) in self.at_s.iter().enumerate() {
             for (hv_index, (_, truth)) in record.spec.hvs.iter().enumerate() {
+                if only.is_some_and(|s| s != *truth) {
+                    continue;
+                }
                 let id = hv_index as u32 + 1;
                 // The belief after the last step at or before `at`.
                 let Some(belief) = run

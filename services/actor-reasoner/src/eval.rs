@@ -4,7 +4,10 @@ use crate::{ScenarioArg, plots, prepare_output};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
+use ipc_schema::DrivingStyle;
 use ipc_schema::ScenarioKind;
+use models::ObserverConfig;
+use models::observer_eval::{ObserverRun, ObserverScore};
 use rayon::prelude::*;
 use sim::{BaselineKind, EpisodeKind, EpisodeRecord, Summary, WorldConfig};
 use std::io::Write;
@@ -76,6 +79,46 @@ pub fn run_one(
     )?)
 }
 
+/// Times after the interaction began at which the style observer is scored.
+const OBSERVER_AT_S: [f64; 3] = [1.0, 2.0, 3.0];
+
+/// One episode with style observers watching every human; scores per true style and overall.
+fn run_observed(
+    kind: EpisodeKind,
+    policy: BaselineKind,
+    run_seed: u64,
+    episode: u64,
+    config: &WorldConfig,
+) -> Result<(EpisodeRecord, Vec<ObserverScore>)> {
+    let observer = ObserverConfig::default();
+    let mut tracker: Option<ObserverRun> = None;
+    let mut hook = |world: &sim::World| {
+        tracker
+            .get_or_insert_with(|| ObserverRun::new(&observer, world))
+            .on_step(world);
+    };
+    let run = sim::run_baseline_episode_observed(
+        kind,
+        policy,
+        run_seed,
+        episode,
+        config,
+        false,
+        false,
+        Some(&mut hook),
+    )?;
+    let tracker = tracker.ok_or_else(|| anyhow::anyhow!("observer hook never ran"))?;
+    let scores = std::iter::once(None)
+        .chain(DrivingStyle::ALL.iter().map(|s| Some(*s)))
+        .map(|only| {
+            let mut score = ObserverScore::new(&OBSERVER_AT_S);
+            score.add_only(&tracker, &run.record, only);
+            score
+        })
+        .collect();
+    Ok((run.record, scores))
+}
+
 pub fn run(args: EvalArgs) -> Result<()> {
     let scenarios = args.scenario.kinds();
     let hv_count = args.hvs as usize;
@@ -115,6 +158,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         None => None,
     };
     let mut all_records: Vec<EpisodeRecord> = Vec::new();
+    let mut observer_rows: Vec<(ScenarioKind, &str, Vec<ObserverScore>)> = Vec::new();
     for (scenario, policy) in &jobs {
         progress.set_message(format!("{scenario}/{}", policy.baseline().as_str()));
         let kind = EpisodeKind {
@@ -122,22 +166,24 @@ pub fn run(args: EvalArgs) -> Result<()> {
             hv_count,
             style: None,
         };
-        let records: Vec<EpisodeRecord> = (0..args.episodes)
+        let observed: Vec<(EpisodeRecord, Vec<ObserverScore>)> = (0..args.episodes)
             .into_par_iter()
             .map(|episode| {
-                let run = run_one(
-                    kind,
-                    policy.baseline(),
-                    args.seed,
-                    episode,
-                    &config,
-                    false,
-                    false,
-                );
+                let run = run_observed(kind, policy.baseline(), args.seed, episode, &config);
                 progress.inc(1);
-                run.map(|r| r.record)
+                run
             })
             .collect::<Result<_>>()?;
+        let mut scores: Vec<ObserverScore> =
+            (0..4).map(|_| ObserverScore::new(&OBSERVER_AT_S)).collect();
+        let mut records = Vec::with_capacity(observed.len());
+        for (record, episode_scores) in observed {
+            for (total, s) in scores.iter_mut().zip(&episode_scores) {
+                total.merge(s);
+            }
+            records.push(record);
+        }
+        observer_rows.push((*scenario, policy.baseline().as_str(), scores));
         if let Some(out) = out.as_mut() {
             for record in &records {
                 serde_json::to_writer(&mut *out, record)?;
@@ -169,6 +215,32 @@ pub fn run(args: EvalArgs) -> Result<()> {
         if hv_count == 1 { "" } else { "s" }
     );
     print!("{}", summary_table(&summaries));
+    println!(
+        "\nstyle observer alone (motion evidence; the LLM and the fused verdict come with the Reasoner), accuracy at 1 / 2 / 3 s after the interaction began:\n"
+    );
+    println!(
+        "| scenario | policy | true style | humans | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for (scenario, policy, scores) in &observer_rows {
+        for (k, score) in scores.iter().enumerate() {
+            let label = if k == 0 {
+                "all".to_string()
+            } else {
+                DrivingStyle::ALL[k - 1].to_string()
+            };
+            println!(
+                "| {scenario} | {policy} | {label} | {} | {} | {} | {} | {} | {} | {} |",
+                score.style_total[0],
+                pct(score.style_accuracy(0)),
+                pct(score.style_accuracy(1)),
+                pct(score.style_accuracy(2)),
+                pct(score.intent_accuracy(0)),
+                pct(score.intent_accuracy(1)),
+                pct(score.intent_accuracy(2)),
+            );
+        }
+    }
     if let Some(out) = &args.out {
         println!("\nper-episode JSON lines: {}", out.display());
     }
