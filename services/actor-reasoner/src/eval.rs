@@ -56,6 +56,11 @@ pub struct EvalArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Scale every human style's safety weight (w_ttc) by this factor: 1.25 makes every
+    /// human brake from 25 % farther, 0.8 from 20 % closer. Observers and the AV keep assuming
+    /// the reference humans, so this measures robustness to a mis-calibrated human model.
+    #[arg(long, default_value_t = 1.0)]
+    pub hv_caution_scale: f64,
 }
 
 /// Runs one episode of a baseline; shared with the benchmark.
@@ -129,7 +134,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
     }
     let mut policies = args.policy.clone();
     policies.dedup();
-    let config = WorldConfig::default();
+    if !(args.hv_caution_scale.is_finite() && args.hv_caution_scale > 0.0) {
+        bail!(
+            "--hv-caution-scale must be a positive number, got {}",
+            args.hv_caution_scale
+        );
+    }
+    let mut config = WorldConfig::default();
+    for style in &mut config.game.styles {
+        style.weights.ttc *= args.hv_caution_scale;
+    }
     let jobs: Vec<(ScenarioKind, PolicyArg)> = scenarios
         .iter()
         .flat_map(|s| policies.iter().map(move |p| (*s, *p)))
