@@ -2,12 +2,14 @@
 //!
 //! - [`observer`]: the style (and intent) of a human from its own motion, as a
 //!   maximum-entropy likelihood under each style's reward (issue 8).
+//! - [`calibration`]: the styles' weights and rationality fitted by maximum-entropy IRL.
 //!
 //! The LLM runtime (GGUF Llama-family models through candle) and the MiniLM sentence embedder
 //! are not implemented yet (issue 3): nothing here pretends to be a Reasoner.
 
 #![forbid(unsafe_code)]
 
+pub mod calibration;
 pub mod observer;
 pub mod observer_eval;
 

@@ -10,8 +10,12 @@ use sim::metrics::{EpisodeRecord, FirstThrough};
 
 /// One observer per human, fed from scene frames as the Reasoner process would be.
 pub struct ObserverRun {
+    /// Every observation, when recording (for `calibrate`).
+    pub recorded: Option<Vec<crate::calibration::TrajectoryStep>>,
     observers: Vec<(u32, StyleObserver)>,
-    previous: Option<(SceneFrame, Vec<Option<f64>>)>,
+    /// The previous scene, each human's distance to its stop line and whether it was
+    /// following a vehicle in its lane then.
+    previous: Option<(SceneFrame, Vec<Option<f64>>, Vec<bool>)>,
     /// (human id, time since the interaction began, belief after that step)
     pub beliefs: Vec<(u32, f64, StyleBelief)>,
     started_at: Vec<(u32, f64)>,
@@ -20,6 +24,7 @@ pub struct ObserverRun {
 impl ObserverRun {
     pub fn new(config: &ObserverConfig, world: &World) -> Self {
         Self {
+            recorded: None,
             observers: world
                 .vehicles()
                 .iter()
@@ -36,7 +41,7 @@ impl ObserverRun {
     pub fn on_step(&mut self, world: &World) {
         let scene = world.scene_frame(world.step_count() as u64);
         let time_s = world.time_s();
-        if let Some((previous, to_line)) = self.previous.take()
+        if let Some((previous, to_line, following)) = self.previous.take()
             && let (Ok(others), Ok(conflicts)) = (previous.others(), previous.conflicts())
         {
             for (i, hv) in others.iter().enumerate() {
@@ -69,6 +74,23 @@ impl ObserverRun {
                 else {
                     continue;
                 };
+                if let Some(steps) = self.recorded.as_mut() {
+                    let truth = world
+                        .vehicles()
+                        .iter()
+                        .find(|v| v.id == hv.vehicle_id)
+                        .and_then(|v| v.style);
+                    let t = time_s - world.config().dt_s;
+                    if let Ok(mut step) = crate::calibration::TrajectoryStep::new(
+                        &obs,
+                        t,
+                        truth,
+                        world.av().accel_mps2,
+                    ) {
+                        step.following = following.get(i).copied().unwrap_or(false);
+                        steps.push(step);
+                    }
+                }
                 if let Some((_, observer)) = self
                     .observers
                     .iter_mut()
@@ -98,7 +120,22 @@ impl ObserverRun {
                     .collect()
             })
             .unwrap_or_default();
-        self.previous = Some((scene, to_line));
+        let following = scene
+            .others()
+            .map(|others| {
+                others
+                    .iter()
+                    .map(|hv| {
+                        world
+                            .vehicles()
+                            .iter()
+                            .position(|v| v.id == hv.vehicle_id)
+                            .is_some_and(|index| world.leader_of(index).is_some())
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        self.previous = Some((scene, to_line, following));
     }
 }
 

@@ -223,6 +223,27 @@ pub struct GameDecision {
     pub expected_other_accel_mps2: [f64; 3],
 }
 
+/// The reward's features for each of `me`'s actions against one action of the other:
+/// `[own speed, minus distance to destination, minus own speed / distance between them]`, so
+/// that `reward = w_speed * f0 + w_dest * f1 + (w_ttc * ttc_threshold) * f2` (the lateral term
+/// is zero on a followed path). For calibration by inverse reinforcement learning.
+pub fn action_features(
+    me: &Player,
+    other: &Player,
+    other_action: usize,
+    horizon_s: f64,
+) -> [[f64; 3]; 4] {
+    let own = predict(me, horizon_s);
+    let theirs = predict(other, horizon_s);
+    std::array::from_fn(|i| {
+        let v = own.speed_mps[i];
+        let gap = own.position[i]
+            .distance(theirs.position[other_action])
+            .max(0.1);
+        [v, -own.distance_to_destination_m[i], -v / gap]
+    })
+}
+
 /// Expected reward of each of `me`'s actions ([`GAME_ACTIONS_MPS2`] order) against the
 /// other's equilibrium action under each of its types, weighted by the prior; also the
 /// equilibrium actions themselves.

@@ -51,6 +51,11 @@ pub struct WorldConfig {
     /// A mutual standstill of the AV and an HV over an unresolved conflict lasting this long
     /// is a deadlock.
     pub deadlock_standstill_s: f64,
+    /// `None`: humans take their best action (the reference). `Some(beta)`: boundedly
+    /// rational humans sample actions with probability proportional to exp(beta * reward),
+    /// the maximum-entropy model that `actor-reasoner calibrate` fits.
+    #[serde(default)]
+    pub human_rationality: Option<f64>,
 }
 
 impl Default for WorldConfig {
@@ -72,6 +77,7 @@ impl Default for WorldConfig {
                 max_decel_mps2: 4.0,
             },
             deadlock_standstill_s: 5.0,
+            human_rationality: None,
         }
     }
 }
@@ -191,6 +197,8 @@ pub struct World {
     speech: Vec<SpeechState>,
     speech_source: Box<dyn InstructionSource>,
     speech_rng: Rng,
+    /// Draws of boundedly rational humans (own stream: they never disturb the others).
+    choice_rng: Rng,
     new_instructions: Vec<InstructionEvent>,
     new_collisions: Vec<CollisionEvent>,
     hv_accel_buffer: Vec<f64>,
@@ -270,6 +278,7 @@ impl World {
             speech: vec![SpeechState::default(); n],
             speech_source,
             speech_rng: Rng::seed_from_u64(crate::rng::derive_seed(&[spec.seed, 0x005B_EEC4])),
+            choice_rng: Rng::seed_from_u64(crate::rng::derive_seed(&[spec.seed, 0x00C4_0ACE])),
             new_instructions: Vec::with_capacity(n),
             new_collisions: Vec::with_capacity(n),
             hv_accel_buffer: vec![0.0; n],
@@ -426,7 +435,7 @@ impl World {
     }
 
     /// The human driver's acceleration for this step.
-    fn human_decision(&self, v: usize, style: &StyleParams) -> f64 {
+    fn human_decision(&self, v: usize, style: &StyleParams, draw: f64) -> f64 {
         let me = &self.vehicles[v];
         let route = &self.scenario.routes[me.route];
         // Inside the junction (past its own line) a human does not wait for a vehicle that
@@ -446,13 +455,38 @@ impl World {
                 HV_FREE_ACCEL_MPS2
             }
             Some((opponent, _)) => {
-                let mut game_accel = driver::play(
-                    &self.player(v),
-                    style,
-                    &self.player(opponent),
-                    &self.config.game,
-                )
-                .accel_mps2;
+                let mut game_accel = match self.config.human_rationality {
+                    None => {
+                        driver::play(
+                            &self.player(v),
+                            style,
+                            &self.player(opponent),
+                            &self.config.game,
+                        )
+                        .accel_mps2
+                    }
+                    Some(beta) => {
+                        let (rewards, _) = driver::expected_rewards(
+                            &self.player(v),
+                            style,
+                            &self.player(opponent),
+                            &self.config.game,
+                        );
+                        let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                        let weights = rewards.map(|r| (beta * (r - best)).exp());
+                        let total: f64 = weights.iter().sum();
+                        let mut pick = draw * total;
+                        let mut chosen = 3;
+                        for (k, w) in weights.iter().enumerate() {
+                            if pick < *w {
+                                chosen = k;
+                                break;
+                            }
+                            pick -= w;
+                        }
+                        driver::GAME_ACTIONS_MPS2[chosen]
+                    }
+                };
                 let other = &self.vehicles[opponent];
                 // Two humans both waiting for the other: the one with the lower id goes,
                 // standing in for the wave of a hand that settles such standoffs.
@@ -487,11 +521,12 @@ impl World {
         self.new_collisions.clear();
         // Decide on the state at the start of the step, then move everyone together.
         for v in 1..self.vehicles.len() {
+            let draw = self.choice_rng.next_f64();
             let veh = &self.vehicles[v];
             self.hv_accel_buffer[v] = match (veh.active, veh.style) {
                 (true, Some(style)) => {
                     let params = *self.config.game.style(style);
-                    self.human_decision(v, &params)
+                    self.human_decision(v, &params, draw)
                 }
                 _ => 0.0,
             };
