@@ -17,8 +17,10 @@ fn trajectories_in(
     episodes: u64,
     scenarios: &[ScenarioKind],
 ) -> Vec<TrajectoryStep> {
-    let mut config = WorldConfig::default();
-    config.human_rationality = Some(TRUE_BETA);
+    let config = WorldConfig {
+        human_rationality: Some(TRUE_BETA),
+        ..WorldConfig::default()
+    };
     let observer = ObserverConfig::default();
     let mut steps = Vec::new();
     for scenario in scenarios {
