@@ -7,6 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ipc_schema::DrivingStyle;
 use ipc_schema::ScenarioKind;
 use models::ObserverConfig;
+use models::calibration::TrajectoryStep;
 use models::observer_eval::{ObserverRun, ObserverScore};
 use rayon::prelude::*;
 use sim::{BaselineKind, EpisodeKind, EpisodeRecord, Summary, WorldConfig};
@@ -61,6 +62,14 @@ pub struct EvalArgs {
     /// the reference humans, so this measures robustness to a mis-calibrated human model.
     #[arg(long, default_value_t = 1.0)]
     pub hv_caution_scale: f64,
+    /// Boundedly rational humans: actions drawn with probability proportional to
+    /// exp(BETA * reward) instead of the best one.
+    #[arg(long)]
+    pub human_rationality: Option<f64>,
+    /// Write every human's per-step state and acceleration here (JSON lines, the input of
+    /// `actor-reasoner calibrate`).
+    #[arg(long)]
+    pub trajectories: Option<PathBuf>,
 }
 
 /// Runs one episode of a baseline; shared with the benchmark.
@@ -88,18 +97,25 @@ pub fn run_one(
 const OBSERVER_AT_S: [f64; 3] = [1.0, 2.0, 3.0];
 
 /// One episode with style observers watching every human; scores per true style and overall.
+type Observed = (EpisodeRecord, Vec<ObserverScore>, Vec<TrajectoryStep>);
+
 fn run_observed(
     kind: EpisodeKind,
     policy: BaselineKind,
     run_seed: u64,
     episode: u64,
     config: &WorldConfig,
-) -> Result<(EpisodeRecord, Vec<ObserverScore>)> {
+    record: bool,
+) -> Result<Observed> {
     let observer = ObserverConfig::default();
     let mut tracker: Option<ObserverRun> = None;
     let mut hook = |world: &sim::World| {
         tracker
-            .get_or_insert_with(|| ObserverRun::new(&observer, world))
+            .get_or_insert_with(|| {
+                let mut run = ObserverRun::new(&observer, world);
+                run.recorded = record.then(Vec::new);
+                run
+            })
             .on_step(world);
     };
     let run = sim::run_baseline_episode_observed(
@@ -112,7 +128,8 @@ fn run_observed(
         false,
         Some(&mut hook),
     )?;
-    let tracker = tracker.ok_or_else(|| anyhow::anyhow!("observer hook never ran"))?;
+    let mut tracker = tracker.ok_or_else(|| anyhow::anyhow!("observer hook never ran"))?;
+    let steps = tracker.recorded.take().unwrap_or_default();
     let scores = std::iter::once(None)
         .chain(DrivingStyle::ALL.iter().map(|s| Some(*s)))
         .map(|only| {
@@ -121,7 +138,7 @@ fn run_observed(
             score
         })
         .collect();
-    Ok((run.record, scores))
+    Ok((run.record, scores, steps))
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -140,7 +157,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
             args.hv_caution_scale
         );
     }
-    let mut config = WorldConfig::default();
+    if let Some(beta) = args.human_rationality
+        && !(beta.is_finite() && beta > 0.0)
+    {
+        bail!("--human-rationality must be a positive number, got {beta}");
+    }
+    let mut config = WorldConfig {
+        human_rationality: args.human_rationality,
+        ..WorldConfig::default()
+    };
     for style in &mut config.game.styles {
         style.weights.ttc *= args.hv_caution_scale;
     }
@@ -171,6 +196,16 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
         None => None,
     };
+    let mut trajectories = match &args.trajectories {
+        Some(path) => {
+            let path = prepare_output(path)?;
+            Some(std::io::BufWriter::new(
+                std::fs::File::create(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?,
+            ))
+        }
+        None => None,
+    };
     let mut all_records: Vec<EpisodeRecord> = Vec::new();
     let mut observer_rows: Vec<(ScenarioKind, &str, Vec<ObserverScore>)> = Vec::new();
     for (scenario, policy) in &jobs {
@@ -180,10 +215,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
             hv_count,
             style: None,
         };
-        let observed: Vec<(EpisodeRecord, Vec<ObserverScore>)> = (0..args.episodes)
+        let observed: Vec<Observed> = (0..args.episodes)
             .into_par_iter()
             .map(|episode| {
-                let run = run_observed(kind, policy.baseline(), args.seed, episode, &config);
+                let run = run_observed(
+                    kind,
+                    policy.baseline(),
+                    args.seed,
+                    episode,
+                    &config,
+                    trajectories.is_some(),
+                );
                 progress.inc(1);
                 run
             })
@@ -191,7 +233,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
         let mut scores: Vec<ObserverScore> =
             (0..4).map(|_| ObserverScore::new(&OBSERVER_AT_S)).collect();
         let mut records = Vec::with_capacity(observed.len());
-        for (record, episode_scores) in observed {
+        for (record, episode_scores, steps) in observed {
+            if let Some(w) = trajectories.as_mut() {
+                for step in &steps {
+                    serde_json::to_writer(&mut *w, step)?;
+                    w.write_all(b"\n")?;
+                }
+            }
             for (total, s) in scores.iter_mut().zip(&episode_scores) {
                 total.merge(s);
             }
@@ -209,6 +257,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
     progress.finish_and_clear();
     if let Some(mut out) = out {
         out.flush()?;
+    }
+    if let Some(mut w) = trajectories {
+        w.flush()?;
     }
     let summaries: Vec<Summary> = jobs
         .iter()

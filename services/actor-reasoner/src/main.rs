@@ -1,6 +1,7 @@
 //! `actor-reasoner`: the user's command line. Thin: every command is library code.
 
 mod bench;
+mod calibrate;
 mod eval;
 mod memory_cmd;
 mod plots;
@@ -44,6 +45,8 @@ impl ScenarioArg {
 enum Command {
     /// Evaluate AV policies over seeded episodes and summarise the paper's metrics.
     Eval(eval::EvalArgs),
+    /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
+    Calibrate(calibrate::CalibrateArgs),
     /// Inspect and move memory files.
     Memory {
         #[command(subcommand)]
@@ -76,6 +79,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Eval(args) => eval::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
         Command::Bench { what } => match what {
             BenchCommand::Sim(args) => bench::run_sim(args),

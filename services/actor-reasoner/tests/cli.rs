@@ -166,3 +166,61 @@ fn bench_sim_reports_throughput() {
         "{stdout}"
     );
 }
+
+#[test]
+fn trajectories_feed_calibration() {
+    let dir = scratch("calibrate");
+    let traj = dir.join("traj.jsonl");
+    let eval = cli()
+        .args([
+            "eval",
+            "--scenario",
+            "intersection",
+            "--policy",
+            "naive",
+            "--episodes",
+            "60",
+            "--seed",
+            "2",
+            "--quiet",
+            "--human-rationality",
+            "3",
+        ])
+        .arg("--trajectories")
+        .arg(&traj)
+        .output()
+        .expect("runs");
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let lines = std::fs::read_to_string(&traj).expect("trajectories written");
+    assert!(lines.lines().count() > 1000);
+    let out = cli()
+        .arg("calibrate")
+        .arg("--trajectories")
+        .arg(&traj)
+        .output()
+        .expect("runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for style in ["| aggressive |", "| general |", "| conservative |"] {
+        assert!(text.contains(style), "{text}");
+    }
+    let bad = dir.join("bad.jsonl");
+    std::fs::write(&bad, "not json\n").expect("write");
+    let out = cli()
+        .arg("calibrate")
+        .arg("--trajectories")
+        .arg(&bad)
+        .output()
+        .expect("runs");
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("bad.jsonl line 1")
+    );
+}
