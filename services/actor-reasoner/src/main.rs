@@ -4,6 +4,7 @@ mod bench;
 mod calibrate;
 mod eval;
 mod memory_cmd;
+mod models_cmd;
 mod plots;
 
 use anyhow::Result;
@@ -47,6 +48,11 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
     Calibrate(calibrate::CalibrateArgs),
+    /// Install and check the default models.
+    Models {
+        #[command(subcommand)]
+        what: models_cmd::ModelsCommand,
+    },
     /// Inspect and move memory files.
     Memory {
         #[command(subcommand)]
@@ -81,6 +87,7 @@ fn main() -> Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
+        Command::Models { what } => models_cmd::run(what),
         Command::Bench { what } => match what {
             BenchCommand::Sim(args) => bench::run_sim(args),
             BenchCommand::Retrieval(args) => bench::run_retrieval(args),

@@ -224,3 +224,28 @@ fn trajectories_feed_calibration() {
         !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("bad.jsonl line 1")
     );
 }
+
+#[test]
+fn models_verify_names_what_is_missing() {
+    let dir = scratch("models");
+    let out = cli()
+        .args(["models", "verify", "--dir"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success());
+    assert!(
+        stdout.contains("SmolLM2-135M-Instruct.Q4_1.gguf: MISSING")
+            && stdout.contains("models fetch"),
+        "{stdout}"
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("4 model file(s) missing or corrupt"));
+    // The real cache, filled by the set-up step, verifies.
+    let ok = cli().args(["models", "verify"]).output().expect("runs");
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stdout)
+    );
+}
