@@ -40,6 +40,14 @@ fn read(path: &Path) -> Result<Vec<u8>, EmbedderError> {
     })
 }
 
+impl std::fmt::Debug for Embedder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Embedder")
+            .field("dim", &self.dim)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Embedder {
     /// Loads `config.json`, `model.safetensors` and `tokenizer.json` from `dir`.
     pub fn load(dir: &Path) -> Result<Self, EmbedderError> {

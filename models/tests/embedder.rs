@@ -80,9 +80,7 @@ fn matches_an_independent_implementation() {
 
 #[test]
 fn a_missing_model_is_a_clear_error() {
-    let err = Embedder::load(std::path::Path::new("/nonexistent/minilm"))
-        .err()
-        .expect("must fail");
+    let err = Embedder::load(std::path::Path::new("/nonexistent/minilm")).expect_err("must fail");
     let text = err.to_string();
     assert!(
         text.contains("/nonexistent/minilm/config.json") && text.contains("models fetch"),
