@@ -496,3 +496,56 @@ fn hnsw_comparison(
     }
     Ok(())
 }
+
+#[derive(Args, Debug)]
+pub struct BenchEmbedderArgs {
+    /// Model cache (default: $AR_MODEL_DIR, else ~/.cache/actor-reasoner/models).
+    #[arg(long)]
+    pub dir: Option<std::path::PathBuf>,
+    #[arg(long, default_value_t = 200)]
+    pub repeats: usize,
+}
+
+pub fn run_embedder(args: BenchEmbedderArgs) -> Result<()> {
+    let dir = args
+        .dir
+        .unwrap_or_else(models::fetch::default_cache_dir)
+        .join("all-MiniLM-L6-v2");
+    let t = Instant::now();
+    let embedder = models::embedder::Embedder::load(&dir)?;
+    let load_s = t.elapsed().as_secs_f64();
+    let sentences: Vec<String> = sim::speech::REFERENCE_RUSH_PHRASES
+        .iter()
+        .chain(&sim::speech::REFERENCE_YIELD_PHRASES)
+        .map(|s| format!("The other driver intends to yield. The other driver is general. The other driver said: {s}. The AV displays: I will go first."))
+        .collect();
+    let mut single = Vec::with_capacity(args.repeats);
+    for i in 0..args.repeats {
+        let t = Instant::now();
+        embedder.embed_one(&sentences[i % sentences.len()])?;
+        single.push(t.elapsed().as_secs_f64());
+    }
+    let batch: Vec<&str> = (0..32)
+        .map(|i| sentences[i % sentences.len()].as_str())
+        .collect();
+    let rounds = (args.repeats / 10).max(3);
+    let t = Instant::now();
+    for _ in 0..rounds {
+        embedder.embed(&batch)?;
+    }
+    let per_sentence_ms = 1e3 * t.elapsed().as_secs_f64() / (rounds * batch.len()) as f64;
+    println!(
+        "all-MiniLM-L6-v2 on candle, CPU, {} thread(s) available, experience sentences of ~30 tokens",
+        rayon::current_num_threads()
+    );
+    println!(
+        "| load (s) | one sentence p50 (ms) | one sentence p99 (ms) | per sentence in batches of 32 (ms) |"
+    );
+    println!("|---|---|---|---|");
+    println!(
+        "| {load_s:.2} | {:.2} | {:.2} | {per_sentence_ms:.2} |",
+        percentile_us(&mut single, 0.5) / 1e3,
+        percentile_us(&mut single, 0.99) / 1e3
+    );
+    Ok(())
+}

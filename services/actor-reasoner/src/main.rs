@@ -71,6 +71,8 @@ enum BenchCommand {
     Sim(bench::BenchSimArgs),
     /// Actor retrieval latency against memory size, partitioned and not, tree and linear scan.
     Retrieval(bench::BenchRetrievalArgs),
+    /// Sentence-embedding latency of the default embedder.
+    Embedder(bench::BenchEmbedderArgs),
 }
 
 fn main() -> Result<()> {
@@ -91,6 +93,7 @@ fn main() -> Result<()> {
         Command::Bench { what } => match what {
             BenchCommand::Sim(args) => bench::run_sim(args),
             BenchCommand::Retrieval(args) => bench::run_retrieval(args),
+            BenchCommand::Embedder(args) => bench::run_embedder(args),
         },
     }
 }
