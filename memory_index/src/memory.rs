@@ -173,6 +173,18 @@ impl Memory {
         &self.experience_texts[experience_index as usize]
     }
 
+    /// A stored record as a record to store again (export, copies), embedding included.
+    pub fn to_new_record(&self, r: &MemoryRecord) -> NewRecord {
+        NewRecord {
+            block_style: r.block_style,
+            features: r.features,
+            experience: r.experience.clone(),
+            embedding: self.embedding(r.experience_index).to_vec(),
+            action: r.action,
+            provenance: r.provenance.clone(),
+        }
+    }
+
     pub fn embedding(&self, experience_index: u32) -> &[f32] {
         let start = experience_index as usize * self.dim;
         &self.embeddings[start..start + self.dim]

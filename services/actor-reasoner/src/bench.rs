@@ -365,14 +365,7 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
                 .records()
                 .iter()
                 .take(n)
-                .map(|r| memory_index::NewRecord {
-                    block_style: r.block_style,
-                    features: r.features,
-                    experience: r.experience.clone(),
-                    embedding: memory.embedding(r.experience_index).to_vec(),
-                    action: r.action,
-                    provenance: r.provenance.clone(),
-                })
+                .map(|r| memory.to_new_record(r))
                 .collect();
             for batch in block.chunks(10_000) {
                 store.append(batch)?;

@@ -186,26 +186,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("progress template: {e}"))?
         .progress_chars("=> "),
     );
-    let mut out = match &args.out {
-        Some(path) => {
-            let path = prepare_output(path)?;
-            Some(std::io::BufWriter::new(
-                std::fs::File::create(&path)
-                    .with_context(|| format!("cannot create {}", path.display()))?,
-            ))
-        }
-        None => None,
-    };
-    let mut trajectories = match &args.trajectories {
-        Some(path) => {
-            let path = prepare_output(path)?;
-            Some(std::io::BufWriter::new(
-                std::fs::File::create(&path)
-                    .with_context(|| format!("cannot create {}", path.display()))?,
-            ))
-        }
-        None => None,
-    };
+    let mut out = args.out.as_deref().map(create_writer).transpose()?;
+    let mut trajectories = args
+        .trajectories
+        .as_deref()
+        .map(create_writer)
+        .transpose()?;
     let mut all_records: Vec<EpisodeRecord> = Vec::new();
     let mut observer_rows: Vec<(ScenarioKind, &str, Vec<ObserverScore>)> = Vec::new();
     for (scenario, policy) in &jobs {
@@ -329,6 +315,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A buffered file for JSON lines, creating its directory.
+fn create_writer(path: &std::path::Path) -> Result<std::io::BufWriter<std::fs::File>> {
+    let path = prepare_output(path)?;
+    Ok(std::io::BufWriter::new(
+        std::fs::File::create(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?,
+    ))
 }
 
 fn pct(x: f64) -> String {

@@ -126,14 +126,7 @@ fn export(file: &std::path::Path, out: &std::path::Path) -> Result<()> {
     for r in memory.records() {
         let line = RecordJson {
             id: Some(r.id),
-            record: NewRecord {
-                block_style: r.block_style,
-                features: r.features,
-                experience: r.experience.clone(),
-                embedding: memory.embedding(r.experience_index).to_vec(),
-                action: r.action,
-                provenance: r.provenance.clone(),
-            },
+            record: memory.to_new_record(r),
         };
         serde_json::to_writer(&mut w, &line)?;
         w.write_all(b"\n")?;

@@ -246,14 +246,7 @@ fn a_killed_import_keeps_every_committed_batch() {
     let before = writer.count().expect("count");
     let extra: Vec<NewRecord> = memory.records()[..10]
         .iter()
-        .map(|r| NewRecord {
-            block_style: r.block_style,
-            features: r.features,
-            experience: r.experience.clone(),
-            embedding: memory.embedding(r.experience_index).to_vec(),
-            action: r.action,
-            provenance: r.provenance.clone(),
-        })
+        .map(|r| memory.to_new_record(r))
         .collect();
     writer.append(&extra).expect("append after crash");
     assert_eq!(writer.count().expect("count"), before + 10);
