@@ -1,0 +1,263 @@
+//! Llama-family GGUF models on candle: the file's own tokenizer, its chat template, greedy
+//! decoding.
+//!
+//! The tokenizer is built from the GGUF metadata (`tokenizer.ggml.tokens`, `.merges`,
+//! `.token_type`) as a byte-level BPE without prefix space, digits split one by one, with the
+//! control and user-defined tokens added as special tokens. candle's own `TokenizerFromGguf`
+//! adds a prefix space, which breaks SmolLM2's chat markup (deps-notes).
+
+use candle_core::quantized::gguf_file;
+use candle_core::{Device, Tensor};
+use candle_transformers::models::quantized_llama::ModelWeights;
+use std::path::{Path, PathBuf};
+use tokenizers::models::bpe::{BPE, Vocab};
+use tokenizers::pre_tokenizers::byte_level::ByteLevel;
+use tokenizers::pre_tokenizers::digits::Digits;
+use tokenizers::pre_tokenizers::sequence::Sequence;
+use tokenizers::{AddedToken, DecoderWrapper, PreTokenizerWrapper, Tokenizer};
+
+#[derive(Debug, thiserror::Error)]
+pub enum LlmError {
+    #[error("{path}: {detail}")]
+    File { path: PathBuf, detail: String },
+    #[error("{path}: not a usable GGUF model: {detail}")]
+    BadModel { path: PathBuf, detail: String },
+    #[error("{path}: architecture {found:?}; only llama-family GGUF models are supported")]
+    Architecture { path: PathBuf, found: String },
+    #[error("tokenizer: {0}")]
+    Tokenizer(String),
+    #[error("model: {0}")]
+    Model(#[from] candle_core::Error),
+}
+
+/// How the file wants a conversation laid out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChatTemplate {
+    /// `<|im_start|>role\ncontent<|im_end|>\n` (SmolLM2, Qwen).
+    ChatMl,
+    /// `<|start_header_id|>role<|end_header_id|>\n\ncontent<|eot_id|>` (Llama 3).
+    Llama3,
+}
+
+impl ChatTemplate {
+    /// Recognises the template the GGUF declares (`tokenizer.chat_template`).
+    pub fn detect(template: Option<&str>) -> Option<ChatTemplate> {
+        let t = template.unwrap_or("<|im_start|>");
+        if t.contains("<|start_header_id|>") {
+            Some(ChatTemplate::Llama3)
+        } else if t.contains("<|im_start|>") {
+            Some(ChatTemplate::ChatMl)
+        } else {
+            None
+        }
+    }
+
+    /// A system + user turn, opened for the assistant's answer.
+    pub fn prompt(self, system: &str, user: &str) -> String {
+        match self {
+            ChatTemplate::ChatMl => format!(
+                "<|im_start|>system\n{system}<|im_end|>\n<|im_start|>user\n{user}<|im_end|>\n<|im_start|>assistant\n"
+            ),
+            ChatTemplate::Llama3 => format!(
+                "<|begin_of_text|><|start_header_id|>system<|end_header_id|>\n\n{system}<|eot_id|><|start_header_id|>user<|end_header_id|>\n\n{user}<|eot_id|><|start_header_id|>assistant<|end_header_id|>\n\n"
+            ),
+        }
+    }
+
+    /// The token text that ends an assistant turn.
+    pub fn end_of_turn(self) -> &'static str {
+        match self {
+            ChatTemplate::ChatMl => "<|im_end|>",
+            ChatTemplate::Llama3 => "<|eot_id|>",
+        }
+    }
+}
+
+fn strings(content: &gguf_file::Content, key: &str, path: &Path) -> Result<Vec<String>, LlmError> {
+    let bad = |detail: String| LlmError::BadModel {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let value = content
+        .metadata
+        .get(key)
+        .ok_or_else(|| bad(format!("no {key} in the metadata")))?;
+    value
+        .to_vec()
+        .map_err(|e| bad(format!("{key}: {e}")))?
+        .iter()
+        .map(|v| {
+            v.to_string()
+                .cloned()
+                .map_err(|e| bad(format!("{key}: {e}")))
+        })
+        .collect()
+}
+
+/// The tokenizer a GGUF file describes.
+pub fn tokenizer_from_gguf(
+    content: &gguf_file::Content,
+    path: &Path,
+) -> Result<Tokenizer, LlmError> {
+    let tokens = strings(content, "tokenizer.ggml.tokens", path)?;
+    let merges: Vec<(String, String)> = strings(content, "tokenizer.ggml.merges", path)?
+        .into_iter()
+        .filter_map(|m| {
+            m.split_once(' ')
+                .map(|(a, b)| (a.to_string(), b.to_string()))
+        })
+        .collect();
+    let types: Vec<i32> = match content.metadata.get("tokenizer.ggml.token_type") {
+        Some(v) => v
+            .to_vec()
+            .map_err(|e| LlmError::BadModel {
+                path: path.to_path_buf(),
+                detail: format!("token_type: {e}"),
+            })?
+            .iter()
+            .map(|t| t.to_i32().unwrap_or(1))
+            .collect(),
+        None => vec![1; tokens.len()],
+    };
+    let vocab: Vocab = tokens
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (t.clone(), i as u32))
+        .collect();
+    let bpe = BPE::builder()
+        .vocab_and_merges(vocab, merges)
+        .build()
+        .map_err(|e| LlmError::Tokenizer(e.to_string()))?;
+    let mut tokenizer = Tokenizer::new(bpe);
+    tokenizer.with_pre_tokenizer(Some(PreTokenizerWrapper::Sequence(Sequence::new(vec![
+        PreTokenizerWrapper::Digits(Digits::new(true)),
+        PreTokenizerWrapper::ByteLevel(ByteLevel::new(false, true, true)),
+    ]))));
+    tokenizer.with_decoder(Some(DecoderWrapper::ByteLevel(ByteLevel::default())));
+    // GGUF token types: 1 normal, 2 unknown, 3 control, 4 user defined, 5 unused, 6 byte.
+    let special: Vec<AddedToken> = tokens
+        .iter()
+        .zip(&types)
+        .filter(|(_, t)| (2..=5).contains(*t))
+        .map(|(s, _)| AddedToken::from(s.clone(), true))
+        .collect();
+    tokenizer
+        .add_special_tokens(special)
+        .map_err(|e| LlmError::Tokenizer(e.to_string()))?;
+    Ok(tokenizer)
+}
+
+/// A loaded model ready to continue text.
+pub struct Llm {
+    model: ModelWeights,
+    tokenizer: Tokenizer,
+    template: ChatTemplate,
+    end_of_turn: u32,
+    device: Device,
+}
+
+impl std::fmt::Debug for Llm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Llm")
+            .field("template", &self.template)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Llm {
+    /// Loads any llama-architecture GGUF file.
+    pub fn load(path: &Path) -> Result<Self, LlmError> {
+        let file_error = |e: std::io::Error| LlmError::File {
+            path: path.to_path_buf(),
+            detail: format!("{e} (the default model comes from `actor-reasoner models fetch`)"),
+        };
+        let mut file = std::fs::File::open(path).map_err(file_error)?;
+        let content = gguf_file::Content::read(&mut file).map_err(|e| LlmError::BadModel {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        let architecture = content
+            .metadata
+            .get("general.architecture")
+            .and_then(|v| v.to_string().ok())
+            .cloned()
+            .unwrap_or_default();
+        if architecture != "llama" {
+            return Err(LlmError::Architecture {
+                path: path.to_path_buf(),
+                found: architecture,
+            });
+        }
+        let declared = content
+            .metadata
+            .get("tokenizer.chat_template")
+            .and_then(|v| v.to_string().ok())
+            .cloned();
+        let template =
+            ChatTemplate::detect(declared.as_deref()).ok_or_else(|| LlmError::BadModel {
+                path: path.to_path_buf(),
+                detail: "its chat template is neither ChatML nor Llama 3".into(),
+            })?;
+        let tokenizer = tokenizer_from_gguf(&content, path)?;
+        let end_of_turn = tokenizer
+            .token_to_id(template.end_of_turn())
+            .ok_or_else(|| LlmError::BadModel {
+                path: path.to_path_buf(),
+                detail: format!("no {} token", template.end_of_turn()),
+            })?;
+        let device = Device::Cpu;
+        let model = ModelWeights::from_gguf(content, &mut file, &device).map_err(|e| {
+            LlmError::BadModel {
+                path: path.to_path_buf(),
+                detail: e.to_string(),
+            }
+        })?;
+        Ok(Self {
+            model,
+            tokenizer,
+            template,
+            end_of_turn,
+            device,
+        })
+    }
+
+    pub fn tokenizer(&self) -> &Tokenizer {
+        &self.tokenizer
+    }
+
+    pub fn template(&self) -> ChatTemplate {
+        self.template
+    }
+
+    pub fn encode(&self, text: &str) -> Result<Vec<u32>, LlmError> {
+        Ok(self
+            .tokenizer
+            .encode(text, false)
+            .map_err(|e| LlmError::Tokenizer(e.to_string()))?
+            .get_ids()
+            .to_vec())
+    }
+
+    /// Greedy continuation of `prompt` (raw text, template already applied), at most
+    /// `max_tokens` tokens, stopping at the end of the assistant's turn.
+    pub fn generate(&mut self, prompt: &str, max_tokens: usize) -> Result<String, LlmError> {
+        let ids = self.encode(prompt)?;
+        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
+        let mut logits = self.model.forward(&input, 0)?;
+        let mut out = Vec::new();
+        let mut position = ids.len();
+        for _ in 0..max_tokens {
+            let next = logits.squeeze(0)?.argmax(0)?.to_scalar::<u32>()?;
+            if next == self.end_of_turn {
+                break;
+            }
+            out.push(next);
+            let input = Tensor::new(&[next], &self.device)?.unsqueeze(0)?;
+            logits = self.model.forward(&input, position)?;
+            position += 1;
+        }
+        self.tokenizer
+            .decode(&out, true)
+            .map_err(|e| LlmError::Tokenizer(e.to_string()))
+    }
+}
