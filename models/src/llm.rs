@@ -245,8 +245,7 @@ impl Llm {
         let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
         let mut logits = self.model.forward(&input, 0)?;
         let mut out = Vec::new();
-        let mut position = ids.len();
-        for _ in 0..max_tokens {
+        for position in ids.len()..ids.len() + max_tokens {
             let next = logits.squeeze(0)?.argmax(0)?.to_scalar::<u32>()?;
             if next == self.end_of_turn {
                 break;
@@ -254,7 +253,6 @@ impl Llm {
             out.push(next);
             let input = Tensor::new(&[next], &self.device)?.unsqueeze(0)?;
             logits = self.model.forward(&input, position)?;
-            position += 1;
         }
         self.tokenizer
             .decode(&out, true)
