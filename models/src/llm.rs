@@ -147,6 +147,57 @@ pub fn tokenizer_from_gguf(
     Ok(tokenizer)
 }
 
+/// The weight format the model runs in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightFormat {
+    /// As the file stores them.
+    AsShipped,
+    /// Q4_1 (and other 4/5-bit block formats without a fast kernel in candle 0.11) re-quantized
+    /// to Q8_0 at load, which candle runs with SIMD.
+    Q8_0,
+}
+
+/// Re-quantizes slow block formats to Q8_0, writing a new GGUF image in memory.
+fn requantize(
+    content: &gguf_file::Content,
+    file: &mut std::fs::File,
+    path: &Path,
+) -> Result<Vec<u8>, LlmError> {
+    use candle_core::quantized::{GgmlDType, QTensor};
+    let bad = |e: candle_core::Error| LlmError::BadModel {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let device = Device::Cpu;
+    let mut names: Vec<&String> = content.tensor_infos.keys().collect();
+    names.sort();
+    let mut tensors: Vec<(String, QTensor)> = Vec::with_capacity(names.len());
+    for name in names {
+        let q = content.tensor(file, name, &device).map_err(bad)?;
+        let slow = matches!(
+            q.dtype(),
+            GgmlDType::Q4_1 | GgmlDType::Q4_0 | GgmlDType::Q5_0 | GgmlDType::Q5_1
+        );
+        let fits = q.shape().dims().last().is_some_and(|d| d % 32 == 0);
+        let q = if slow && fits {
+            QTensor::quantize(&q.dequantize(&device).map_err(bad)?, GgmlDType::Q8_0).map_err(bad)?
+        } else {
+            q
+        };
+        tensors.push((name.clone(), q));
+    }
+    let mut metadata: Vec<(&str, &gguf_file::Value)> = content
+        .metadata
+        .iter()
+        .map(|(k, v)| (k.as_str(), v))
+        .collect();
+    metadata.sort_by(|a, b| a.0.cmp(b.0));
+    let tensor_refs: Vec<(&str, &QTensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let mut image = std::io::Cursor::new(Vec::new());
+    gguf_file::write(&mut image, &metadata, &tensor_refs).map_err(bad)?;
+    Ok(image.into_inner())
+}
+
 /// A loaded model ready to continue text.
 pub struct Llm {
     model: ModelWeights,
@@ -165,8 +216,13 @@ impl std::fmt::Debug for Llm {
 }
 
 impl Llm {
-    /// Loads any llama-architecture GGUF file.
+    /// Loads any llama-architecture GGUF file, re-quantized to Q8_0 (the fastest format here
+    /// that keeps the output; see `bench llm`).
     pub fn load(path: &Path) -> Result<Self, LlmError> {
+        Self::load_with(path, WeightFormat::Q8_0)
+    }
+
+    pub fn load_with(path: &Path, format: WeightFormat) -> Result<Self, LlmError> {
         let file_error = |e: std::io::Error| LlmError::File {
             path: path.to_path_buf(),
             detail: format!("{e} (the default model comes from `actor-reasoner models fetch`)"),
@@ -206,12 +262,21 @@ impl Llm {
                 detail: format!("no {} token", template.end_of_turn()),
             })?;
         let device = Device::Cpu;
-        let model = ModelWeights::from_gguf(content, &mut file, &device).map_err(|e| {
-            LlmError::BadModel {
-                path: path.to_path_buf(),
-                detail: e.to_string(),
+        let bad = |e: candle_core::Error| LlmError::BadModel {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
+        let model = match format {
+            WeightFormat::AsShipped => {
+                ModelWeights::from_gguf(content, &mut file, &device).map_err(bad)?
             }
-        })?;
+            WeightFormat::Q8_0 => {
+                let image = requantize(&content, &mut file, path)?;
+                let mut reader = std::io::Cursor::new(image);
+                let converted = gguf_file::Content::read(&mut reader).map_err(bad)?;
+                ModelWeights::from_gguf(converted, &mut reader, &device).map_err(bad)?
+            }
+        };
         Ok(Self {
             model,
             tokenizer,
@@ -227,6 +292,13 @@ impl Llm {
 
     pub fn template(&self) -> ChatTemplate {
         self.template
+    }
+
+    /// Runs `ids` through the model from position 0 and returns the last position's logits
+    /// (for timing the prefill).
+    pub fn prefill(&mut self, ids: &[u32]) -> Result<Tensor, LlmError> {
+        let input = Tensor::new(ids, &self.device)?.unsqueeze(0)?;
+        Ok(self.model.forward(&input, 0)?)
     }
 
     pub fn encode(&self, text: &str) -> Result<Vec<u32>, LlmError> {

@@ -542,3 +542,74 @@ pub fn run_embedder(args: BenchEmbedderArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[derive(Args, Debug)]
+pub struct BenchLlmArgs {
+    /// A llama-family GGUF (default: the fetched SmolLM2-135M-Instruct).
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    #[arg(long, default_value_t = 32)]
+    pub decode_tokens: usize,
+}
+
+pub fn run_llm(args: BenchLlmArgs) -> Result<()> {
+    use models::llm::{Llm, WeightFormat};
+    let path = args.model.unwrap_or_else(|| {
+        models::fetch::default_cache_dir().join(models::fetch::SMOLLM2_GGUF.name)
+    });
+    let scene = "The AV is 24 m from the conflict point at 6.5 m/s. The other vehicle is 18 m from it at 8.9 m/s and arrives 1.2 s earlier. Over the last 3 s it accelerated and never braked. It said: I will go first.";
+    let long_user = format!(
+        "{scene} {scene} {scene} {scene} {scene} {scene} What does the other driver intend?"
+    );
+    println!(
+        "LLM speed on this CPU ({} threads), model {}",
+        rayon::current_num_threads(),
+        path.display()
+    );
+    println!(
+        "| weights | load (s) | prompt tokens | prefill (s) | prefill tok/s | decode tok/s | greedy answer |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (label, format) in [
+        ("as shipped (Q4_1)", WeightFormat::AsShipped),
+        ("re-quantized to Q8_0 at load", WeightFormat::Q8_0),
+    ] {
+        let t = Instant::now();
+        let mut llm = Llm::load_with(&path, format)?;
+        let load_s = t.elapsed().as_secs_f64();
+        let prompt = llm.template().prompt(
+            "You are the reasoning module of an autonomous vehicle.",
+            &long_user,
+        );
+        let ids = llm.encode(&prompt)?;
+        let mut prefill = Vec::new();
+        for _ in 0..3 {
+            let t = Instant::now();
+            llm.prefill(&ids)?;
+            prefill.push(t.elapsed().as_secs_f64());
+        }
+        prefill.sort_by(f64::total_cmp);
+        let short = llm.template().prompt(
+            "You are a careful driver.",
+            "A car on your right says: I will go first. What do you do?",
+        );
+        let t = Instant::now();
+        let answer = llm.generate(&short, args.decode_tokens)?;
+        let total = t.elapsed().as_secs_f64();
+        let produced = llm.encode(&answer)?.len().max(1);
+        // Decode rate net of the short prompt's prefill, measured separately.
+        let short_ids_vec = llm.encode(&short)?;
+        let t = Instant::now();
+        llm.prefill(&short_ids_vec)?;
+        let short_prefill = t.elapsed().as_secs_f64();
+        let decode_rate = produced as f64 / (total - short_prefill).max(1e-6);
+        println!(
+            "| {label} | {load_s:.2} | {} | {:.2} | {:.0} | {decode_rate:.0} | {:?} |",
+            ids.len(),
+            prefill[1],
+            ids.len() as f64 / prefill[1],
+            answer.replace('\n', " ")
+        );
+    }
+    Ok(())
+}

@@ -73,6 +73,8 @@ enum BenchCommand {
     Retrieval(bench::BenchRetrievalArgs),
     /// Sentence-embedding latency of the default embedder.
     Embedder(bench::BenchEmbedderArgs),
+    /// Prefill and decode speed of a GGUF model, as shipped and re-quantized.
+    Llm(bench::BenchLlmArgs),
 }
 
 fn main() -> Result<()> {
@@ -94,6 +96,7 @@ fn main() -> Result<()> {
             BenchCommand::Sim(args) => bench::run_sim(args),
             BenchCommand::Retrieval(args) => bench::run_retrieval(args),
             BenchCommand::Embedder(args) => bench::run_embedder(args),
+            BenchCommand::Llm(args) => bench::run_llm(args),
         },
     }
 }
