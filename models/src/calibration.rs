@@ -19,8 +19,7 @@ use crate::observer::Observation;
 use ipc_schema::DrivingStyle;
 use ipc_schema::mirror::VehicleStateJson;
 use serde::{Deserialize, Serialize};
-use sim::driver::{self, GAME_ACTIONS_MPS2, GameParams, Player, Track};
-use sim::geometry::Vec2;
+use sim::driver::{self, GAME_ACTIONS_MPS2, GameParams, Player};
 use sim::kinematics::{CONFLICT_ZONE_HALF_M, VEHICLE_LENGTH_M};
 
 /// One step of one human, as `eval --trajectories` writes it (JSON lines).
@@ -98,15 +97,7 @@ struct Prepared {
 }
 
 fn vehicle(s: &VehicleStateJson, limit: f64) -> Player<'static> {
-    Player {
-        track: Track::Heading {
-            position: Vec2::new(s.position_x_m, s.position_y_m),
-            heading_rad: s.heading_rad,
-        },
-        speed_mps: s.speed_mps,
-        speed_limit_mps: limit,
-        distance_to_destination_m: s.distance_to_destination_m,
-    }
+    crate::observer::heading_player(&ipc_schema::VehicleState::from(s), limit)
 }
 
 fn prepare(step: &TrajectoryStep, settings: &CalibrationSettings) -> Option<Prepared> {

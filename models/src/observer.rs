@@ -53,6 +53,19 @@ impl Default for ObserverConfig {
     }
 }
 
+/// A game player seen from outside: predicted straight ahead along its heading.
+pub fn heading_player(s: &VehicleState, speed_limit_mps: f64) -> Player<'static> {
+    Player {
+        track: Track::Heading {
+            position: Vec2::new(s.position_x_m, s.position_y_m),
+            heading_rad: s.heading_rad,
+        },
+        speed_mps: s.speed_mps,
+        speed_limit_mps,
+        distance_to_destination_m: s.distance_to_destination_m,
+    }
+}
+
 /// How likely a human is to take each action given its expected rewards.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -200,17 +213,8 @@ impl StyleObserver {
         if d_conflict < -CONFLICT_ZONE_HALF_M || committed {
             return (certain, free);
         }
-        let player = |s: &VehicleState, limit: f64| Player {
-            track: Track::Heading {
-                position: Vec2::new(s.position_x_m, s.position_y_m),
-                heading_rad: s.heading_rad,
-            },
-            speed_mps: s.speed_mps,
-            speed_limit_mps: limit,
-            distance_to_destination_m: s.distance_to_destination_m,
-        };
-        let me = player(hv, target);
-        let other = player(&obs.opponent, obs.opponent.speed_mps.max(8.0));
+        let me = heading_player(hv, target);
+        let other = heading_player(&obs.opponent, obs.opponent.speed_mps.max(8.0));
         let (rewards, _) = driver::expected_rewards(&me, params, &other, &self.config.game);
         let probabilities = self.config.choice.probabilities(&rewards);
         let realised = GAME_ACTIONS_MPS2.map(|a| {
