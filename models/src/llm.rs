@@ -198,6 +198,25 @@ fn requantize(
     Ok(image.into_inner())
 }
 
+/// A model whose KV cache already holds a fixed prompt prefix; clone-cheap (weights are
+/// shared), so every question continues from the same prefix without recomputing it.
+#[derive(Clone)]
+pub struct PrefixCache {
+    model: ModelWeights,
+    prefix: String,
+    len: usize,
+}
+
+impl PrefixCache {
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    pub fn tokens(&self) -> usize {
+        self.len
+    }
+}
+
 /// A loaded model ready to continue text.
 pub struct Llm {
     model: ModelWeights,
@@ -315,16 +334,95 @@ impl Llm {
     pub fn generate(&mut self, prompt: &str, max_tokens: usize) -> Result<String, LlmError> {
         let ids = self.encode(prompt)?;
         let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
-        let mut logits = self.model.forward(&input, 0)?;
+        let logits = self.model.forward(&input, 0)?;
+        let mut model = self.model.clone();
+        let out = self.decode_greedy(&mut model, logits, ids.len(), max_tokens)?;
+        self.model = model;
+        Ok(out)
+    }
+
+    /// Runs `prefix` once and keeps the model state after it.
+    pub fn cache_prefix(&mut self, prefix: &str) -> Result<PrefixCache, LlmError> {
+        let ids = self.encode(prefix)?;
+        let mut model = self.model.clone();
+        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
+        model.forward(&input, 0)?;
+        Ok(PrefixCache {
+            model,
+            prefix: prefix.to_string(),
+            len: ids.len(),
+        })
+    }
+
+    /// Next-token logits after `cache.prefix() + suffix`.
+    pub fn logits_after(&self, cache: &PrefixCache, suffix: &str) -> Result<Vec<f32>, LlmError> {
+        let ids = self.encode(suffix)?;
+        let mut model = cache.model.clone();
+        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
+        Ok(model
+            .forward(&input, cache.len)?
+            .squeeze(0)?
+            .to_vec1::<f32>()?)
+    }
+
+    /// [`Llm::logits_after`] feeding the suffix one token at a time (for checking the cache).
+    pub fn logits_after_stepwise(
+        &self,
+        cache: &PrefixCache,
+        suffix: &str,
+    ) -> Result<Vec<f32>, LlmError> {
+        let ids = self.encode(suffix)?;
+        let mut model = cache.model.clone();
+        let mut last = None;
+        for (k, id) in ids.iter().enumerate() {
+            let input = Tensor::new(&[*id], &self.device)?.unsqueeze(0)?;
+            last = Some(model.forward(&input, cache.len + k)?);
+        }
+        match last {
+            Some(t) => Ok(t.squeeze(0)?.to_vec1::<f32>()?),
+            None => Ok(Vec::new()),
+        }
+    }
+
+    /// Next-token logits after the whole of `prompt`.
+    pub fn logits(&mut self, prompt: &str) -> Result<Vec<f32>, LlmError> {
+        let ids = self.encode(prompt)?;
+        Ok(self.prefill(&ids)?.squeeze(0)?.to_vec1::<f32>()?)
+    }
+
+    /// Greedy continuation of `cache.prefix() + suffix` without recomputing the prefix. The
+    /// suffix is tokenized on its own, so the prefix should end at a token boundary (a newline
+    /// or a chat-template marker).
+    pub fn generate_after(
+        &self,
+        cache: &PrefixCache,
+        suffix: &str,
+        max_tokens: usize,
+    ) -> Result<String, LlmError> {
+        let ids = self.encode(suffix)?;
+        let mut model = cache.model.clone();
+        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
+        let logits = model.forward(&input, cache.len)?;
+        self.decode_greedy(&mut model, logits, cache.len + ids.len(), max_tokens)
+    }
+
+    fn decode_greedy(
+        &self,
+        model: &mut ModelWeights,
+        first: Tensor,
+        start: usize,
+        max_tokens: usize,
+    ) -> Result<String, LlmError> {
+        let mut logits = first;
         let mut out = Vec::new();
-        for position in ids.len()..ids.len() + max_tokens {
+        for position in start..start + max_tokens {
             let next = logits.squeeze(0)?.argmax(0)?.to_scalar::<u32>()?;
             if next == self.end_of_turn {
                 break;
             }
             out.push(next);
             let input = Tensor::new(&[next], &self.device)?.unsqueeze(0)?;
-            logits = self.model.forward(&input, position)?;
+            logits = model.forward(&input, position)?;
         }
         self.tokenizer
             .decode(&out, true)

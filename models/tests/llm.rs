@@ -108,3 +108,62 @@ fn bad_files_are_clear_errors() {
         "{err}"
     );
 }
+
+/// candle 0.11 quantizes activations row by row and takes different kernels for one-token and
+/// many-token steps, so a cached prefix (or token-by-token decoding) is not bit-identical to one
+/// pass over the whole prompt (deps-notes said it was): measured 0.57 of logits up to 33. The
+/// test bounds that noise and checks that the cache is reusable.
+#[test]
+fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {
+    let mut llm = Llm::load(&model_path()).expect("loads");
+    let template = llm.template();
+    let full = template.prompt(
+        "You are the reasoning module of an autonomous vehicle at an intersection.",
+        "The other driver said: I will yield. Who goes first?",
+    );
+    let split = full.find("The other driver said").expect("split point");
+    let (prefix, suffix) = full.split_at(split);
+    assert_eq!(
+        [
+            llm.encode(prefix).expect("ids"),
+            llm.encode(suffix).expect("ids")
+        ]
+        .concat(),
+        llm.encode(&full).expect("ids"),
+        "the split must fall on a token boundary"
+    );
+    let cache = llm.cache_prefix(prefix).expect("prefix");
+    let direct = llm.logits(&full).expect("logits");
+    let cached = llm.logits_after(&cache, suffix).expect("logits");
+    let stepwise = llm.logits_after_stepwise(&cache, suffix).expect("logits");
+    let diff = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let scale = direct.iter().map(|a| a.abs()).fold(0.0f32, f32::max);
+    eprintln!(
+        "max |logit difference| from the whole prompt: cached prefix {}, token by token {} (logits up to {scale})",
+        diff(&direct, &cached),
+        diff(&direct, &stepwise)
+    );
+    assert!(diff(&direct, &cached) < 0.05 * scale);
+    assert!(diff(&direct, &stepwise) < 0.05 * scale);
+    let argmax = |v: &[f32]| {
+        v.iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(i, _)| i)
+    };
+    assert_eq!(argmax(&direct), argmax(&cached), "the next token agrees");
+    let after = llm.generate_after(&cache, suffix, 16).expect("generate");
+    let _other = llm
+        .generate_after(&cache, "The other driver said: I will go first. Who goes first?<|im_end|>\n<|im_start|>assistant\n", 16)
+        .expect("generate");
+    assert_eq!(
+        llm.generate_after(&cache, suffix, 16).expect("generate"),
+        after,
+        "the cache is reusable"
+    );
+}

@@ -611,5 +611,36 @@ pub fn run_llm(args: BenchLlmArgs) -> Result<()> {
             answer.replace('\n', " ")
         );
     }
+    // The Reasoner's fixed instructions are a prefix: computed once, reused per question.
+    let mut llm = Llm::load_with(&path, WeightFormat::Q8_0)?;
+    let system = format!(
+        "You are the reasoning module of an autonomous vehicle. {scene} {scene} {scene} {scene} {scene}"
+    );
+    let full = llm.template().prompt(
+        &system,
+        "The other driver said: I will yield. What does it intend?",
+    );
+    let split = full.rfind("The other driver said").unwrap_or(full.len());
+    let (prefix, question) = full.split_at(split);
+    let cache = llm.cache_prefix(prefix)?;
+    let mut whole = Vec::new();
+    let mut cached = Vec::new();
+    for _ in 0..5 {
+        let t = Instant::now();
+        llm.logits(&full)?;
+        whole.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        llm.logits_after(&cache, question)?;
+        cached.push(t.elapsed().as_secs_f64());
+    }
+    whole.sort_by(f64::total_cmp);
+    cached.sort_by(f64::total_cmp);
+    println!(
+        "\nprefix cache (Q8_0): {}-token prefix, {}-token question: whole prompt {:.0} ms, question on the cached prefix {:.0} ms (medians of 5)",
+        cache.tokens(),
+        llm.encode(question)?.len(),
+        whole[2] * 1e3,
+        cached[2] * 1e3
+    );
     Ok(())
 }
