@@ -390,6 +390,48 @@ impl Llm {
         Ok(self.prefill(&ids)?.squeeze(0)?.to_vec1::<f32>()?)
     }
 
+    /// Log-probability of each option continuing `cache.prefix() + suffix` (summed over the
+    /// option's tokens): how the Reasoner makes the model choose among allowed answers instead
+    /// of parsing free text. One forward pass per option over its tokens.
+    pub fn score_options(
+        &self,
+        cache: &PrefixCache,
+        suffix: &str,
+        options: &[&str],
+    ) -> Result<Vec<f64>, LlmError> {
+        let context = self.encode(suffix)?;
+        let mut after_context = cache.model.clone();
+        let first = if context.is_empty() {
+            None
+        } else {
+            let input = Tensor::new(context.as_slice(), &self.device)?.unsqueeze(0)?;
+            Some(after_context.forward(&input, cache.len)?.squeeze(0)?)
+        };
+        let start = cache.len + context.len();
+        let mut scores = Vec::with_capacity(options.len());
+        for option in options {
+            let ids = self.encode(option)?;
+            let Some(first) = first.clone() else {
+                return Err(LlmError::Tokenizer(
+                    "score_options needs a non-empty suffix".into(),
+                ));
+            };
+            let mut model = after_context.clone();
+            let mut logits = first;
+            let mut total = 0.0f64;
+            for (k, id) in ids.iter().enumerate() {
+                let log_probs = candle_nn::ops::log_softmax(&logits, 0)?;
+                total += log_probs.get(*id as usize)?.to_scalar::<f32>()? as f64;
+                if k + 1 < ids.len() {
+                    let input = Tensor::new(&[*id], &self.device)?.unsqueeze(0)?;
+                    logits = model.forward(&input, start + k)?.squeeze(0)?;
+                }
+            }
+            scores.push(total);
+        }
+        Ok(scores)
+    }
+
     /// Greedy continuation of `cache.prefix() + suffix` without recomputing the prefix. The
     /// suffix is tokenized on its own, so the prefix should end at a token boundary (a newline
     /// or a chat-template marker).

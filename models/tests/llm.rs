@@ -167,3 +167,32 @@ fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {
         "the cache is reusable"
     );
 }
+
+#[test]
+fn options_are_scored_by_the_model() {
+    let mut llm = Llm::load(&model_path()).expect("loads");
+    let prompt = llm
+        .template()
+        .prompt("Answer with one word.", "Is the sky blue or green?");
+    let cache = llm.cache_prefix(&prompt).expect("prefix");
+    let scores = llm
+        .score_options(
+            &cache,
+            "The sky is",
+            &[" blue", " green", " purple elephant"],
+        )
+        .expect("scores");
+    eprintln!("log-probabilities: {scores:?}");
+    assert!(scores.iter().all(|s| s.is_finite() && *s < 0.0));
+    assert!(scores[0] > scores[1] && scores[1] > scores[2], "{scores:?}");
+    // Scoring is deterministic and leaves the cache untouched.
+    assert_eq!(
+        llm.score_options(
+            &cache,
+            "The sky is",
+            &[" blue", " green", " purple elephant"]
+        )
+        .expect("scores"),
+        scores
+    );
+}
