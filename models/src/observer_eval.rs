@@ -101,42 +101,82 @@ impl ObserverRun {
                 }
             }
         }
-        // The simulator knows the map: distances from each human's front to its stop line.
-        let to_line = scene
+        // The simulator knows the map: each human's distance from its front to its stop line,
+        // and whether it is following a vehicle in its lane.
+        let (to_line, following): (Vec<Option<f64>>, Vec<bool>) = scene
             .others()
             .map(|others| {
                 others
                     .iter()
-                    .map(|hv| {
-                        world
-                            .vehicles()
-                            .iter()
-                            .find(|v| v.id == hv.vehicle_id)
-                            .map(|v| {
-                                world.scenario().routes[v.route].stop_line_s
-                                    - (v.s_m + 0.5 * VEHICLE_LENGTH_M)
-                            })
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
-        let following = scene
-            .others()
-            .map(|others| {
-                others
-                    .iter()
-                    .map(|hv| {
-                        world
-                            .vehicles()
-                            .iter()
-                            .position(|v| v.id == hv.vehicle_id)
-                            .is_some_and(|index| world.leader_of(index).is_some())
-                    })
-                    .collect()
+                    .map(
+                        |hv| match world.vehicles().iter().position(|v| v.id == hv.vehicle_id) {
+                            Some(index) => {
+                                let v = &world.vehicles()[index];
+                                let line = world.scenario().routes[v.route].stop_line_s
+                                    - (v.s_m + 0.5 * VEHICLE_LENGTH_M);
+                                (Some(line), world.leader_of(index).is_some())
+                            }
+                            None => (None, false),
+                        },
+                    )
+                    .unzip()
             })
             .unwrap_or_default();
         self.previous = Some((scene, to_line, following));
     }
+}
+
+impl ObserverRun {
+    /// The belief about human `id` after the last step at or before `at_s`.
+    pub fn belief_at(&self, id: u32, at_s: f64) -> Option<&StyleBelief> {
+        self.beliefs
+            .iter()
+            .rfind(|(hv, t, _)| *hv == id && *t <= at_s + 1e-9)
+            .map(|(_, _, b)| b)
+    }
+}
+
+/// Runs one baseline episode with observers on every human; `record` keeps the trajectory
+/// steps for calibration.
+#[allow(clippy::too_many_arguments)]
+pub fn run_observed_episode(
+    kind: sim::EpisodeKind,
+    policy: sim::BaselineKind,
+    run_seed: u64,
+    episode: u64,
+    world_config: &sim::WorldConfig,
+    observer: &ObserverConfig,
+    record: bool,
+) -> Result<(ObserverRun, sim::EpisodeRun), sim::EpisodeError> {
+    let mut tracker: Option<ObserverRun> = None;
+    let mut hook = |world: &World| {
+        tracker
+            .get_or_insert_with(|| {
+                let mut run = ObserverRun::new(observer, world);
+                run.recorded = record.then(Vec::new);
+                run
+            })
+            .on_step(world);
+    };
+    let run = sim::run_baseline_episode_observed(
+        kind,
+        policy,
+        run_seed,
+        episode,
+        world_config,
+        false,
+        false,
+        Some(&mut hook),
+    )?;
+    // The hook runs before the first step, so the tracker always exists.
+    let tracker = tracker.unwrap_or_else(|| ObserverRun {
+        recorded: None,
+        observers: Vec::new(),
+        previous: None,
+        beliefs: Vec::new(),
+        started_at: Vec::new(),
+    });
+    Ok((tracker, run))
 }
 
 /// Accuracy of the observer at given times since the interaction began.
@@ -179,13 +219,7 @@ impl ObserverScore {
                     continue;
                 }
                 let id = hv_index as u32 + 1;
-                // The belief after the last step at or before `at`.
-                let Some(belief) = run
-                    .beliefs
-                    .iter()
-                    .rfind(|(hv, t, _)| *hv == id && *t <= at + 1e-9)
-                    .map(|(_, _, b)| b)
-                else {
+                let Some(belief) = run.belief_at(id, at) else {
                     continue;
                 };
                 self.style_total[k] += 1;
@@ -231,18 +265,10 @@ pub fn confusion(runs: &[(ObserverRun, EpisodeRecord)], at_s: f64) -> [[usize; 3
     for (run, record) in runs {
         for (hv_index, (_, truth)) in record.spec.hvs.iter().enumerate() {
             let id = hv_index as u32 + 1;
-            if let Some((_, _, b)) = run
-                .beliefs
-                .iter()
-                .rfind(|(hv, t, _)| *hv == id && *t <= at_s)
-            {
+            if let Some(b) = run.belief_at(id, at_s) {
                 m[truth.code() as usize][b.style.code() as usize] += 1;
             }
         }
     }
     m
-}
-
-pub fn style_name(k: usize) -> DrivingStyle {
-    DrivingStyle::ALL[k]
 }

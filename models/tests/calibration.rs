@@ -3,7 +3,7 @@
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use models::ObserverConfig;
 use models::calibration::{CalibrationSettings, TrajectoryStep, calibrate, reference_ratio};
-use models::observer_eval::ObserverRun;
+use models::observer_eval::run_observed_episode;
 use sim::{BaselineKind, EpisodeKind, WorldConfig};
 
 const TRUE_BETA: f64 = 3.0;
@@ -30,28 +30,17 @@ fn trajectories_in(
                 hv_count: 1,
                 style: Some(style),
             };
-            let mut tracker: Option<ObserverRun> = None;
-            let mut hook = |world: &sim::World| {
-                tracker
-                    .get_or_insert_with(|| {
-                        let mut run = ObserverRun::new(&observer, world);
-                        run.recorded = Some(Vec::new());
-                        run
-                    })
-                    .on_step(world);
-            };
-            sim::run_baseline_episode_observed(
+            let (tracker, _) = run_observed_episode(
                 kind,
                 BaselineKind::Naive,
                 5,
                 episode,
                 &config,
-                false,
-                false,
-                Some(&mut hook),
+                &observer,
+                true,
             )
             .expect("episode");
-            steps.extend(tracker.and_then(|t| t.recorded).unwrap_or_default());
+            steps.extend(tracker.recorded.unwrap_or_default());
         }
     }
     steps

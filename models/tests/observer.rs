@@ -2,7 +2,7 @@
 //! simulated humans of each style.
 
 use ipc_schema::{DrivingStyle, HvIntent, ScenarioKind, VehicleRole, VehicleState};
-use models::observer_eval::{ObserverRun, ObserverScore};
+use models::observer_eval::{ObserverScore, run_observed_episode};
 use models::{Observation, ObserverConfig, StyleObserver};
 use sim::geometry::Vec2;
 use sim::{BaselineKind, EpisodeKind, WorldConfig};
@@ -111,24 +111,17 @@ fn score(scenario: ScenarioKind, style: DrivingStyle, episodes: u64) -> Observer
             hv_count: 1,
             style: Some(style),
         };
-        let mut tracker: Option<ObserverRun> = None;
-        let mut hook = |world: &sim::World| {
-            tracker
-                .get_or_insert_with(|| ObserverRun::new(&observer, world))
-                .on_step(world);
-        };
-        let run = sim::run_baseline_episode_observed(
+        let (tracker, run) = run_observed_episode(
             kind,
             BaselineKind::Idm,
             77,
             episode,
             &config,
+            &observer,
             false,
-            false,
-            Some(&mut hook),
         )
         .expect("episode");
-        total.add(&tracker.expect("hook ran"), &run.record);
+        total.add(&tracker, &run.record);
     }
     total
 }

@@ -8,7 +8,7 @@ use ipc_schema::DrivingStyle;
 use ipc_schema::ScenarioKind;
 use models::ObserverConfig;
 use models::calibration::TrajectoryStep;
-use models::observer_eval::{ObserverRun, ObserverScore};
+use models::observer_eval::{ObserverScore, run_observed_episode};
 use rayon::prelude::*;
 use sim::{BaselineKind, EpisodeKind, EpisodeRecord, Summary, WorldConfig};
 use std::io::Write;
@@ -107,28 +107,15 @@ fn run_observed(
     config: &WorldConfig,
     record: bool,
 ) -> Result<Observed> {
-    let observer = ObserverConfig::default();
-    let mut tracker: Option<ObserverRun> = None;
-    let mut hook = |world: &sim::World| {
-        tracker
-            .get_or_insert_with(|| {
-                let mut run = ObserverRun::new(&observer, world);
-                run.recorded = record.then(Vec::new);
-                run
-            })
-            .on_step(world);
-    };
-    let run = sim::run_baseline_episode_observed(
+    let (mut tracker, run) = run_observed_episode(
         kind,
         policy,
         run_seed,
         episode,
         config,
-        false,
-        false,
-        Some(&mut hook),
+        &ObserverConfig::default(),
+        record,
     )?;
-    let mut tracker = tracker.ok_or_else(|| anyhow::anyhow!("observer hook never ran"))?;
     let steps = tracker.recorded.take().unwrap_or_default();
     let scores = std::iter::once(None)
         .chain(DrivingStyle::ALL.iter().map(|s| Some(*s)))
