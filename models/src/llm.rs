@@ -54,14 +54,41 @@ impl ChatTemplate {
 
     /// A system + user turn, opened for the assistant's answer.
     pub fn prompt(self, system: &str, user: &str) -> String {
+        format!("{}{}", self.system(system), self.user(user))
+    }
+
+    /// The opening of a conversation with its system message.
+    pub fn system(self, system: &str) -> String {
         match self {
-            ChatTemplate::ChatMl => format!(
-                "<|im_start|>system\n{system}<|im_end|>\n<|im_start|>user\n{user}<|im_end|>\n<|im_start|>assistant\n"
-            ),
+            ChatTemplate::ChatMl => format!("<|im_start|>system\n{system}<|im_end|>\n"),
             ChatTemplate::Llama3 => format!(
-                "<|begin_of_text|><|start_header_id|>system<|end_header_id|>\n\n{system}<|eot_id|><|start_header_id|>user<|end_header_id|>\n\n{user}<|eot_id|><|start_header_id|>assistant<|end_header_id|>\n\n"
+                "<|begin_of_text|><|start_header_id|>system<|end_header_id|>\n\n{system}<|eot_id|>"
             ),
         }
+    }
+
+    /// A user turn, followed by the opening of the assistant's answer.
+    pub fn user(self, user: &str) -> String {
+        match self {
+            ChatTemplate::ChatMl => {
+                format!("<|im_start|>user\n{user}<|im_end|>\n<|im_start|>assistant\n")
+            }
+            ChatTemplate::Llama3 => format!(
+                "<|start_header_id|>user<|end_header_id|>\n\n{user}<|eot_id|><|start_header_id|>assistant<|end_header_id|>\n\n"
+            ),
+        }
+    }
+
+    /// The rest of an assistant turn opened by [`ChatTemplate::user`].
+    pub fn assistant(self, answer: &str) -> String {
+        format!(
+            "{answer}{}{}",
+            self.end_of_turn(),
+            match self {
+                ChatTemplate::ChatMl => "\n",
+                ChatTemplate::Llama3 => "",
+            }
+        )
     }
 
     /// The token text that ends an assistant turn.
@@ -155,6 +182,9 @@ pub enum WeightFormat {
     /// Q4_1 (and other 4/5-bit block formats without a fast kernel in candle 0.11) re-quantized
     /// to Q8_0 at load, which candle runs with SIMD.
     Q8_0,
+    /// Every matrix expanded to f32 at load: batched prefill runs on candle's f32 GEMM, which
+    /// on some CPUs is several times faster than its Q8_0 kernel (four times as much memory).
+    F32,
 }
 
 /// Re-quantizes slow block formats to Q8_0, writing a new GGUF image in memory.
@@ -162,6 +192,7 @@ fn requantize(
     content: &gguf_file::Content,
     file: &mut std::fs::File,
     path: &Path,
+    target: candle_core::quantized::GgmlDType,
 ) -> Result<Vec<u8>, LlmError> {
     use candle_core::quantized::{GgmlDType, QTensor};
     let bad = |e: candle_core::Error| LlmError::BadModel {
@@ -174,13 +205,16 @@ fn requantize(
     let mut tensors: Vec<(String, QTensor)> = Vec::with_capacity(names.len());
     for name in names {
         let q = content.tensor(file, name, &device).map_err(bad)?;
-        let slow = matches!(
-            q.dtype(),
-            GgmlDType::Q4_1 | GgmlDType::Q4_0 | GgmlDType::Q5_0 | GgmlDType::Q5_1
-        );
-        let fits = q.shape().dims().last().is_some_and(|d| d % 32 == 0);
-        let q = if slow && fits {
-            QTensor::quantize(&q.dequantize(&device).map_err(bad)?, GgmlDType::Q8_0).map_err(bad)?
+        let convert = match target {
+            GgmlDType::F32 => q.dtype() != GgmlDType::F32,
+            _ => matches!(
+                q.dtype(),
+                GgmlDType::Q4_1 | GgmlDType::Q4_0 | GgmlDType::Q5_0 | GgmlDType::Q5_1
+            ),
+        };
+        let fits = target == GgmlDType::F32 || q.shape().dims().last().is_some_and(|d| d % 32 == 0);
+        let q = if convert && fits {
+            QTensor::quantize(&q.dequantize(&device).map_err(bad)?, target).map_err(bad)?
         } else {
             q
         };
@@ -223,6 +257,11 @@ pub struct Llm {
     tokenizer: Tokenizer,
     template: ChatTemplate,
     end_of_turn: u32,
+    /// Tokens whose text contains a line break (where one-line answers end).
+    newline_tokens: Vec<u32>,
+    name: String,
+    parameters: u64,
+    format: WeightFormat,
     device: Device,
 }
 
@@ -274,6 +313,21 @@ impl Llm {
                 detail: "its chat template is neither ChatML nor Llama 3".into(),
             })?;
         let tokenizer = tokenizer_from_gguf(&content, path)?;
+        let name = content
+            .metadata
+            .get("general.name")
+            .and_then(|v| v.to_string().ok())
+            .cloned()
+            .unwrap_or_else(|| {
+                path.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            });
+        let parameters = content
+            .tensor_infos
+            .values()
+            .map(|t| t.shape.elem_count() as u64)
+            .sum();
         let end_of_turn = tokenizer
             .token_to_id(template.end_of_turn())
             .ok_or_else(|| LlmError::BadModel {
@@ -289,20 +343,63 @@ impl Llm {
             WeightFormat::AsShipped => {
                 ModelWeights::from_gguf(content, &mut file, &device).map_err(bad)?
             }
-            WeightFormat::Q8_0 => {
-                let image = requantize(&content, &mut file, path)?;
+            WeightFormat::Q8_0 | WeightFormat::F32 => {
+                let target = match format {
+                    WeightFormat::F32 => candle_core::quantized::GgmlDType::F32,
+                    _ => candle_core::quantized::GgmlDType::Q8_0,
+                };
+                let image = requantize(&content, &mut file, path, target)?;
                 let mut reader = std::io::Cursor::new(image);
                 let converted = gguf_file::Content::read(&mut reader).map_err(bad)?;
                 ModelWeights::from_gguf(converted, &mut reader, &device).map_err(bad)?
             }
         };
+        let newline_tokens = (0..tokenizer.get_vocab_size(true) as u32)
+            .filter(|id| {
+                tokenizer
+                    .id_to_token(*id)
+                    .is_some_and(|t| t.contains('\u{010a}') || t.contains('\n'))
+            })
+            .collect();
         Ok(Self {
             model,
             tokenizer,
             template,
             end_of_turn,
+            newline_tokens,
+            name,
+            parameters,
+            format,
             device,
         })
+    }
+
+    /// The model's name as the file declares it (`general.name`), else the file name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Number of weights in the file.
+    pub fn parameters(&self) -> u64 {
+        self.parameters
+    }
+
+    pub fn format(&self) -> WeightFormat {
+        self.format
+    }
+
+    /// A short tag naming the model and the format it runs in, for verdicts and reports.
+    pub fn tag(&self) -> String {
+        let format = match self.format {
+            WeightFormat::AsShipped => "as-shipped",
+            WeightFormat::Q8_0 => "q8_0",
+            WeightFormat::F32 => "f32",
+        };
+        format!(
+            "{} ({:.0}M, {format})",
+            self.name,
+            self.parameters as f64 / 1e6
+        )
     }
 
     pub fn tokenizer(&self) -> &Tokenizer {
@@ -335,10 +432,13 @@ impl Llm {
         let ids = self.encode(prompt)?;
         let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
         let logits = self.model.forward(&input, 0)?;
-        let mut model = self.model.clone();
-        let out = self.decode_greedy(&mut model, logits, ids.len(), max_tokens)?;
-        self.model = model;
-        Ok(out)
+        let mut continuation = Continuation {
+            llm: self,
+            model: self.model.clone(),
+            position: ids.len(),
+            logits: Some(logits.squeeze(0)?),
+        };
+        continuation.generate(max_tokens, Stop::EndOfTurn)
     }
 
     /// Runs `prefix` once and keeps the model state after it.
@@ -392,44 +492,16 @@ impl Llm {
 
     /// Log-probability of each option continuing `cache.prefix() + suffix` (summed over the
     /// option's tokens): how the Reasoner makes the model choose among allowed answers instead
-    /// of parsing free text. One forward pass per option over its tokens.
+    /// of parsing free text.
     pub fn score_options(
         &self,
         cache: &PrefixCache,
         suffix: &str,
         options: &[&str],
     ) -> Result<Vec<f64>, LlmError> {
-        let context = self.encode(suffix)?;
-        let mut after_context = cache.model.clone();
-        let first = if context.is_empty() {
-            None
-        } else {
-            let input = Tensor::new(context.as_slice(), &self.device)?.unsqueeze(0)?;
-            Some(after_context.forward(&input, cache.len)?.squeeze(0)?)
-        };
-        let start = cache.len + context.len();
-        let mut scores = Vec::with_capacity(options.len());
-        for option in options {
-            let ids = self.encode(option)?;
-            let Some(first) = first.clone() else {
-                return Err(LlmError::Tokenizer(
-                    "score_options needs a non-empty suffix".into(),
-                ));
-            };
-            let mut model = after_context.clone();
-            let mut logits = first;
-            let mut total = 0.0f64;
-            for (k, id) in ids.iter().enumerate() {
-                let log_probs = candle_nn::ops::log_softmax(&logits, 0)?;
-                total += log_probs.get(*id as usize)?.to_scalar::<f32>()? as f64;
-                if k + 1 < ids.len() {
-                    let input = Tensor::new(&[*id], &self.device)?.unsqueeze(0)?;
-                    logits = model.forward(&input, start + k)?.squeeze(0)?;
-                }
-            }
-            scores.push(total);
-        }
-        Ok(scores)
+        let mut continuation = self.continue_from(cache);
+        continuation.feed(suffix)?;
+        continuation.option_log_probs(options)
     }
 
     /// Greedy continuation of `cache.prefix() + suffix` without recomputing the prefix. The
@@ -441,32 +513,127 @@ impl Llm {
         suffix: &str,
         max_tokens: usize,
     ) -> Result<String, LlmError> {
-        let ids = self.encode(suffix)?;
-        let mut model = cache.model.clone();
-        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
-        let logits = model.forward(&input, cache.len)?;
-        self.decode_greedy(&mut model, logits, cache.len + ids.len(), max_tokens)
+        let mut continuation = self.continue_from(cache);
+        continuation.feed(suffix)?;
+        continuation.generate(max_tokens, Stop::EndOfTurn)
     }
 
-    fn decode_greedy(
-        &self,
-        model: &mut ModelWeights,
-        first: Tensor,
-        start: usize,
-        max_tokens: usize,
-    ) -> Result<String, LlmError> {
-        let mut logits = first;
-        let mut out = Vec::new();
-        for position in start..start + max_tokens {
-            let next = logits.squeeze(0)?.argmax(0)?.to_scalar::<u32>()?;
-            if next == self.end_of_turn {
+    /// A text written from the start, nothing cached (the naive path, for comparison).
+    pub fn continue_fresh(&self) -> Continuation<'_> {
+        Continuation {
+            llm: self,
+            model: self.model.clone(),
+            position: 0,
+            logits: None,
+        }
+    }
+
+    /// A text being written after a cached prefix, fed and decoded piece by piece.
+    pub fn continue_from<'a>(&'a self, cache: &PrefixCache) -> Continuation<'a> {
+        Continuation {
+            llm: self,
+            model: cache.model.clone(),
+            position: cache.len,
+            logits: None,
+        }
+    }
+}
+
+/// Where greedy generation stops (besides its token budget).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stop {
+    /// At the end of the assistant's turn.
+    EndOfTurn,
+    /// At the end of the turn or of the line, whichever comes first.
+    EndOfLine,
+}
+
+/// The model state after a prefix and whatever was fed since: the Reasoner's chain of thought
+/// is written field by field into one of these, so nothing is computed twice.
+pub struct Continuation<'a> {
+    llm: &'a Llm,
+    model: ModelWeights,
+    position: usize,
+    /// Next-token logits after everything fed so far (None before the first feed).
+    logits: Option<Tensor>,
+}
+
+impl Continuation<'_> {
+    /// Tokens in the context so far (prefix included).
+    pub fn position(&self) -> usize {
+        self.position
+    }
+
+    /// Appends `text` in one forward pass.
+    pub fn feed(&mut self, text: &str) -> Result<(), LlmError> {
+        let ids = self.llm.encode(text)?;
+        self.feed_ids(&ids)
+    }
+
+    /// Appends already tokenized text in one forward pass.
+    pub fn feed_ids(&mut self, ids: &[u32]) -> Result<(), LlmError> {
+        if ids.is_empty() {
+            return Ok(());
+        }
+        let input = Tensor::new(ids, &self.llm.device)?.unsqueeze(0)?;
+        self.logits = Some(self.model.forward(&input, self.position)?.squeeze(0)?);
+        self.position += ids.len();
+        Ok(())
+    }
+
+    fn next_logits(&self) -> Result<&Tensor, LlmError> {
+        self.logits
+            .as_ref()
+            .ok_or_else(|| LlmError::Tokenizer("nothing fed after the prefix yet".into()))
+    }
+
+    /// Log-probability of each option as the next text (summed over its tokens); the state is
+    /// left as it was.
+    pub fn option_log_probs(&self, options: &[&str]) -> Result<Vec<f64>, LlmError> {
+        let first = self.next_logits()?;
+        let first_log_probs = candle_nn::ops::log_softmax(first, 0)?;
+        let mut scores = Vec::with_capacity(options.len());
+        for option in options {
+            let ids = self.llm.encode(option)?;
+            let Some((head, rest)) = ids.split_first() else {
+                return Err(LlmError::Tokenizer(format!(
+                    "option {option:?} has no tokens"
+                )));
+            };
+            let mut total = first_log_probs.get(*head as usize)?.to_scalar::<f32>()? as f64;
+            if !rest.is_empty() {
+                let mut model = self.model.clone();
+                let mut previous = *head;
+                for (position, id) in (self.position..).zip(rest) {
+                    let input = Tensor::new(&[previous], &self.llm.device)?.unsqueeze(0)?;
+                    let logits = model.forward(&input, position)?.squeeze(0)?;
+                    let log_probs = candle_nn::ops::log_softmax(&logits, 0)?;
+                    total += log_probs.get(*id as usize)?.to_scalar::<f32>()? as f64;
+                    previous = *id;
+                }
+            }
+            scores.push(total);
+        }
+        Ok(scores)
+    }
+
+    /// Greedy decoding of at most `max_tokens` tokens; the generated tokens (not the stop
+    /// token) stay in the context.
+    pub fn generate(&mut self, max_tokens: usize, stop: Stop) -> Result<String, LlmError> {
+        let mut out: Vec<u32> = Vec::new();
+        for _ in 0..max_tokens {
+            let next = self.next_logits()?.argmax(0)?.to_scalar::<u32>()?;
+            if next == self.llm.end_of_turn {
+                break;
+            }
+            if stop == Stop::EndOfLine && self.llm.newline_tokens.contains(&next) {
                 break;
             }
             out.push(next);
-            let input = Tensor::new(&[next], &self.device)?.unsqueeze(0)?;
-            logits = model.forward(&input, position)?;
+            self.feed_ids(&[next])?;
         }
-        self.tokenizer
+        self.llm
+            .tokenizer
             .decode(&out, true)
             .map_err(|e| LlmError::Tokenizer(e.to_string()))
     }

@@ -644,3 +644,157 @@ pub fn run_llm(args: BenchLlmArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[derive(Args, Debug)]
+pub struct BenchReasonerArgs {
+    /// A llama-family GGUF (default: the fetched SmolLM2-135M-Instruct).
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    /// How many of the labelled scenes to use (all 36 by default).
+    #[arg(long, default_value_t = 36)]
+    pub scenes: usize,
+    /// Scenes for the slow configurations (naive path, training mode).
+    #[arg(long, default_value_t = 4)]
+    pub slow_scenes: usize,
+    /// Re-reason every this many frames in the stream measurement (10 Hz frames: 5 = 2 Hz).
+    #[arg(long, default_value_t = 5)]
+    pub every_frames: usize,
+}
+
+fn percentile_ms(samples_ms: &mut [f64], q: f64) -> f64 {
+    samples_ms.sort_by(f64::total_cmp);
+    sim::metrics::quantile(samples_ms, q)
+}
+
+/// Milliseconds with the precision they deserve: sub-millisecond figures keep their digits.
+fn readable_ms(ms: f64) -> String {
+    if ms < 10.0 {
+        format!("{ms:.3}")
+    } else {
+        format!("{ms:.0}")
+    }
+}
+
+struct ReasonerRun {
+    latencies_ms: Vec<f64>,
+    prompt_tokens: usize,
+    prefill_s: f64,
+    decoded_tokens: usize,
+    decode_s: f64,
+    fallbacks: usize,
+    reused: usize,
+}
+
+fn run_reasoner_on(
+    reasoner: &mut models::reasoner::Reasoner,
+    cases: &[models::reasoner::cases::SceneCase],
+    stream_every: Option<usize>,
+) -> Result<ReasonerRun> {
+    let mut run = ReasonerRun {
+        latencies_ms: Vec::new(),
+        prompt_tokens: 0,
+        prefill_s: 0.0,
+        decoded_tokens: 0,
+        decode_s: 0.0,
+        fallbacks: 0,
+        reused: 0,
+    };
+    for case in cases {
+        reasoner.reset();
+        let frames = case.frames();
+        let mut previous: Option<models::reasoner::Verdict> = None;
+        for (i, frame) in frames.iter().enumerate() {
+            let last = i + 1 == frames.len();
+            let ask = match stream_every {
+                Some(every) => (i + 1) % every == 0 || last,
+                None => last,
+            };
+            if !ask {
+                reasoner.observe(frame)?;
+                continue;
+            }
+            let v =
+                reasoner.reason_on(frame, None, case.instruction.as_deref(), previous.as_ref())?;
+            run.latencies_ms.push(v.latency.total_ns as f64 / 1e6);
+            run.prompt_tokens += v.latency.prompt_tokens;
+            run.prefill_s += v.latency.prefill_ns as f64 / 1e9;
+            run.decoded_tokens += v.latency.decoded_tokens;
+            run.decode_s += v.latency.decode_ns as f64 / 1e9;
+            run.fallbacks += usize::from(v.is_fallback());
+            run.reused += usize::from(v.ehmi_reused);
+            previous = Some(v);
+        }
+    }
+    Ok(run)
+}
+
+pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
+    use crate::reason_cmd::{ModeArg, ReasonerArgs, WeightsArg, load_reasoner_with};
+    let cases = models::reasoner::cases::parse_cases(models::reasoner::cases::LABELLED_SCENES)?;
+    let all: Vec<_> = cases.into_iter().take(args.scenes.max(1)).collect();
+    let slow: Vec<_> = all.iter().take(args.slow_scenes.max(1)).cloned().collect();
+    let understanding_model = crate::reason_cmd::load_understanding(None)?.model;
+    println!(
+        "Reasoner latency on this CPU ({} threads); {} labelled scenes (data/reasoner/labelled_scenes.json), {} for the slow configurations",
+        rayon::current_num_threads(),
+        all.len(),
+        slow.len()
+    );
+    println!(
+        "cold: one verdict per scene, no previous verdict; stream: a verdict every {} frames (10 Hz frames) carrying the previous one, as the deployed Reasoner runs",
+        args.every_frames
+    );
+    println!(
+        "| mode | weights | prefix cache | measurement | verdicts | p50 (ms) | p95 (ms) | prefill tok/s | decode tok/s | eHMI reused | fallbacks |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let configs: [(ModeArg, WeightsArg, bool, bool); 6] = [
+        (ModeArg::Deployment, WeightsArg::Q8_0, true, false),
+        (ModeArg::Deployment, WeightsArg::F32, true, false),
+        (ModeArg::Deployment, WeightsArg::Q8_0, false, true),
+        (ModeArg::Deployment, WeightsArg::AsShipped, false, true),
+        (ModeArg::Training, WeightsArg::Q8_0, true, true),
+        (ModeArg::Training, WeightsArg::F32, true, true),
+    ];
+    for (mode, weights, reuse_prefix, is_slow) in configs {
+        let reasoner_args = ReasonerArgs {
+            model: args.model.clone(),
+            mode,
+            llm_weight: None,
+            intent_model: None,
+            weights,
+        };
+        let mut reasoner = load_reasoner_with(
+            &reasoner_args,
+            weights.into(),
+            reuse_prefix,
+            understanding_model.clone(),
+        )?;
+        let scenes = if is_slow { &slow } else { &all };
+        let mut measurements = vec![("cold", run_reasoner_on(&mut reasoner, scenes, None)?)];
+        if mode == ModeArg::Deployment && !is_slow {
+            measurements.push((
+                "stream",
+                run_reasoner_on(&mut reasoner, scenes, Some(args.every_frames.max(1)))?,
+            ));
+        }
+        for (label, mut run) in measurements {
+            let n = run.latencies_ms.len();
+            println!(
+                "| {mode:?} | {weights:?} | {} | {label} | {n} | {} | {} | {:.0} | {:.0} | {} | {} |",
+                if reuse_prefix {
+                    "reused"
+                } else {
+                    "none (naive)"
+                },
+                readable_ms(percentile_ms(&mut run.latencies_ms, 0.5)),
+                readable_ms(percentile_ms(&mut run.latencies_ms, 0.95)),
+                run.prompt_tokens as f64 / run.prefill_s.max(1e-9),
+                run.decoded_tokens as f64 / run.decode_s.max(1e-9),
+                run.reused,
+                run.fallbacks,
+            );
+        }
+    }
+    Ok(())
+}

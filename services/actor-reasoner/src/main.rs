@@ -3,9 +3,11 @@
 mod bench;
 mod calibrate;
 mod eval;
+mod intent_cmd;
 mod memory_cmd;
 mod models_cmd;
 mod plots;
+mod reason_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
@@ -48,6 +50,13 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
     Calibrate(calibrate::CalibrateArgs),
+    /// One Reasoner verdict per scene of a scene file (labelled cases: with agreement).
+    Reason(reason_cmd::ReasonArgs),
+    /// Train and evaluate the instruction intent model.
+    Intent {
+        #[command(subcommand)]
+        what: intent_cmd::IntentCommand,
+    },
     /// Install and check the default models.
     Models {
         #[command(subcommand)]
@@ -75,6 +84,9 @@ enum BenchCommand {
     Embedder(bench::BenchEmbedderArgs),
     /// Prefill and decode speed of a GGUF model, as shipped and re-quantized.
     Llm(bench::BenchLlmArgs),
+    /// Verdict latency of the Reasoner in both modes, against the naive path (no prefix cache,
+    /// weights as shipped) in the same run.
+    Reasoner(bench::BenchReasonerArgs),
 }
 
 fn main() -> Result<()> {
@@ -91,12 +103,15 @@ fn main() -> Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
+        Command::Reason(args) => reason_cmd::run(args),
+        Command::Intent { what } => intent_cmd::run(what),
         Command::Models { what } => models_cmd::run(what),
         Command::Bench { what } => match what {
             BenchCommand::Sim(args) => bench::run_sim(args),
             BenchCommand::Retrieval(args) => bench::run_retrieval(args),
             BenchCommand::Embedder(args) => bench::run_embedder(args),
             BenchCommand::Llm(args) => bench::run_llm(args),
+            BenchCommand::Reasoner(args) => bench::run_reasoner(args),
         },
     }
 }

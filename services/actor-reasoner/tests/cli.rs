@@ -249,3 +249,62 @@ fn models_verify_names_what_is_missing() {
         String::from_utf8_lossy(&ok.stdout)
     );
 }
+
+#[test]
+fn reason_answers_a_scene_file_and_refuses_a_bad_one() {
+    let dir = scratch("reason");
+    let cases = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../data/reasoner/labelled_scenes.json"
+    ))
+    .expect("labelled scenes");
+    let all: Vec<serde_json::Value> = serde_json::from_str(&cases).expect("json");
+    let one = dir.join("one.json");
+    std::fs::write(&one, serde_json::to_string(&all[0]).expect("json")).expect("write");
+    let result = cli()
+        .args(["reason", "--json", "--instruction", "after you", "--scene"])
+        .arg(&one)
+        .output()
+        .expect("runs");
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    let verdict: serde_json::Value =
+        serde_json::from_str(stdout.lines().next().expect("one line")).expect("verdict JSON");
+    assert_eq!(verdict["instruction"], "after you");
+    for field in ["intent", "style", "action", "ehmi", "model_tag", "latency"] {
+        assert!(!verdict[field].is_null(), "{field} missing in {verdict}");
+    }
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, "{\"scenario\": \"intersection\"}").expect("write");
+    fails_with(
+        &["reason", "--scene", bad.to_str().expect("utf-8 path")],
+        "neither a scene frame, a list of frames nor scene cases",
+    );
+    let mut negative = all[0].clone();
+    negative["hv"]["speeds_mps"] = serde_json::json!([-3.0]);
+    std::fs::write(&bad, serde_json::to_string(&vec![negative]).expect("json")).expect("write");
+    fails_with(
+        &["reason", "--scene", bad.to_str().expect("utf-8 path")],
+        "speeds must be finite, speeds >= 0",
+    );
+}
+
+#[test]
+fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
+    let result = cli()
+        .args(["intent", "eval", "--epochs", "300"])
+        .output()
+        .expect("runs");
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    assert!(stdout.contains("held-out phrases: 104"), "{stdout}");
+    assert!(stdout.contains("nearest reference sentence"), "{stdout}");
+}

@@ -1,0 +1,220 @@
+//! `actor-reasoner intent`: train and evaluate the instruction intent model.
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use models::embedder::Embedder;
+use models::intent::{
+    InstructionIntent, IntentModel, IntentScore, IntentTraining, LabelledPhrase, parse_corpus,
+};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Subcommand, Debug)]
+pub enum IntentCommand {
+    /// Train on the corpus's training split and save the model.
+    Train(IntentTrainArgs),
+    /// Accuracy on the held-out split, against the keyword-free baseline of matching the
+    /// nearest of the reference's ten sentences.
+    Eval(IntentEvalArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CorpusArgs {
+    /// Labelled phrases (default: the shipped data/instructions/phrases.tsv).
+    #[arg(long)]
+    pub corpus: Option<PathBuf>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// L2 penalty (default: the shipped setting).
+    #[arg(long)]
+    pub l2: Option<f64>,
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Scale of the word n-gram features (0: the embedding alone).
+    #[arg(long)]
+    pub ngram_weight: Option<f64>,
+}
+
+impl CorpusArgs {
+    fn training(&self) -> IntentTraining {
+        let d = IntentTraining::default();
+        IntentTraining {
+            seed: self.seed,
+            l2: self.l2.unwrap_or(d.l2),
+            epochs: self.epochs.unwrap_or(d.epochs),
+            ngram_weight: self.ngram_weight.unwrap_or(d.ngram_weight),
+            ..d
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct IntentTrainArgs {
+    #[command(flatten)]
+    pub corpus: CorpusArgs,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct IntentEvalArgs {
+    #[command(flatten)]
+    pub corpus: CorpusArgs,
+    /// A saved model (default: train one now from the corpus).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Print every held-out phrase with its reading.
+    #[arg(long)]
+    pub verbose: bool,
+}
+
+fn corpus(args: &CorpusArgs) -> Result<Vec<LabelledPhrase>> {
+    let text = match &args.corpus {
+        Some(path) => {
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?
+        }
+        None => models::intent::DEFAULT_CORPUS.to_string(),
+    };
+    Ok(parse_corpus(&text)?)
+}
+
+fn embedder() -> Result<Embedder> {
+    let dir = models::fetch::default_cache_dir().join(models::fetch::MINILM_DIR);
+    Embedder::load(&dir).with_context(|| format!("loading the embedder from {}", dir.display()))
+}
+
+pub fn run(command: IntentCommand) -> Result<()> {
+    match command {
+        IntentCommand::Train(args) => {
+            let phrases = corpus(&args.corpus)?;
+            let embedder = embedder()?;
+            let training = args.corpus.training();
+            let t = Instant::now();
+            let model = IntentModel::train(&embedder, &phrases, &training)?;
+            crate::prepare_output(&args.out)?;
+            model.save(&args.out)?;
+            println!(
+                "trained on {} phrases in {:.1} s (temperature {:.2}, threshold {:.2}); saved {}",
+                model.trained_on,
+                t.elapsed().as_secs_f64(),
+                model.temperature,
+                model.threshold,
+                args.out.display()
+            );
+            Ok(())
+        }
+        IntentCommand::Eval(args) => eval(args),
+    }
+}
+
+fn cosine(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (*x as f64) * (*y as f64))
+        .sum()
+}
+
+fn eval(args: IntentEvalArgs) -> Result<()> {
+    let phrases = corpus(&args.corpus)?;
+    let embedder = embedder()?;
+    let t = Instant::now();
+    let model = match &args.model {
+        Some(path) => IntentModel::load(path, embedder.dim())?,
+        None => IntentModel::train(&embedder, &phrases, &args.corpus.training())?,
+    };
+    let train_s = t.elapsed().as_secs_f64();
+    let held: Vec<&LabelledPhrase> = phrases.iter().filter(|p| p.held_out).collect();
+    let texts: Vec<&str> = held.iter().map(|p| p.text.as_str()).collect();
+    let t = Instant::now();
+    let embeddings = embedder.embed(&texts)?;
+    let embed_ms = t.elapsed().as_secs_f64() * 1e3 / held.len().max(1) as f64;
+    // Baseline: the nearest of the reference's ten sentences (rush or yield, never unclear).
+    let reference: Vec<(&str, InstructionIntent)> = sim::speech::REFERENCE_RUSH_PHRASES
+        .iter()
+        .map(|s| (*s, InstructionIntent::Rush))
+        .chain(
+            sim::speech::REFERENCE_YIELD_PHRASES
+                .iter()
+                .map(|s| (*s, InstructionIntent::Yield)),
+        )
+        .collect();
+    let reference_embeddings =
+        embedder.embed(&reference.iter().map(|(s, _)| *s).collect::<Vec<_>>())?;
+    let mut ours = IntentScore::default();
+    let mut nearest = IntentScore::default();
+    let mut calibration = [(0usize, 0usize, 0.0f64); 5];
+    let t = Instant::now();
+    let readings: Vec<_> = embeddings
+        .iter()
+        .zip(&texts)
+        .map(|(e, t)| model.read_embedded(e, t))
+        .collect();
+    let classify_us = t.elapsed().as_secs_f64() * 1e6 / held.len().max(1) as f64;
+    for ((phrase, embedding), reading) in held.iter().zip(&embeddings).zip(&readings) {
+        ours.add(phrase.intent, reading.intent);
+        let best = reference_embeddings
+            .iter()
+            .enumerate()
+            .max_by(|a, b| cosine(embedding, a.1).total_cmp(&cosine(embedding, b.1)))
+            .map_or(InstructionIntent::Unclear, |(k, _)| reference[k].1);
+        nearest.add(phrase.intent, best);
+        // Reliability of the top-class probability (before the threshold).
+        let (k, p) = reading
+            .probabilities
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |b, (k, &p)| if p > b.1 { (k, p) } else { b });
+        let bin = ((p * 5.0) as usize).min(4);
+        calibration[bin].0 += 1;
+        calibration[bin].1 += usize::from(InstructionIntent::ALL[k] == phrase.intent);
+        calibration[bin].2 += p;
+        if args.verbose {
+            println!(
+                "{:<8} {:<8} {:.2} {}",
+                phrase.intent.as_str(),
+                reading.intent.as_str(),
+                reading.confidence,
+                phrase.text
+            );
+        }
+    }
+    let ece: f64 = calibration
+        .iter()
+        .filter(|b| b.0 > 0)
+        .map(|b| (b.1 as f64 - b.2).abs())
+        .sum::<f64>()
+        / held.len().max(1) as f64;
+    println!(
+        "held-out phrases: {} (training split {}, cross-validated accuracy there {:.1}%); model trained in {train_s:.1} s, temperature {:.2}, threshold {:.2}",
+        held.len(),
+        phrases.len() - held.len(),
+        100.0 * model.cross_validated_accuracy,
+        model.temperature,
+        model.threshold
+    );
+    println!("| reader | accuracy | rush<->yield reversed | answered unclear |");
+    println!("|---|---|---|---|");
+    for (name, s) in [
+        ("intent model (MiniLM + calibrated linear)", &ours),
+        ("nearest reference sentence (MiniLM cosine)", &nearest),
+    ] {
+        let unclear: usize = (0..3).map(|t| s.confusion[t][2]).sum();
+        println!(
+            "| {name} | {}/{} ({:.1}%) | {} | {} |",
+            s.correct,
+            s.total,
+            100.0 * s.accuracy(),
+            s.reversed,
+            unclear
+        );
+    }
+    println!("\nconfusion of the intent model (rows truth, columns answer: rush, yield, unclear):");
+    for (t, row) in ours.confusion.iter().enumerate() {
+        println!("  {:<8} {:?}", InstructionIntent::ALL[t].as_str(), row);
+    }
+    println!("expected calibration error of the top-class probability: {ece:.3}");
+    println!(
+        "cost per instruction: embedding {embed_ms:.1} ms (batched over the held-out set), classification {classify_us:.1} us"
+    );
+    Ok(())
+}
