@@ -9,6 +9,8 @@ use tokenizers::{PaddingParams, PaddingStrategy, Tokenizer, TruncationParams};
 
 /// Longest input kept, in tokens (the model was trained on up to 256 word pieces).
 pub const MAX_TOKENS: usize = 256;
+/// all-MiniLM-L6-v2's embedding size.
+pub const EMBEDDING_DIM: usize = 384;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EmbedderError {

@@ -277,6 +277,9 @@ pub fn features(embedding: &[f32], text: &str, buckets: usize, weight: f64) -> V
         add(word);
         if let Some(next) = w.get(i + 1) {
             add(&format!("{word} {next}"));
+            if let Some(third) = w.get(i + 2) {
+                add(&format!("{word} {next} {third}"));
+            }
         }
     }
     let norm = counts

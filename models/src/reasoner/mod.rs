@@ -210,6 +210,29 @@ pub struct Understanding {
     pub model: IntentModel,
 }
 
+impl Understanding {
+    /// The embedder from the model cache and an intent model trained now on the shipped
+    /// corpus (a few seconds), or `model` when one is given.
+    pub fn load_default(
+        cache_dir: &std::path::Path,
+        model: Option<IntentModel>,
+    ) -> Result<Self, crate::intent::IntentError> {
+        let embedder = Embedder::load(&cache_dir.join(crate::fetch::MINILM_DIR))?;
+        let model = match model {
+            Some(m) => m,
+            None => {
+                let corpus = crate::intent::parse_corpus(crate::intent::DEFAULT_CORPUS)?;
+                IntentModel::train(
+                    &embedder,
+                    &corpus,
+                    &crate::intent::IntentTraining::default(),
+                )?
+            }
+        };
+        Ok(Self { embedder, model })
+    }
+}
+
 pub struct Reasoner {
     config: ReasonerConfig,
     model: Option<LoadedModel>,
@@ -285,6 +308,10 @@ impl Reasoner {
     /// Feeds one scene frame to the evidence (cheap: call it for every frame, reasoning or not).
     pub fn observe(&mut self, scene: &SceneFrame) -> Result<(), ReasonerError> {
         Ok(self.tracker.observe(scene)?)
+    }
+
+    pub fn understanding(&self) -> Option<&Understanding> {
+        self.understanding.as_ref()
     }
 
     pub fn tracker(&self) -> &EvidenceTracker {

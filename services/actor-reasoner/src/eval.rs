@@ -34,6 +34,46 @@ impl PolicyArg {
     }
 }
 
+/// Every policy `eval` can run.
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+pub enum EvalPolicy {
+    Idm,
+    Game,
+    Naive,
+    /// The Actor-Reasoner: the Actor from memory, the Reasoner in parallel.
+    ActorReasoner,
+    /// ...with silent humans.
+    ArNoInstructions,
+    /// ...searching one block for every style.
+    ArNoPartition,
+    /// ...with scenario and experience concatenated in one cosine search.
+    ArNoTwoLayer,
+    /// The Reasoner decides every action itself at its real latency, no memory.
+    ReasonerOnly,
+}
+
+impl EvalPolicy {
+    pub fn baseline(self) -> Option<BaselineKind> {
+        match self {
+            EvalPolicy::Idm => Some(BaselineKind::Idm),
+            EvalPolicy::Game => Some(BaselineKind::Game),
+            EvalPolicy::Naive => Some(BaselineKind::Naive),
+            _ => None,
+        }
+    }
+
+    pub fn variant(self) -> Option<agent::Variant> {
+        match self {
+            EvalPolicy::ActorReasoner => Some(agent::Variant::Full),
+            EvalPolicy::ArNoInstructions => Some(agent::Variant::NoInstructions),
+            EvalPolicy::ArNoPartition => Some(agent::Variant::NoPartition),
+            EvalPolicy::ArNoTwoLayer => Some(agent::Variant::NoTwoLayer),
+            EvalPolicy::ReasonerOnly => Some(agent::Variant::ReasonerOnly),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     #[arg(long, value_enum, default_value = "all")]
@@ -41,9 +81,12 @@ pub struct EvalArgs {
     /// Human drivers per episode: 1 (every scenario) or up to 3 (intersection).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub hvs: u8,
-    /// One or more policies, comma separated.
+    /// One or more policies, comma separated: baselines, and the Actor-Reasoner with its
+    /// ablations and the Reasoner-only driver (these need --memory).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "idm")]
-    pub policy: Vec<PolicyArg>,
+    pub policy: Vec<EvalPolicy>,
+    #[command(flatten)]
+    pub agent: crate::agent_eval::AgentArgs,
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
     #[arg(long, default_value_t = 1)]
@@ -156,11 +199,23 @@ pub fn run(args: EvalArgs) -> Result<()> {
     for style in &mut config.game.styles {
         style.weights.ttc *= args.hv_caution_scale;
     }
-    let jobs: Vec<(ScenarioKind, PolicyArg)> = scenarios
+    let baselines: Vec<BaselineKind> = policies.iter().filter_map(|p| p.baseline()).collect();
+    let variants: Vec<agent::Variant> = policies.iter().filter_map(|p| p.variant()).collect();
+    let jobs: Vec<(ScenarioKind, BaselineKind)> = scenarios
         .iter()
-        .flat_map(|s| policies.iter().map(move |p| (*s, *p)))
+        .flat_map(|s| baselines.iter().map(move |p| (*s, *p)))
         .collect();
-    let total = jobs.len() as u64 * args.episodes;
+    // Validated before any episode runs, so a missing memory fails at once.
+    let agent_setup = if variants.is_empty() {
+        None
+    } else {
+        Some(crate::agent_eval::AgentSetup::load(
+            &args.agent,
+            &variants,
+            hv_count,
+        )?)
+    };
+    let total = (jobs.len() + scenarios.len() * variants.len()) as u64 * args.episodes;
     let progress = if args.quiet {
         ProgressBar::hidden()
     } else {
@@ -182,7 +237,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut all_records: Vec<EpisodeRecord> = Vec::new();
     let mut observer_rows: Vec<(ScenarioKind, &str, Vec<ObserverScore>)> = Vec::new();
     for (scenario, policy) in &jobs {
-        progress.set_message(format!("{scenario}/{}", policy.baseline().as_str()));
+        progress.set_message(format!("{scenario}/{}", policy.as_str()));
         let kind = EpisodeKind {
             scenario: *scenario,
             hv_count,
@@ -193,7 +248,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             .map(|episode| {
                 let run = run_observed(
                     kind,
-                    policy.baseline(),
+                    *policy,
                     args.seed,
                     episode,
                     &config,
@@ -218,7 +273,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             }
             records.push(record);
         }
-        observer_rows.push((*scenario, policy.baseline().as_str(), scores));
+        observer_rows.push((*scenario, policy.as_str(), scores));
         if let Some(out) = out.as_mut() {
             for record in &records {
                 serde_json::to_writer(&mut *out, record)?;
@@ -227,6 +282,30 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
         all_records.extend(records);
     }
+    let mut agent_reports = Vec::new();
+    if let Some(mut setup) = agent_setup {
+        for scenario in &scenarios {
+            for variant in &variants {
+                progress.set_message(format!("{scenario}/{}", variant.as_str()));
+                let (records, report) = setup.run(
+                    *scenario,
+                    *variant,
+                    args.episodes,
+                    args.seed,
+                    &config,
+                    &progress,
+                )?;
+                if let Some(out) = out.as_mut() {
+                    for record in &records {
+                        serde_json::to_writer(&mut *out, record)?;
+                        out.write_all(b"\n")?;
+                    }
+                }
+                all_records.extend(records);
+                agent_reports.push(report);
+            }
+        }
+    }
     progress.finish_and_clear();
     if let Some(mut out) = out {
         out.flush()?;
@@ -234,10 +313,19 @@ pub fn run(args: EvalArgs) -> Result<()> {
     if let Some(mut w) = trajectories {
         w.flush()?;
     }
-    let summaries: Vec<Summary> = jobs
+    let names: Vec<(ScenarioKind, &str)> = jobs
         .iter()
-        .filter_map(|(scenario, policy)| {
-            let name = policy.baseline().as_str();
+        .map(|(s, p)| (*s, p.as_str()))
+        .chain(
+            scenarios
+                .iter()
+                .flat_map(|s| variants.iter().map(move |v| (*s, v.as_str()))),
+        )
+        .collect();
+    let summaries: Vec<Summary> = names
+        .iter()
+        .filter_map(|(scenario, name)| {
+            let name = *name;
             let group: Vec<&EpisodeRecord> = all_records
                 .iter()
                 .filter(|r| r.scenario == *scenario && r.policy == name)
@@ -253,8 +341,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
         if hv_count == 1 { "" } else { "s" }
     );
     print!("{}", summary_table(&summaries));
+    if !agent_reports.is_empty() {
+        print!("\n{}", crate::agent_eval::report_table(&agent_reports));
+    }
     println!(
-        "\nstyle observer alone (motion evidence; the LLM and the fused verdict come with the Reasoner), accuracy at 1 / 2 / 3 s after the interaction began:\n"
+        "\nstyle observer alone (motion evidence, baseline runs), accuracy at 1 / 2 / 3 s after the interaction began:\n"
     );
     println!(
         "| scenario | policy | true style | humans | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s |"

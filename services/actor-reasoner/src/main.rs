@@ -1,5 +1,6 @@
 //! `actor-reasoner`: the user's command line. Thin: every command is library code.
 
+mod agent_eval;
 mod bench;
 mod calibrate;
 mod eval;
@@ -8,6 +9,7 @@ mod memory_cmd;
 mod models_cmd;
 mod plots;
 mod reason_cmd;
+mod train_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
@@ -50,6 +52,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
     Calibrate(calibrate::CalibrateArgs),
+    /// Build the Actor's memory: the Reasoner drives simulated encounters (resumable).
+    Train(train_cmd::TrainArgs),
     /// One Reasoner verdict per scene of a scene file (labelled cases: with agreement).
     Reason(reason_cmd::ReasonArgs),
     /// Train and evaluate the instruction intent model.
@@ -104,6 +108,7 @@ fn main() -> Result<()> {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
         Command::Reason(args) => reason_cmd::run(args),
+        Command::Train(args) => train_cmd::run(args),
         Command::Intent { what } => intent_cmd::run(what),
         Command::Models { what } => models_cmd::run(what),
         Command::Bench { what } => match what {

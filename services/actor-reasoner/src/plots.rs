@@ -48,7 +48,11 @@ pub fn write_all(
         pet_histogram(&path, scenario, &group)?;
         written.push(path);
         for summary in &group {
-            let policy: BaselineKind = summary.policy.parse().map_err(|e: String| anyhow!(e))?;
+            // Episode drawings re-run the episode: baselines only (an Actor-Reasoner episode
+            // costs Reasoner calls; its PET histogram is drawn above).
+            let Ok(policy) = summary.policy.parse::<BaselineKind>() else {
+                continue;
+            };
             // The first episode in which the AV and the human actually met at the conflict.
             let episode = records
                 .iter()

@@ -4,8 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use ipc_schema::SceneFrame;
 use ipc_schema::mirror::SceneFrameJson;
-use models::embedder::Embedder;
-use models::intent::{IntentModel, IntentTraining, parse_corpus};
+use models::intent::IntentModel;
 use models::llm::{Llm, WeightFormat};
 use models::reasoner::cases::SceneCase;
 use models::reasoner::{Reasoner, ReasonerConfig, ReasonerMode, Understanding, Verdict};
@@ -73,17 +72,17 @@ pub fn default_model_path() -> PathBuf {
 
 /// The embedder and intent model, loaded or trained from the shipped corpus.
 pub fn load_understanding(intent_model: Option<&Path>) -> Result<Understanding> {
-    let dir = models::fetch::default_cache_dir().join(models::fetch::MINILM_DIR);
-    let embedder = Embedder::load(&dir)
-        .with_context(|| format!("loading the embedder from {}", dir.display()))?;
+    let dir = models::fetch::default_cache_dir();
     let model = match intent_model {
-        Some(path) => IntentModel::load(path, embedder.dim())?,
-        None => {
-            let corpus = parse_corpus(models::intent::DEFAULT_CORPUS)?;
-            IntentModel::train(&embedder, &corpus, &IntentTraining::default())?
-        }
+        Some(path) => Some(IntentModel::load(path, models::embedder::EMBEDDING_DIM)?),
+        None => None,
     };
-    Ok(Understanding { embedder, model })
+    Understanding::load_default(&dir, model).with_context(|| {
+        format!(
+            "loading the embedder and intent model from {}",
+            dir.display()
+        )
+    })
 }
 
 pub fn load_reasoner(
@@ -104,13 +103,8 @@ pub fn load_reasoner_with(
 ) -> Result<Reasoner> {
     let path = args.model.clone().unwrap_or_else(default_model_path);
     let llm = Llm::load_with(&path, format)?;
-    let dir = models::fetch::default_cache_dir().join(models::fetch::MINILM_DIR);
-    let embedder = Embedder::load(&dir)
-        .with_context(|| format!("loading the embedder from {}", dir.display()))?;
-    let understanding = Understanding {
-        embedder,
-        model: intent_model,
-    };
+    let understanding =
+        Understanding::load_default(&models::fetch::default_cache_dir(), Some(intent_model))?;
     let config = ReasonerConfig {
         mode: args.mode.into(),
         llm_weight: args.llm_weight,

@@ -122,6 +122,20 @@ fn fails_with(args: &[&str], needle: &str) {
 #[test]
 fn bad_arguments_are_clear_errors() {
     fails_with(
+        &["eval", "--policy", "idm,actor-reasoner", "--episodes", "1"],
+        "needs --memory FILE",
+    );
+    fails_with(
+        &[
+            "eval",
+            "--policy",
+            "actor-reasoner",
+            "--memory",
+            "/nonexistent/memory.sqlite",
+        ],
+        "/nonexistent/memory.sqlite",
+    );
+    fails_with(
         &["eval", "--scenario", "roundabout", "--hvs", "3"],
         "only available with --scenario intersection",
     );

@@ -1,0 +1,73 @@
+//! The Actor-Reasoner as AV policies of the simulator (issue 9):
+//!
+//! - [`ReasonerDriver`]: the Reasoner drives the AV in training mode; its decisions pass the
+//!   insertion filter into the style block it inferred (the paper's Algorithm 1). [`train`]
+//!   runs it over seeded episodes into a memory file, resumably.
+//! - [`ActorReasoner`]: the Actor acts every step from the memory while the Reasoner runs in
+//!   parallel, its verdicts landing in simulated time as late as its latency makes them (the
+//!   paper's Algorithm 2); the ablations and the Reasoner-only driver are its variants.
+//!
+//! The same library code runs here, in the tests and in the services.
+
+pub mod actor;
+pub mod driver;
+pub mod train;
+
+pub use actor::{ActorReasoner, ActorStats, ReasonerLatency, Variant};
+pub use driver::{DriverStats, ReasonerDriver};
+pub use train::{TrainError, TrainOptions, TrainProgress, train};
+
+use ipc_schema::{HvIntent, MetaAction};
+use memory_index::Experience;
+use models::reasoner::Verdict;
+use sim::World;
+
+/// What each human said last, from the world's instruction events.
+#[derive(Clone, Debug, Default)]
+pub struct Ears {
+    latest: Vec<(u32, String)>,
+}
+
+impl Ears {
+    /// Takes in what was said during the last step.
+    pub fn listen(&mut self, world: &World) {
+        for event in world.new_instructions() {
+            self.latest.retain(|(id, _)| *id != event.vehicle_id);
+            self.latest.push((event.vehicle_id, event.text.clone()));
+        }
+    }
+
+    pub fn latest(&self, vehicle_id: u32) -> Option<&str> {
+        self.latest
+            .iter()
+            .find(|(id, _)| *id == vehicle_id)
+            .map(|(_, t)| t.as_str())
+    }
+
+    pub fn clear(&mut self) {
+        self.latest.clear();
+    }
+}
+
+/// The paper's experience description E = [intent, style, instruction, eHMI] of a verdict.
+pub fn experience_of(verdict: &Verdict) -> Experience {
+    Experience {
+        intent: verdict.intent,
+        style: verdict.style,
+        instruction: verdict.instruction.clone().unwrap_or_default(),
+        ehmi: verdict.ehmi.clone(),
+    }
+}
+
+/// The experience before any verdict: nothing known, the general block, what was said.
+pub fn initial_experience(instruction: Option<&str>) -> Experience {
+    Experience {
+        intent: HvIntent::Unknown,
+        style: ipc_schema::DrivingStyle::General,
+        instruction: instruction.unwrap_or_default().to_string(),
+        ehmi: String::new(),
+    }
+}
+
+/// Without a conflict ahead the AV drives on to its cruising speed.
+pub const NO_CONFLICT_ACTION: MetaAction = MetaAction::Faster;

@@ -1,0 +1,231 @@
+//! The Actor-Reasoner and its variants inside `eval`: episodes run one after another (the
+//! Reasoner is one model on this machine's cores), each with the Actor acting every step.
+
+use crate::reason_cmd::{ModeArg, ReasonerArgs, WeightsArg, load_reasoner};
+use agent::{ActorReasoner, ReasonerLatency, Variant};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use indicatif::ProgressBar;
+use ipc_schema::ScenarioKind;
+use memory_index::{Memory, MemoryStore, RetrievalConfig};
+use models::reasoner::Reasoner;
+use sim::{EpisodeKind, EpisodeRecord, EpisodeSpec, RunOptions, WorldConfig, episode_seed};
+use std::path::PathBuf;
+
+#[derive(Args, Debug, Clone)]
+pub struct AgentArgs {
+    /// The trained memory (`actor-reasoner train`) the Actor retrieves from.
+    #[arg(long)]
+    pub memory: Option<PathBuf>,
+    /// Fixed Reasoner latency in simulated time (default: each call's measured latency).
+    #[arg(long)]
+    pub reasoner_latency_ms: Option<f64>,
+    /// A llama-family GGUF for the Reasoner (default: the fetched SmolLM2-135M-Instruct).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = WeightsArg::Q8_0)]
+    pub weights: WeightsArg,
+}
+
+/// What an Actor-Reasoner row adds to the summary table.
+pub struct AgentReport {
+    pub scenario: ScenarioKind,
+    pub policy: &'static str,
+    pub episodes: u64,
+    pub reasoner_calls: u64,
+    pub reasoner_p50_ms: f64,
+    pub retrieval_p50_us: f64,
+    pub retrieval_p99_us: f64,
+    pub retrievals: u64,
+    pub fallbacks: u64,
+    /// Style accuracy of the landed verdicts at 1, 2, 3 s after the episode began.
+    pub style_correct: [u64; 3],
+    pub style_total: [u64; 3],
+}
+
+pub struct AgentSetup {
+    memory: Option<Memory>,
+    deployment: Option<Reasoner>,
+    training: Option<Reasoner>,
+    latency: ReasonerLatency,
+    hv_count: usize,
+}
+
+fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    sim::metrics::quantile(&v, q)
+}
+
+impl AgentSetup {
+    pub fn load(args: &AgentArgs, variants: &[Variant], hv_count: usize) -> Result<Self> {
+        if hv_count > 1 {
+            tracing::info!("several humans: the Actor's opponent is the human of highest risk");
+        }
+        let latency = match args.reasoner_latency_ms {
+            Some(ms) if ms.is_finite() && ms >= 0.0 => ReasonerLatency::FixedS(ms / 1e3),
+            Some(ms) => bail!("--reasoner-latency-ms must be a number >= 0, got {ms}"),
+            None => ReasonerLatency::Measured,
+        };
+        let needs_memory = variants.iter().any(|v| *v != Variant::ReasonerOnly);
+        let memory = if needs_memory {
+            let Some(path) = &args.memory else {
+                bail!(
+                    "--policy {} needs --memory FILE (a memory from `actor-reasoner train`)",
+                    variants
+                        .iter()
+                        .filter(|v| **v != Variant::ReasonerOnly)
+                        .map(|v| v.as_str())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                );
+            };
+            let store = MemoryStore::open_read_only(path)
+                .with_context(|| format!("opening the memory {}", path.display()))?;
+            Some(store.load(RetrievalConfig::default())?)
+        } else {
+            None
+        };
+        let reasoner = |mode: ModeArg| {
+            load_reasoner(
+                &ReasonerArgs {
+                    model: args.model.clone(),
+                    mode,
+                    llm_weight: None,
+                    intent_model: None,
+                    weights: args.weights,
+                },
+                args.weights.into(),
+                true,
+            )
+        };
+        Ok(Self {
+            memory,
+            deployment: needs_memory
+                .then(|| reasoner(ModeArg::Deployment))
+                .transpose()?,
+            training: variants
+                .contains(&Variant::ReasonerOnly)
+                .then(|| reasoner(ModeArg::Training))
+                .transpose()?,
+            latency,
+            hv_count,
+        })
+    }
+
+    pub fn run(
+        &mut self,
+        scenario: ScenarioKind,
+        variant: Variant,
+        episodes: u64,
+        seed: u64,
+        config: &WorldConfig,
+        progress: &ProgressBar,
+    ) -> Result<(Vec<EpisodeRecord>, AgentReport)> {
+        let empty = Memory::new(models::embedder::EMBEDDING_DIM, RetrievalConfig::default());
+        let memory = self.memory.as_ref().unwrap_or(&empty);
+        let reasoner = match variant {
+            Variant::ReasonerOnly => self.training.as_mut(),
+            _ => self.deployment.as_mut(),
+        }
+        .context("the Reasoner for this variant was not loaded")?;
+        let mut policy = ActorReasoner::new(memory, reasoner, variant, self.latency);
+        let mut records = Vec::new();
+        let (mut correct, mut total) = ([0u64; 3], [0u64; 3]);
+        for episode in 0..episodes {
+            let kind = EpisodeKind {
+                scenario,
+                hv_count: self.hv_count,
+                style: None,
+            };
+            let spec = EpisodeSpec::draw(kind, episode_seed(seed, episode))?;
+            let speech: Box<dyn sim::speech::InstructionSource> = match variant {
+                Variant::NoInstructions => Box::new(sim::speech::Silent),
+                _ => Box::new(sim::speech::ReferenceSpeech::default()),
+            };
+            policy.stats.verdicts.clear();
+            let run = sim::run_episode(
+                &spec,
+                episode,
+                self.hv_count,
+                &mut policy,
+                RunOptions {
+                    on_step: None,
+                    config,
+                    full_length: false,
+                    record_trajectory: false,
+                    speech,
+                },
+            )?;
+            for (k, at) in [1.0, 2.0, 3.0].iter().enumerate() {
+                if let Some((_, id, style, _)) = policy
+                    .stats
+                    .verdicts
+                    .iter()
+                    .rfind(|(t, _, _, _)| *t <= at + 1e-9)
+                    && let Some((_, truth)) = spec.hvs.get(*id as usize - 1)
+                {
+                    total[k] += 1;
+                    correct[k] += u64::from(style == truth);
+                }
+            }
+            records.push(run.record);
+            progress.inc(1);
+        }
+        let stats = &policy.stats;
+        let retrieval_us: Vec<f64> = stats.retrieval_ns.iter().map(|n| *n as f64 / 1e3).collect();
+        let report = AgentReport {
+            scenario,
+            policy: variant.as_str(),
+            episodes,
+            reasoner_calls: stats.reasoner_calls,
+            reasoner_p50_ms: quantile(
+                stats.reasoner_latency_s.iter().map(|s| s * 1e3).collect(),
+                0.5,
+            ),
+            retrieval_p50_us: quantile(retrieval_us.clone(), 0.5),
+            retrieval_p99_us: quantile(retrieval_us, 0.99),
+            retrievals: stats.retrievals,
+            fallbacks: stats.fallbacks,
+            style_correct: correct,
+            style_total: total,
+        };
+        Ok((records, report))
+    }
+}
+
+pub fn report_table(reports: &[AgentReport]) -> String {
+    let mut out = String::from(
+        "Actor-Reasoner runs: Reasoner calls and wall latency, Actor retrieval, verdict style accuracy (latest landed verdict at 1 / 2 / 3 s after the episode began):\n\n\
+         | scenario | policy | episodes | Reasoner calls | Reasoner p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in reports {
+        let acc = |k: usize| {
+            if r.style_total[k] == 0 {
+                "-".to_string()
+            } else {
+                format!(
+                    "{:.1}% ({})",
+                    100.0 * r.style_correct[k] as f64 / r.style_total[k] as f64,
+                    r.style_total[k]
+                )
+            }
+        };
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {:.1} | {} | {:.1} / {:.1} | {:.1}% | {} | {} | {} |\n",
+            r.scenario,
+            r.policy,
+            r.episodes,
+            r.reasoner_calls,
+            r.reasoner_p50_ms,
+            r.retrievals,
+            r.retrieval_p50_us,
+            r.retrieval_p99_us,
+            100.0 * r.fallbacks as f64 / r.retrievals.max(1) as f64,
+            acc(0),
+            acc(1),
+            acc(2),
+        ));
+    }
+    out
+}
