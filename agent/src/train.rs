@@ -177,7 +177,9 @@ pub fn train(
                     config: &options.world,
                     full_length: false,
                     record_trajectory: false,
-                    speech: Box::new(sim::speech::ReferenceSpeech::default()),
+                    speech: Box::new(sim::speech::ReferenceSpeech::from_book(
+                        options.world.phrase_book.as_ref(),
+                    )),
                 },
             )?;
             let records = std::mem::take(&mut driver.kept);

@@ -296,7 +296,9 @@ pub fn run_baseline_episode_observed<'a>(
             config,
             full_length,
             record_trajectory,
-            speech: Box::new(crate::speech::ReferenceSpeech::default()),
+            speech: Box::new(crate::speech::ReferenceSpeech::from_book(
+                config.phrase_book.as_ref(),
+            )),
         },
     )?)
 }

@@ -39,6 +39,28 @@ pub const REFERENCE_YIELD_PHRASES: [&str; 5] = [
     "I will slower",
 ];
 
+/// Phrasings of each intent (both lists non-empty when built through [`PhraseBook::new`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PhraseBook {
+    rush: Vec<String>,
+    yield_: Vec<String>,
+}
+
+impl PhraseBook {
+    /// `None` when either list is empty.
+    pub fn new(rush: Vec<String>, yield_: Vec<String>) -> Option<Self> {
+        (!rush.is_empty() && !yield_.is_empty()).then_some(Self { rush, yield_ })
+    }
+
+    pub fn rush(&self) -> &[String] {
+        &self.rush
+    }
+
+    pub fn yield_phrases(&self) -> &[String] {
+        &self.yield_
+    }
+}
+
 /// The reference's speaking rule with a configurable phrase book:
 /// within 4 m of the conflict point, or within 15 m and faster than 4.9 m/s, the human
 /// announces that it goes first; otherwise, standing (<= 0.2 m/s), it announces that it
@@ -66,6 +88,12 @@ impl Default for ReferenceSpeech {
 }
 
 impl ReferenceSpeech {
+    /// The reference's rule speaking from `book`, or the reference's sentences without one.
+    pub fn from_book(book: Option<&PhraseBook>) -> Self {
+        book.and_then(|b| Self::with_phrases(b.rush.clone(), b.yield_.clone()))
+            .unwrap_or_default()
+    }
+
     /// A phrase book of one's own; both lists must be non-empty.
     pub fn with_phrases(rush_phrases: Vec<String>, yield_phrases: Vec<String>) -> Option<Self> {
         (!rush_phrases.is_empty() && !yield_phrases.is_empty()).then_some(Self {

@@ -56,6 +56,10 @@ pub struct WorldConfig {
     /// the maximum-entropy model that `actor-reasoner calibrate` fits.
     #[serde(default)]
     pub human_rationality: Option<f64>,
+    /// What the humans say, phrased from this book instead of the reference's ten sentences
+    /// (when and what they mean is still the reference's rule; see `speech`).
+    #[serde(default)]
+    pub phrase_book: Option<crate::speech::PhraseBook>,
 }
 
 impl Default for WorldConfig {
@@ -78,6 +82,7 @@ impl Default for WorldConfig {
             },
             deadlock_standstill_s: 5.0,
             human_rationality: None,
+            phrase_book: None,
         }
     }
 }

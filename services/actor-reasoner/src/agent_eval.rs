@@ -41,6 +41,9 @@ pub struct AgentReport {
     /// Style accuracy of the landed verdicts at 1, 2, 3 s after the episode began.
     pub style_correct: [u64; 3],
     pub style_total: [u64; 3],
+    /// Intent accuracy of the same verdicts against who went through first.
+    pub intent_correct: [u64; 3],
+    pub intent_total: [u64; 3],
 }
 
 pub struct AgentSetup {
@@ -131,6 +134,7 @@ impl AgentSetup {
         let mut policy = ActorReasoner::new(memory, reasoner, variant, self.latency);
         let mut records = Vec::new();
         let (mut correct, mut total) = ([0u64; 3], [0u64; 3]);
+        let (mut intent_correct, mut intent_total) = ([0u64; 3], [0u64; 3]);
         for episode in 0..episodes {
             let kind = EpisodeKind {
                 scenario,
@@ -140,7 +144,9 @@ impl AgentSetup {
             let spec = EpisodeSpec::draw(kind, episode_seed(seed, episode))?;
             let speech: Box<dyn sim::speech::InstructionSource> = match variant {
                 Variant::NoInstructions => Box::new(sim::speech::Silent),
-                _ => Box::new(sim::speech::ReferenceSpeech::default()),
+                _ => Box::new(sim::speech::ReferenceSpeech::from_book(
+                    config.phrase_book.as_ref(),
+                )),
             };
             policy.stats.verdicts.clear();
             let run = sim::run_episode(
@@ -157,16 +163,34 @@ impl AgentSetup {
                 },
             )?;
             for (k, at) in [1.0, 2.0, 3.0].iter().enumerate() {
-                if let Some((_, id, style, _)) = policy
+                let Some((_, id, style, intent)) = policy
                     .stats
                     .verdicts
                     .iter()
                     .rfind(|(t, _, _, _)| *t <= at + 1e-9)
-                    && let Some((_, truth)) = spec.hvs.get(*id as usize - 1)
+                else {
+                    continue;
+                };
+                if let Some((_, truth)) =
+                    (*id as usize).checked_sub(1).and_then(|i| spec.hvs.get(i))
                 {
                     total[k] += 1;
                     correct[k] += u64::from(style == truth);
                 }
+                let went_first = run
+                    .record
+                    .metrics
+                    .interactions
+                    .iter()
+                    .find(|i| i.hv_id == *id)
+                    .map(|i| i.first_through);
+                let truth = match went_first {
+                    Some(sim::metrics::FirstThrough::Hv) => ipc_schema::HvIntent::Rush,
+                    Some(sim::metrics::FirstThrough::Av) => ipc_schema::HvIntent::Yield,
+                    _ => continue,
+                };
+                intent_total[k] += 1;
+                intent_correct[k] += u64::from(*intent == truth);
             }
             records.push(run.record);
             progress.inc(1);
@@ -188,6 +212,8 @@ impl AgentSetup {
             fallbacks: stats.fallbacks,
             style_correct: correct,
             style_total: total,
+            intent_correct,
+            intent_total,
         };
         Ok((records, report))
     }
@@ -195,24 +221,22 @@ impl AgentSetup {
 
 pub fn report_table(reports: &[AgentReport]) -> String {
     let mut out = String::from(
-        "Actor-Reasoner runs: Reasoner calls and wall latency, Actor retrieval, verdict style accuracy (latest landed verdict at 1 / 2 / 3 s after the episode began):\n\n\
-         | scenario | policy | episodes | Reasoner calls | Reasoner p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        "Actor-Reasoner runs: Reasoner calls and wall latency, Actor retrieval, accuracy of the latest landed verdict at 1 / 2 / 3 s after the episode began (style against the simulator's, intent against who went through first):\n\n\
+         | scenario | policy | episodes | Reasoner calls | Reasoner p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
-        let acc = |k: usize| {
-            if r.style_total[k] == 0 {
+        let acc = |correct: u64, total: u64| {
+            if total == 0 {
                 "-".to_string()
             } else {
-                format!(
-                    "{:.1}% ({})",
-                    100.0 * r.style_correct[k] as f64 / r.style_total[k] as f64,
-                    r.style_total[k]
-                )
+                format!("{:.1}% ({total})", 100.0 * correct as f64 / total as f64)
             }
         };
+        let style = |k: usize| acc(r.style_correct[k], r.style_total[k]);
+        let intent = |k: usize| acc(r.intent_correct[k], r.intent_total[k]);
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {:.1} | {} | {:.1} / {:.1} | {:.1}% | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.1} | {} | {:.1} / {:.1} | {:.1}% | {} | {} | {} | {} | {} | {} |\n",
             r.scenario,
             r.policy,
             r.episodes,
@@ -222,9 +246,12 @@ pub fn report_table(reports: &[AgentReport]) -> String {
             r.retrieval_p50_us,
             r.retrieval_p99_us,
             100.0 * r.fallbacks as f64 / r.retrievals.max(1) as f64,
-            acc(0),
-            acc(1),
-            acc(2),
+            style(0),
+            style(1),
+            style(2),
+            intent(0),
+            intent(1),
+            intent(2),
         ));
     }
     out

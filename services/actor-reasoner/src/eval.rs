@@ -87,6 +87,8 @@ pub struct EvalArgs {
     pub policy: Vec<EvalPolicy>,
     #[command(flatten)]
     pub agent: crate::agent_eval::AgentArgs,
+    #[command(flatten)]
+    pub phrases: crate::intent_cmd::PhraseArgs,
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
     #[arg(long, default_value_t = 1)]
@@ -194,6 +196,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     }
     let mut config = WorldConfig {
         human_rationality: args.human_rationality,
+        phrase_book: args.phrases.book(crate::intent_cmd::SplitArg::Heldout)?,
         ..WorldConfig::default()
     };
     for style in &mut config.game.styles {

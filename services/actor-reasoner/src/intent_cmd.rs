@@ -218,3 +218,86 @@ fn eval(args: IntentEvalArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq, Eq)]
+pub enum SplitArg {
+    Train,
+    Heldout,
+    All,
+}
+
+/// What simulated humans say: phrasings from a corpus (`default` is the shipped one).
+#[derive(Args, Debug, Clone)]
+pub struct PhraseArgs {
+    /// Draw the humans' phrasings from this corpus TSV (`default`: the shipped
+    /// data/instructions/phrases.tsv) instead of the reference's ten sentences.
+    #[arg(long)]
+    pub phrases: Option<String>,
+    /// Which split's phrasings to speak (training should use train, evaluation heldout).
+    #[arg(long, value_enum)]
+    pub phrases_split: Option<SplitArg>,
+}
+
+impl PhraseArgs {
+    /// The phrase book, `default_split` applying when none was given.
+    pub fn book(&self, default_split: SplitArg) -> Result<Option<sim::speech::PhraseBook>> {
+        let Some(source) = &self.phrases else {
+            return Ok(None);
+        };
+        let text = if source == "default" {
+            models::intent::DEFAULT_CORPUS.to_string()
+        } else {
+            std::fs::read_to_string(source).with_context(|| format!("reading {source}"))?
+        };
+        let split = self.phrases_split.unwrap_or(default_split);
+        let phrases = parse_corpus(&text).with_context(|| format!("phrase corpus {source}"))?;
+        let pick = |intent: InstructionIntent| -> Vec<String> {
+            phrases
+                .iter()
+                .filter(|p| p.intent == intent)
+                .filter(|p| match split {
+                    SplitArg::Train => !p.held_out,
+                    SplitArg::Heldout => p.held_out,
+                    SplitArg::All => true,
+                })
+                .map(|p| p.text.clone())
+                .collect()
+        };
+        sim::speech::PhraseBook::new(
+            pick(InstructionIntent::Rush),
+            pick(InstructionIntent::Yield),
+        )
+        .map(Some)
+        .with_context(|| format!("{source}: the {split:?} split lacks rush or yield phrasings"))
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct UnderstandArgs {
+    /// What the human said.
+    pub text: String,
+    /// A saved intent model (default: trained now from the shipped corpus).
+    #[arg(long)]
+    pub intent_model: Option<PathBuf>,
+}
+
+pub fn understand(args: UnderstandArgs) -> Result<()> {
+    let understanding = crate::reason_cmd::load_understanding(args.intent_model.as_deref())?;
+    // First call warms the embedder; the second is the one timed.
+    understanding
+        .model
+        .read(&understanding.embedder, &args.text)?;
+    let t = Instant::now();
+    let reading = understanding
+        .model
+        .read(&understanding.embedder, &args.text)?;
+    let elapsed_ms = t.elapsed().as_secs_f64() * 1e3;
+    let [rush, yield_, unclear] = reading.probabilities;
+    println!(
+        "{:?}: {} (confidence {:.2}; rush {rush:.2}, yield {yield_:.2}, unclear {unclear:.2}) in {elapsed_ms:.1} ms (embedding + classification)",
+        args.text,
+        reading.intent.as_str(),
+        reading.confidence
+    );
+    Ok(())
+}

@@ -56,6 +56,8 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// One Reasoner verdict per scene of a scene file (labelled cases: with agreement).
     Reason(reason_cmd::ReasonArgs),
+    /// What a human's words mean: intent, confidence and time.
+    Understand(intent_cmd::UnderstandArgs),
     /// Train and evaluate the instruction intent model.
     Intent {
         #[command(subcommand)]
@@ -110,6 +112,7 @@ fn main() -> Result<()> {
         Command::Reason(args) => reason_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Intent { what } => intent_cmd::run(what),
+        Command::Understand(args) => intent_cmd::understand(args),
         Command::Models { what } => models_cmd::run(what),
         Command::Bench { what } => match what {
             BenchCommand::Sim(args) => bench::run_sim(args),

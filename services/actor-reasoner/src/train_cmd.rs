@@ -30,11 +30,14 @@ pub struct TrainArgs {
     pub quiet: bool,
     #[command(flatten)]
     pub reasoner: ReasonerArgs,
+    #[command(flatten)]
+    pub phrases: crate::intent_cmd::PhraseArgs,
 }
 
 pub fn run(mut args: TrainArgs) -> Result<()> {
     // Training asks the model for its reasoning and scores every field.
     args.reasoner.mode = crate::reason_cmd::ModeArg::Training;
+    let phrase_book = args.phrases.book(crate::intent_cmd::SplitArg::Train)?;
     let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.into(), true)?;
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("training needs the embedder (run `actor-reasoner models fetch`)");
@@ -48,7 +51,10 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
         seed: args.seed,
         reason_every_steps: args.reason_every_steps,
         insertion: InsertionPolicy::default(),
-        world: sim::WorldConfig::default(),
+        world: sim::WorldConfig {
+            phrase_book,
+            ..sim::WorldConfig::default()
+        },
         retrieval: RetrievalConfig::default(),
     };
     let total = options.episodes * options.scenarios.len() as u64;
