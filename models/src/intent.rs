@@ -157,6 +157,10 @@ pub fn parse_corpus(text: &str) -> Result<Vec<LabelledPhrase>, IntentError> {
     Ok(phrases)
 }
 
+/// How many correct answers one reversed answer (rush read as yield, or yield as rush) costs
+/// when the threshold is chosen.
+pub const REVERSAL_COST: f64 = 2.0;
+
 /// Training settings; the defaults are what `intent train` uses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IntentTraining {
@@ -165,7 +169,7 @@ pub struct IntentTraining {
     pub epochs: usize,
     /// Folds for the cross-validated temperature fit.
     pub folds: usize,
-    /// Below this probability the answer is `Unclear`.
+    /// Below this probability the answer is `Unclear`; 0 chooses it by cross-validation.
     pub threshold: f64,
     pub seed: u64,
     /// Hashed word unigram and bigram counts appended to the embedding, and their scale
@@ -182,7 +186,7 @@ impl Default for IntentTraining {
             learning_rate: 2.0,
             epochs: 1500,
             folds: 5,
-            threshold: 0.6,
+            threshold: 0.0,
             seed: 1,
             ngram_buckets: 1024,
             ngram_weight: 1.0,
@@ -201,8 +205,8 @@ pub struct IntentModel {
     pub threshold: f64,
     pub training: IntentTraining,
     pub trained_on: usize,
-    /// Accuracy of the cross-validated predictions on the training split (what the settings
-    /// are chosen by; the held-out split is never looked at).
+    /// Accuracy of the cross-validated, thresholded answers on the training split (what the
+    /// settings are chosen by; the held-out split is never looked at).
     pub cross_validated_accuracy: f64,
 }
 
@@ -430,19 +434,42 @@ impl IntentModel {
             held.extend(test.iter().map(|&i| (logits(&w, &embeddings[i]), ys[i])));
         }
         let temperature = fit_temperature(&held);
-        let cv_correct = held
-            .iter()
-            .filter(|(l, y)| {
-                let p = softmax(*l);
-                (0..3).all(|k| p[k] <= p[*y])
+        // The threshold below which the answer is unclear, chosen like the temperature: on the
+        // cross-validated answers, maximising correct answers minus REVERSAL_COST for each rush
+        // read as yield or yield as rush (the error that drives into a conflict; "unclear" only
+        // loses information). Ties go to the higher, safer threshold.
+        let answers = |threshold: f64| -> (usize, usize) {
+            held.iter().fold((0, 0), |(correct, reversed), (l, y)| {
+                let p = softmax(l.map(|v| v / temperature));
+                let best = (0..3).fold(2, |b, k| if p[k] > p[b] { k } else { b });
+                let answer = if p[best] < threshold { 2 } else { best };
+                (
+                    correct + usize::from(answer == *y),
+                    reversed + usize::from(answer != *y && answer != 2 && *y != 2),
+                )
             })
-            .count();
+        };
+        let thresholded_correct = |threshold: f64| answers(threshold).0;
+        let threshold = match training.threshold {
+            t if t > 0.0 => t,
+            _ => {
+                (0..=28)
+                    .map(|i| 0.34 + 0.02 * i as f64)
+                    .fold((0.34, f64::NEG_INFINITY), |best, t| {
+                        let (correct, reversed) = answers(t);
+                        let score = correct as f64 - REVERSAL_COST * reversed as f64;
+                        if score >= best.1 { (t, score) } else { best }
+                    })
+                    .0
+            }
+        };
+        let cv_correct = thresholded_correct(threshold);
         let xs: Vec<&[(u32, f32)]> = embeddings.iter().map(|e| e.as_slice()).collect();
         Self {
             embedding_dim,
             weights: fit(&xs, ys, dim, training),
             temperature,
-            threshold: training.threshold,
+            threshold,
             training: training.clone(),
             trained_on: embeddings.len(),
             cross_validated_accuracy: cv_correct as f64 / held.len().max(1) as f64,

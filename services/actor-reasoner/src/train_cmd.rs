@@ -86,10 +86,15 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
             p.last.reasoner_ns.iter().sum::<u64>() as f64 / p.last.reasoner_ns.len() as f64 / 1e6
         };
         progress.set_position(p.episodes_done);
-        progress.set_message(format!(
+        let line = format!(
             "{} ep {}: kept {} skipped {} (this episode: {} decisions, Reasoner {:.0} ms mean)",
             p.scenario, p.episode, p.kept, p.skipped, p.last.decisions, mean_ms
-        ));
+        );
+        // Under systemd or nohup there is no bar to look at: one log line per episode.
+        if !args.quiet && !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            tracing::info!("{}/{} episodes; {line}", p.episodes_done, p.episodes_total);
+        }
+        progress.set_message(line);
     })?;
     progress.finish_and_clear();
     println!(

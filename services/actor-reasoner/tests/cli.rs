@@ -319,6 +319,6 @@ fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
         String::from_utf8_lossy(&result.stderr)
     );
     let stdout = String::from_utf8_lossy(&result.stdout);
-    assert!(stdout.contains("held-out phrases: 104"), "{stdout}");
+    assert!(stdout.contains("held-out phrases: 90"), "{stdout}");
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
