@@ -280,6 +280,50 @@ impl Llm {
         Self::load_with(path, WeightFormat::Q8_0)
     }
 
+    /// Loads the model in each fast format, times the Reasoner's kind of work on it (a
+    /// 64-token prefill and 8 decoded tokens) and keeps the faster: which one wins depends on
+    /// the CPU (docs/BENCHMARKS.md). Returns the timings in seconds too.
+    pub fn load_fastest(path: &Path) -> Result<(Self, Vec<(WeightFormat, f64)>), LlmError> {
+        let mut best: Option<(Self, f64)> = None;
+        let mut timings = Vec::new();
+        for format in [WeightFormat::Q8_0, WeightFormat::F32] {
+            let llm = Self::load_with(path, format)?;
+            let seconds = llm.time_reasoner_workload()?;
+            timings.push((format, seconds));
+            if best.as_ref().is_none_or(|(_, b)| seconds < *b) {
+                best = Some((llm, seconds));
+            }
+        }
+        match best {
+            Some((llm, _)) => Ok((llm, timings)),
+            None => Err(LlmError::BadModel {
+                path: path.to_path_buf(),
+                detail: "no weight format could be timed".into(),
+            }),
+        }
+    }
+
+    /// Seconds for a 64-token prefill followed by 8 single-token steps (the shape of one
+    /// deployment verdict), best of two.
+    fn time_reasoner_workload(&self) -> Result<f64, LlmError> {
+        let text = "The other vehicle is close to the conflict point and keeps its speed while \
+            the driver says that they will go first, so the automated vehicle should consider \
+            slowing down to let it pass before continuing through the intersection safely.";
+        let mut ids = self.encode(text)?;
+        ids.resize(64, ids.last().copied().unwrap_or(0));
+        let mut best = f64::INFINITY;
+        for _ in 0..2 {
+            let started = std::time::Instant::now();
+            let mut c = self.continue_fresh();
+            c.feed_ids(&ids)?;
+            for k in 0..8 {
+                c.feed_ids(&ids[k..k + 1])?;
+            }
+            best = best.min(started.elapsed().as_secs_f64());
+        }
+        Ok(best)
+    }
+
     pub fn load_with(path: &Path, format: WeightFormat) -> Result<Self, LlmError> {
         let file_error = |e: std::io::Error| LlmError::File {
             path: path.to_path_buf(),

@@ -23,7 +23,7 @@ pub struct AgentArgs {
     /// A llama-family GGUF for the Reasoner (default: the fetched SmolLM2-135M-Instruct).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = WeightsArg::Q8_0)]
+    #[arg(long, value_enum, default_value_t = WeightsArg::Auto)]
     pub weights: WeightsArg,
 }
 
@@ -97,7 +97,7 @@ impl AgentSetup {
                     intent_model: None,
                     weights: args.weights,
                 },
-                args.weights.into(),
+                args.weights.format(),
                 true,
             )
         };

@@ -766,7 +766,7 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
         };
         let mut reasoner = load_reasoner_with(
             &reasoner_args,
-            weights.into(),
+            weights.format(),
             reuse_prefix,
             understanding_model.clone(),
         )?;

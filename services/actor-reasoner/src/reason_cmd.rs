@@ -42,13 +42,16 @@ pub struct ReasonerArgs {
     /// corpus (a few seconds).
     #[arg(long)]
     pub intent_model: Option<PathBuf>,
-    /// The format the weights run in (see `bench reasoner` for which is faster here).
-    #[arg(long, value_enum, default_value_t = WeightsArg::Q8_0)]
+    /// The format the weights run in; `auto` times Q8_0 and f32 at start-up (a few seconds)
+    /// and keeps the faster on this CPU.
+    #[arg(long, value_enum, default_value_t = WeightsArg::Auto)]
     pub weights: WeightsArg,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum WeightsArg {
+    /// Whichever of Q8_0 and f32 is faster here, measured at start-up.
+    Auto,
     /// As the file stores them (Q4_1 for the default model: candle's slow scalar path).
     AsShipped,
     #[value(name = "q8_0")]
@@ -56,12 +59,14 @@ pub enum WeightsArg {
     F32,
 }
 
-impl From<WeightsArg> for WeightFormat {
-    fn from(w: WeightsArg) -> Self {
-        match w {
-            WeightsArg::AsShipped => WeightFormat::AsShipped,
-            WeightsArg::Q8_0 => WeightFormat::Q8_0,
-            WeightsArg::F32 => WeightFormat::F32,
+impl WeightsArg {
+    /// The fixed format, or `None` for `auto`.
+    pub fn format(self) -> Option<WeightFormat> {
+        match self {
+            WeightsArg::Auto => None,
+            WeightsArg::AsShipped => Some(WeightFormat::AsShipped),
+            WeightsArg::Q8_0 => Some(WeightFormat::Q8_0),
+            WeightsArg::F32 => Some(WeightFormat::F32),
         }
     }
 }
@@ -85,9 +90,10 @@ pub fn load_understanding(intent_model: Option<&Path>) -> Result<Understanding> 
     })
 }
 
+/// A Reasoner as `args` say; `format` `None` picks the faster weights on this CPU.
 pub fn load_reasoner(
     args: &ReasonerArgs,
-    format: WeightFormat,
+    format: Option<WeightFormat>,
     reuse_prefix: bool,
 ) -> Result<Reasoner> {
     let understanding = load_understanding(args.intent_model.as_deref())?;
@@ -97,12 +103,27 @@ pub fn load_reasoner(
 /// [`load_reasoner`] with an intent model already at hand.
 pub fn load_reasoner_with(
     args: &ReasonerArgs,
-    format: WeightFormat,
+    format: Option<WeightFormat>,
     reuse_prefix: bool,
     intent_model: IntentModel,
 ) -> Result<Reasoner> {
     let path = args.model.clone().unwrap_or_else(default_model_path);
-    let llm = Llm::load_with(&path, format)?;
+    let llm = match format {
+        Some(format) => Llm::load_with(&path, format)?,
+        None => {
+            let (llm, timings) = Llm::load_fastest(&path)?;
+            tracing::info!(
+                "weights: {:?} chosen on this CPU ({})",
+                llm.format(),
+                timings
+                    .iter()
+                    .map(|(f, s)| format!("{f:?} {:.0} ms", s * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            llm
+        }
+    };
     let understanding =
         Understanding::load_default(&models::fetch::default_cache_dir(), Some(intent_model))?;
     let config = ReasonerConfig {
@@ -206,7 +227,7 @@ pub fn run(args: ReasonArgs) -> Result<()> {
             bail!("no case {id:?} in {}", args.scene.display());
         }
     }
-    let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.into(), true)?;
+    let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.format(), true)?;
     if !args.json {
         println!(
             "Reasoner: {} ({:?} mode, {}-token cached prefix; ms are prompt/prefill/decode, tokens fed/decoded)",

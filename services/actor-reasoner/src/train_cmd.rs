@@ -38,7 +38,7 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
     // Training asks the model for its reasoning and scores every field.
     args.reasoner.mode = crate::reason_cmd::ModeArg::Training;
     let phrase_book = args.phrases.book(crate::intent_cmd::SplitArg::Train)?;
-    let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.into(), true)?;
+    let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.format(), true)?;
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("training needs the embedder (run `actor-reasoner models fetch`)");
     };
