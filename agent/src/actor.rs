@@ -7,7 +7,7 @@
 
 use crate::{Ears, NO_CONFLICT_ACTION, experience_of, initial_experience};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction};
-use memory_index::{Memory, Query, RetrievalMode, ScenarioFeatures, select_opponent};
+use memory_index::{Memory, Query, RetrievalMode, ScenarioFeatures};
 use models::reasoner::{Reasoner, Verdict};
 use serde::{Deserialize, Serialize};
 use sim::{AvCommand, Policy, World};
@@ -164,17 +164,11 @@ impl<'a> ActorReasoner<'a> {
         world: &World,
         scene: &ipc_schema::SceneFrame,
         index: usize,
+        opponent_id: u32,
     ) -> MetaAction {
-        let opponent_id = scene
-            .others()
-            .ok()
-            .and_then(|o| o.get(index))
-            .map(|o| o.vehicle_id);
-        let said = opponent_id.and_then(|id| self.ears.latest(id));
+        let said = self.ears.latest(opponent_id);
         let (experience, style, intent) = match &self.current {
-            Some(v) if Some(v.hv_vehicle_id) == opponent_id => {
-                (experience_of(v), v.style, v.intent)
-            }
+            Some(v) if v.hv_vehicle_id == opponent_id => (experience_of(v), v.style, v.intent),
             _ => (
                 initial_experience(said),
                 DrivingStyle::General,
@@ -248,19 +242,12 @@ impl Policy for ActorReasoner<'_> {
         self.ears.listen(world);
         let scene = world.scene_frame(u64::from(world.step_count()));
         let _ = self.reasoner.observe(&scene);
-        let opponent = select_opponent(&scene).ok().flatten();
-        let opponent_id = opponent.and_then(|i| {
-            scene
-                .others()
-                .ok()
-                .and_then(|o| o.get(i))
-                .map(|o| o.vehicle_id)
-        });
-        self.run_reasoner(world, opponent_id);
+        let opponent = crate::opponent(&scene);
+        self.run_reasoner(world, opponent.map(|(_, id)| id));
         let action = match (self.variant, opponent) {
             (_, None) => NO_CONFLICT_ACTION,
             (Variant::ReasonerOnly, Some(_)) => self.held_action,
-            (_, Some(index)) => self.retrieve(world, &scene, index),
+            (_, Some((index, id))) => self.retrieve(world, &scene, index, id),
         };
         AvCommand::Meta(action)
     }

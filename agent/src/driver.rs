@@ -6,7 +6,7 @@ use crate::{Ears, NO_CONFLICT_ACTION, experience_of};
 use ipc_schema::{MetaAction, SceneFrame};
 use memory_index::{
     InsertionDecision, InsertionPolicy, Memory, NewRecord, Provenance, ScenarioFeatures,
-    insertion::Candidate, select_opponent,
+    insertion::Candidate,
 };
 use models::reasoner::{Reasoner, Verdict};
 use sim::{AvCommand, Policy, World};
@@ -117,18 +117,15 @@ impl<'a> ReasonerDriver<'a> {
     }
 
     fn decide(&mut self, world: &World, scene: &SceneFrame) -> MetaAction {
-        let Ok(Some(index)) = select_opponent(scene) else {
+        let Some((index, opponent_id)) = crate::opponent(scene) else {
             self.stats.no_conflict += 1;
             return NO_CONFLICT_ACTION;
         };
-        let Some(opponent) = scene.others().ok().and_then(|o| o.get(index).copied()) else {
-            return NO_CONFLICT_ACTION;
-        };
-        let said = self.ears.latest(opponent.vehicle_id).map(str::to_string);
+        let said = self.ears.latest(opponent_id).map(str::to_string);
         let verdict =
             match self
                 .reasoner
-                .reason(opponent.vehicle_id, said.as_deref(), self.previous.as_ref())
+                .reason(opponent_id, said.as_deref(), self.previous.as_ref())
             {
                 Ok(v) => v,
                 // The human is not in the tracker (cannot happen after observe): hold the action.
@@ -144,11 +141,9 @@ impl<'a> ReasonerDriver<'a> {
             memory_index::record::normalise(&mut e).then_some(e)
         });
         let features = ScenarioFeatures::from_scene(scene, index, verdict.intent);
-        if let (Some(embedding), Ok(features), Some(delta_now)) = (
-            embedding,
-            features,
-            delta_ttcp_of(scene, opponent.vehicle_id),
-        ) {
+        if let (Some(embedding), Ok(features), Some(delta_now)) =
+            (embedding, features, delta_ttcp_of(scene, opponent_id))
+        {
             self.pending = Some(Pending {
                 record: NewRecord {
                     block_style: verdict.style,
@@ -163,7 +158,7 @@ impl<'a> ReasonerDriver<'a> {
                         model_tag: verdict.model_tag.clone(),
                     },
                 },
-                opponent_id: opponent.vehicle_id,
+                opponent_id,
                 delta_ttcp_now_s: delta_now,
             });
         }

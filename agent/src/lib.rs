@@ -69,5 +69,13 @@ pub fn initial_experience(instruction: Option<&str>) -> Experience {
     }
 }
 
+/// The AV's opponent in `scene` (the human of highest risk): its index among the others and
+/// its vehicle id.
+pub fn opponent(scene: &ipc_schema::SceneFrame) -> Option<(usize, u32)> {
+    let index = memory_index::select_opponent(scene).ok().flatten()?;
+    let id = scene.others().ok()?.get(index)?.vehicle_id;
+    Some((index, id))
+}
+
 /// Without a conflict ahead the AV drives on to its cruising speed.
 pub const NO_CONFLICT_ACTION: MetaAction = MetaAction::Faster;

@@ -25,6 +25,16 @@ pub struct AgentArgs {
     pub model: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = WeightsArg::Auto)]
     pub weights: WeightsArg,
+    /// What the Actor does when layer 1 finds no memory within its radius: `slower` (the
+    /// reference's rule) or `nearest` (use the nearest records whatever their distance).
+    #[arg(long, value_enum, default_value_t = EmptyLayerArg::Slower)]
+    pub empty_layer: EmptyLayerArg,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq, Eq)]
+pub enum EmptyLayerArg {
+    Slower,
+    Nearest,
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
@@ -55,8 +65,7 @@ pub struct AgentSetup {
 }
 
 fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    sim::metrics::quantile(&v, q)
+    crate::quantile_of(&mut v, q)
 }
 
 impl AgentSetup {
@@ -84,7 +93,14 @@ impl AgentSetup {
             };
             let store = MemoryStore::open_read_only(path)
                 .with_context(|| format!("opening the memory {}", path.display()))?;
-            Some(store.load(RetrievalConfig::default())?)
+            let config = RetrievalConfig {
+                empty_rule: match args.empty_layer {
+                    EmptyLayerArg::Slower => memory_index::EmptyLayerRule::Slower,
+                    EmptyLayerArg::Nearest => memory_index::EmptyLayerRule::NearestAnyway,
+                },
+                ..RetrievalConfig::default()
+            };
+            Some(store.load(config)?)
         } else {
             None
         };

@@ -248,9 +248,9 @@ fn synthetic_memory(
     Ok(memory)
 }
 
+/// Quantile of seconds, in microseconds.
 fn percentile_us(samples: &mut [f64], q: f64) -> f64 {
-    samples.sort_by(f64::total_cmp);
-    sim::metrics::quantile(samples, q) * 1e6
+    crate::quantile_of(samples, q) * 1e6
 }
 
 pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
@@ -661,11 +661,6 @@ pub struct BenchReasonerArgs {
     pub every_frames: usize,
 }
 
-fn percentile_ms(samples_ms: &mut [f64], q: f64) -> f64 {
-    samples_ms.sort_by(f64::total_cmp);
-    sim::metrics::quantile(samples_ms, q)
-}
-
 /// Milliseconds with the precision they deserve: sub-millisecond figures keep their digits.
 fn readable_ms(ms: f64) -> String {
     if ms < 10.0 {
@@ -787,8 +782,8 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
                 } else {
                     "none (naive)"
                 },
-                readable_ms(percentile_ms(&mut run.latencies_ms, 0.5)),
-                readable_ms(percentile_ms(&mut run.latencies_ms, 0.95)),
+                readable_ms(crate::quantile_of(&mut run.latencies_ms, 0.5)),
+                readable_ms(crate::quantile_of(&mut run.latencies_ms, 0.95)),
                 run.prompt_tokens as f64 / run.prefill_s.max(1e-9),
                 run.decoded_tokens as f64 / run.decode_s.max(1e-9),
                 run.reused,

@@ -124,6 +124,12 @@ fn main() -> Result<()> {
     }
 }
 
+/// The `q` quantile of `samples` (sorted in place), in the samples' unit.
+pub fn quantile_of(samples: &mut [f64], q: f64) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    sim::metrics::quantile(samples, q)
+}
+
 /// Where to write something, creating parent directories.
 pub fn prepare_output(path: &std::path::Path) -> Result<PathBuf> {
     if let Some(parent) = path.parent()
