@@ -1,21 +1,10 @@
 //! The default SmolLM2-135M-Instruct GGUF (installed by `actor-reasoner models fetch`): its
 //! tokenizer, chat template and greedy decoding; bad files.
 
-use models::fetch::{FileState, SMOLLM2_GGUF, check, default_cache_dir};
-use models::llm::{ChatTemplate, Llm, LlmError};
+mod common;
+use common::model_path;
 
-fn model_path() -> std::path::PathBuf {
-    let dir = default_cache_dir();
-    let state = check(&dir, &SMOLLM2_GGUF).expect("cache readable");
-    assert_eq!(
-        state,
-        FileState::Present,
-        "{} in {} is {state:?}: run `cargo run --release -- models fetch` first",
-        SMOLLM2_GGUF.name,
-        dir.display()
-    );
-    dir.join(SMOLLM2_GGUF.name)
-}
+use models::llm::{ChatTemplate, Llm, LlmError};
 
 #[test]
 fn tokenizer_round_trips_and_knows_its_ids() {

@@ -2,30 +2,20 @@
 //! `actor-reasoner models fetch`): verdicts are always usable, in both modes; without a model
 //! every verdict is a marked fallback.
 
+mod common;
+use common::model_path;
+
 use ipc_schema::mirror::ReasonerVerdictJson;
 use ipc_schema::{HvIntent, MetaAction, ReasonerVerdict};
 use models::ObserverConfig;
 use models::embedder::Embedder;
-use models::fetch::{FileState, MINILM_DIR, SMOLLM2_GGUF, check, default_cache_dir};
+use models::fetch::{MINILM_DIR, default_cache_dir};
 use models::intent::{IntentModel, IntentTraining, parse_corpus};
 use models::llm::Llm;
 use models::reasoner::cases::{LABELLED_SCENES, SceneCase, parse_cases};
 use models::reasoner::fusion::{ActionSource, StyleSource};
 use models::reasoner::{Reasoner, ReasonerConfig, ReasonerMode, Understanding, Verdict};
 use std::sync::OnceLock;
-
-fn model_path() -> std::path::PathBuf {
-    let dir = default_cache_dir();
-    let state = check(&dir, &SMOLLM2_GGUF).expect("cache readable");
-    assert_eq!(
-        state,
-        FileState::Present,
-        "{} in {} is {state:?}: run `cargo run --release -- models fetch` first",
-        SMOLLM2_GGUF.name,
-        dir.display()
-    );
-    dir.join(SMOLLM2_GGUF.name)
-}
 
 fn embedder() -> Embedder {
     Embedder::load(&default_cache_dir().join(MINILM_DIR))

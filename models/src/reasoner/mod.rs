@@ -459,10 +459,24 @@ impl Reasoner {
         previous: Option<&Verdict>,
         why: String,
     ) -> Verdict {
+        let mut v = self.evidence_verdict(evidence, instruction, reading, previous);
+        v.fallback = Some(why);
+        v
+    }
+
+    /// The fields the evidence decides without the LLM: pooled words and motion, the rule's
+    /// action and message.
+    fn evidence_verdict(
+        &self,
+        evidence: &SceneEvidence,
+        instruction: Option<&str>,
+        reading: Option<InstructionReading>,
+        previous: Option<&Verdict>,
+    ) -> Verdict {
         let intent = fusion::fuse_intent(evidence, reading.as_ref(), None, 0.0);
         let style = fusion::fuse_style(evidence, None, 0.0, previous.map(|p| p.style));
         let action = fusion::rule_action(intent.intent);
-        let mut v = self.verdict(
+        self.verdict(
             evidence,
             instruction,
             reading,
@@ -471,9 +485,7 @@ impl Reasoner {
             action,
             ActionSource::Rule,
             fusion::rule_ehmi(action).to_string(),
-        );
-        v.fallback = Some(why);
-        v
+        )
     }
 
     /// The previous verdict's message, when it may stand for the decided fields.
@@ -509,21 +521,10 @@ impl Reasoner {
     ) -> Result<Verdict, String> {
         let llm = &model.llm;
         let err = |e: LlmError| format!("model error: {e}");
-        let intent = fusion::fuse_intent(evidence, reading.as_ref(), None, 0.0);
-        let style = fusion::fuse_style(evidence, None, 0.0, previous.map(|p| p.style));
-        let action = fusion::rule_action(intent.intent);
-        let mut v = self.verdict(
-            evidence,
-            instruction,
-            reading,
-            intent,
-            style,
-            action,
-            ActionSource::Rule,
-            String::new(),
-        );
+        let mut v = self.evidence_verdict(evidence, instruction, reading, previous);
+        let action = v.action;
         v.model_tag = llm.tag();
-        if let Some(text) = self.reusable_ehmi(previous, intent.intent, style.style, action) {
+        if let Some(text) = self.reusable_ehmi(previous, v.intent, v.style, action) {
             v.ehmi = text.to_string();
             v.ehmi_reused = true;
             return Ok(v);
@@ -535,8 +536,8 @@ impl Reasoner {
         ));
         turn.push_str(&format!(
             "Intention:{}\nStyle:{}\nAction:{}\neHMI:",
-            prompt::option_label(intent.intent),
-            prompt::style_label(style.style),
+            prompt::option_label(v.intent),
+            prompt::style_label(v.style),
             prompt::action_label(action)
         ));
         let ids = llm.encode(&turn).map_err(err)?;
@@ -563,8 +564,8 @@ impl Reasoner {
             intent_probabilities: None,
             style_probabilities: None,
             action_probabilities: None,
-            intent: intent.intent,
-            style: style.style,
+            intent: v.intent,
+            style: v.style,
             action,
             ehmi_raw: Some(raw),
         });
