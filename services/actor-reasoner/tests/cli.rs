@@ -109,6 +109,17 @@ fn eval_writes_table_json_lines_and_plots() {
     );
 }
 
+/// Runs `command`, requires success (showing stderr otherwise) and returns stdout.
+fn succeeds(command: &mut Command) -> String {
+    let result = command.output().expect("runs");
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    String::from_utf8_lossy(&result.stdout).into_owned()
+}
+
 fn fails_with(args: &[&str], needle: &str) {
     let result = cli().args(args).output().expect("runs");
     let stderr = String::from_utf8_lossy(&result.stderr);
@@ -165,16 +176,7 @@ fn bad_arguments_are_clear_errors() {
 
 #[test]
 fn bench_sim_reports_throughput() {
-    let result = cli()
-        .args(["bench", "sim", "--scenario", "merge", "--episodes", "20"])
-        .output()
-        .expect("runs");
-    let stdout = String::from_utf8_lossy(&result.stdout);
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
-    );
+    let stdout = succeeds(cli().args(["bench", "sim", "--scenario", "merge", "--episodes", "20"]));
     assert!(
         stdout.contains("episodes/s") && stdout.contains("| merge | 200 steps (forced) | 1 |"),
         "{stdout}"
@@ -275,17 +277,11 @@ fn reason_answers_a_scene_file_and_refuses_a_bad_one() {
     let all: Vec<serde_json::Value> = serde_json::from_str(&cases).expect("json");
     let one = dir.join("one.json");
     std::fs::write(&one, serde_json::to_string(&all[0]).expect("json")).expect("write");
-    let result = cli()
-        .args(["reason", "--json", "--instruction", "after you", "--scene"])
-        .arg(&one)
-        .output()
-        .expect("runs");
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
+    let stdout = succeeds(
+        cli()
+            .args(["reason", "--json", "--instruction", "after you", "--scene"])
+            .arg(&one),
     );
-    let stdout = String::from_utf8_lossy(&result.stdout);
     let verdict: serde_json::Value =
         serde_json::from_str(stdout.lines().next().expect("one line")).expect("verdict JSON");
     assert_eq!(verdict["instruction"], "after you");
@@ -309,16 +305,7 @@ fn reason_answers_a_scene_file_and_refuses_a_bad_one() {
 
 #[test]
 fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
-    let result = cli()
-        .args(["intent", "eval", "--epochs", "300"])
-        .output()
-        .expect("runs");
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
-    );
-    let stdout = String::from_utf8_lossy(&result.stdout);
+    let stdout = succeeds(cli().args(["intent", "eval", "--epochs", "300"]));
     assert!(stdout.contains("held-out phrases: 90"), "{stdout}");
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
