@@ -7,7 +7,7 @@
 
 use crate::{Ears, NO_CONFLICT_ACTION, experience_of, initial_experience};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction};
-use memory_index::{Memory, Query, RetrievalMode, ScenarioFeatures};
+use memory_index::{Experience, Memory, Query, RetrievalMode, ScenarioFeatures};
 use models::reasoner::{Reasoner, Verdict};
 use serde::{Deserialize, Serialize};
 use sim::{AvCommand, Policy, World};
@@ -81,7 +81,6 @@ pub struct ActorStats {
 }
 
 pub struct ActorReasoner<'a> {
-    memory: &'a Memory,
     reasoner: &'a mut Reasoner,
     variant: Variant,
     latency: ReasonerLatency,
@@ -90,8 +89,7 @@ pub struct ActorReasoner<'a> {
     current: Option<Verdict>,
     /// A verdict computed but not yet landed: (sim time it lands, verdict).
     in_flight: Option<(f64, Verdict)>,
-    experience_text: String,
-    experience_embedding: Vec<f32>,
+    actor: Actor<'a>,
     held_action: MetaAction,
     pub stats: ActorStats,
 }
@@ -104,15 +102,13 @@ impl<'a> ActorReasoner<'a> {
         latency: ReasonerLatency,
     ) -> Self {
         Self {
-            memory,
             reasoner,
             variant,
             latency,
             ears: Ears::default(),
             current: None,
             in_flight: None,
-            experience_text: String::new(),
-            experience_embedding: Vec::new(),
+            actor: Actor::new(memory, variant.retrieval_mode()),
             held_action: MetaAction::Idle,
             stats: ActorStats::default(),
         }
@@ -175,52 +171,125 @@ impl<'a> ActorReasoner<'a> {
                 HvIntent::Unknown,
             ),
         };
-        let text = experience.text();
+        let embedder = self.reasoner.understanding().map(|u| &u.embedder);
+        let decision = self.actor.decide(
+            world.scenario().kind,
+            scene,
+            index,
+            &Belief {
+                experience: &experience,
+                style,
+                intent,
+            },
+            embedder,
+        );
+        if let Some(ns) = decision.embed_ns {
+            self.stats.embed_ns.push(ns);
+        }
+        if let Some(ns) = decision.retrieval_ns {
+            self.stats.retrieval_ns.push(ns);
+            self.stats.retrievals += 1;
+            self.stats.fallbacks += u64::from(decision.record_id.is_none());
+        }
+        decision.action
+    }
+}
+
+/// What the Actor believes about its opponent when it retrieves.
+pub struct Belief<'a> {
+    pub experience: &'a Experience,
+    pub style: DrivingStyle,
+    pub intent: HvIntent,
+}
+
+/// One retrieval's outcome.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    pub action: MetaAction,
+    /// The memory record acted on; `None` for a fallback action.
+    pub record_id: Option<u64>,
+    /// Time spent embedding a changed experience text (`None`: the cached one was reused).
+    pub embed_ns: Option<u64>,
+    /// Time of the memory search itself (`None`: no search ran).
+    pub retrieval_ns: Option<u64>,
+}
+
+/// The Actor: two-layer retrieval from the memory, with the experience embedding cached
+/// until the experience text changes. The same code acts in `eval` and in `ar-actor`.
+pub struct Actor<'m> {
+    memory: &'m Memory,
+    mode: RetrievalMode,
+    experience_text: String,
+    experience_embedding: Vec<f32>,
+}
+
+impl<'m> Actor<'m> {
+    pub fn new(memory: &'m Memory, mode: RetrievalMode) -> Self {
+        Self {
+            memory,
+            mode,
+            experience_text: String::new(),
+            experience_embedding: Vec::new(),
+        }
+    }
+
+    /// The action for `scene` against the human at `opponent_index` among its others. Without
+    /// an embedder, or when the search fails, the Actor slows down (the empty-layer rule).
+    pub fn decide(
+        &mut self,
+        scenario: ipc_schema::ScenarioKind,
+        scene: &ipc_schema::SceneFrame,
+        opponent_index: usize,
+        belief: &Belief<'_>,
+        embedder: Option<&models::embedder::Embedder>,
+    ) -> Decision {
+        let mut decision = Decision {
+            action: MetaAction::Slower,
+            record_id: None,
+            embed_ns: None,
+            retrieval_ns: None,
+        };
+        let text = belief.experience.text();
         if text != self.experience_text {
             let started = Instant::now();
-            let embedded = self.reasoner.understanding().and_then(|u| {
-                let mut e = u.embedder.embed_one(&text).ok()?;
-                memory_index::record::normalise(&mut e).then_some(e)
+            let embedded = embedder.and_then(|e| {
+                let mut v = e.embed_one(&text).ok()?;
+                memory_index::record::normalise(&mut v).then_some(v)
             });
-            self.stats
-                .embed_ns
-                .push(started.elapsed().as_nanos() as u64);
+            decision.embed_ns = Some(started.elapsed().as_nanos() as u64);
             match embedded {
-                Some(e) => {
-                    self.experience_embedding = e;
+                Some(v) => {
+                    self.experience_embedding = v;
                     self.experience_text = text;
                 }
-                // No embedder: the safe action, as for an empty layer.
-                None => return MetaAction::Slower,
+                None => return decision,
             }
         }
-        let Ok(features) = ScenarioFeatures::from_scene(scene, index, intent) else {
-            return NO_CONFLICT_ACTION;
+        let Ok(features) = ScenarioFeatures::from_scene(scene, opponent_index, belief.intent)
+        else {
+            decision.action = NO_CONFLICT_ACTION;
+            return decision;
         };
         let query = Query {
-            scenario: world.scenario().kind,
-            style,
+            scenario,
+            style: belief.style,
             features,
             experience_embedding: &self.experience_embedding,
         };
         let started = Instant::now();
-        let result = self
-            .memory
-            .retrieve(&query, self.variant.retrieval_mode(), false);
-        self.stats
-            .retrieval_ns
-            .push(started.elapsed().as_nanos() as u64);
-        self.stats.retrievals += 1;
-        match result {
-            Ok(r) => {
-                self.stats.fallbacks += u64::from(r.is_fallback());
-                r.action
-            }
-            Err(_) => {
-                self.stats.fallbacks += 1;
-                MetaAction::Slower
-            }
+        let result = self.memory.retrieve(&query, self.mode, false);
+        decision.retrieval_ns = Some(started.elapsed().as_nanos() as u64);
+        if let Ok(r) = result {
+            decision.action = r.action;
+            decision.record_id = r.record_id;
         }
+        decision
+    }
+
+    /// Forgets the cached experience (a new encounter).
+    pub fn reset(&mut self) {
+        self.experience_text.clear();
+        self.experience_embedding.clear();
     }
 }
 
@@ -234,6 +303,7 @@ impl Policy for ActorReasoner<'_> {
         self.ears.clear();
         self.current = None;
         self.in_flight = None;
+        self.actor.reset();
         self.held_action = MetaAction::Idle;
     }
 

@@ -13,7 +13,7 @@ pub mod actor;
 pub mod driver;
 pub mod train;
 
-pub use actor::{ActorReasoner, ActorStats, ReasonerLatency, Variant};
+pub use actor::{Actor, ActorReasoner, ActorStats, Belief, Decision, ReasonerLatency, Variant};
 pub use driver::{DriverStats, ReasonerDriver};
 pub use train::{TrainError, TrainOptions, TrainProgress, train};
 

@@ -144,3 +144,19 @@ wire_enum!(
         SafeStop = 2 => "safe_stop",
     }
 );
+
+wire_enum!(
+    /// A point a message passed on its way through the stack (see [`crate::HopTrace`]).
+    HopStage, "hop_stage" {
+        /// Perception received the V2V packet the scene was built from.
+        V2vReceived = 0 => "v2v_received",
+        ScenePublished = 1 => "scene_published",
+        ActorReceived = 2 => "actor_received",
+        CommandPublished = 3 => "command_published",
+        ActuationReceived = 4 => "actuation_received",
+        ActuationPublished = 5 => "actuation_published",
+        ReasonerReceived = 6 => "reasoner_received",
+        VerdictPublished = 7 => "verdict_published",
+        InstructionPublished = 8 => "instruction_published",
+    }
+);

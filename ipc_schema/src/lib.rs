@@ -11,10 +11,12 @@ mod enums;
 pub mod mirror;
 mod payloads;
 mod text;
+mod trace;
 
 pub use enums::*;
 pub use payloads::*;
 pub use text::BoundedText;
+pub use trace::{Hop, HopTrace, MAX_HOPS, monotonic_ns};
 
 /// Everything that can be wrong with a payload.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -43,6 +43,9 @@ impl TextJson {
 pub struct HeaderJson {
     pub sequence: u64,
     pub stamp_ns: u64,
+    /// (stage, CLOCK_MONOTONIC ns) of each hop; hops with unknown codes are left out.
+    #[serde(default)]
+    pub hops: Vec<(crate::HopStage, u64)>,
 }
 
 impl From<&MessageHeader> for HeaderJson {
@@ -50,15 +53,26 @@ impl From<&MessageHeader> for HeaderJson {
         Self {
             sequence: value.sequence,
             stamp_ns: value.stamp_ns,
+            hops: value
+                .trace
+                .hops()
+                .iter()
+                .filter_map(|h| Some((h.stage().ok()?, h.monotonic_ns)))
+                .collect(),
         }
     }
 }
 
 impl From<&HeaderJson> for MessageHeader {
     fn from(value: &HeaderJson) -> Self {
+        let mut trace = crate::HopTrace::default();
+        for (stage, ns) in &value.hops {
+            trace.push(*stage, *ns);
+        }
         Self {
             sequence: value.sequence,
             stamp_ns: value.stamp_ns,
+            trace,
         }
     }
 }

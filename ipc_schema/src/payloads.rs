@@ -2,6 +2,7 @@
 //! pointers; enumerations travel as `u8` codes and are decoded by accessor methods.
 
 use crate::text::BoundedText;
+use crate::trace::HopTrace;
 use crate::{
     ActuationStatus, ConflictKind, DrivingStyle, HvIntent, MetaAction, ScenarioKind, SchemaError,
     VehicleRole,
@@ -29,6 +30,8 @@ pub struct MessageHeader {
     pub sequence: u64,
     /// Time of the data (simulated or monotonic clock), nanoseconds.
     pub stamp_ns: u64,
+    /// The hops this message (and the messages it was computed from) passed.
+    pub trace: HopTrace,
 }
 
 /// One vehicle as perception sees it, along its own route.
@@ -138,7 +141,7 @@ impl Default for ConflictData {
 /// Ego plus up to [`MAX_OTHER_VEHICLES`] others; `conflicts[i]` pairs the ego with `others[i]`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("actor_reasoner::SceneFrame.v1")]
+#[type_name("actor_reasoner::SceneFrame.v2")]
 pub struct SceneFrame {
     pub header: MessageHeader,
     scenario: u8,
@@ -212,7 +215,7 @@ impl SceneFrame {
 /// Words a human driver said, as text.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("actor_reasoner::HvInstruction.v1")]
+#[type_name("actor_reasoner::HvInstruction.v2")]
 pub struct HvInstruction {
     pub header: MessageHeader,
     pub vehicle_id: u32,
@@ -247,7 +250,7 @@ pub struct LatencySplit {
 /// The Reasoner's answer about one HV.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("actor_reasoner::ReasonerVerdict.v1")]
+#[type_name("actor_reasoner::ReasonerVerdict.v2")]
 pub struct ReasonerVerdict {
     pub header: MessageHeader,
     /// `header.sequence` of the scene this verdict answered.
@@ -310,7 +313,7 @@ impl ReasonerVerdict {
 /// The Actor's decision for one scene.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("actor_reasoner::ActorCommand.v1")]
+#[type_name("actor_reasoner::ActorCommand.v2")]
 pub struct ActorCommand {
     pub header: MessageHeader,
     pub scene_sequence: u64,
@@ -361,7 +364,7 @@ impl ActorCommand {
 /// What actuation applied and what the eHMI shows.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("actor_reasoner::ActuationState.v1")]
+#[type_name("actor_reasoner::ActuationState.v2")]
 pub struct ActuationState {
     pub header: MessageHeader,
     /// `header.sequence` of the command being executed.

@@ -7,16 +7,21 @@ use std::mem::{align_of, size_of};
 #[test]
 fn sizes_and_alignment_are_stable() {
     // Changing any of these breaks every process built against the old layout: bump the
-    // payload's type name version (e.g. "SceneFrame.v2") together with the number.
+    // payload's type name version (e.g. "SceneFrame.v3") together with the number.
     assert_eq!(size_of::<BoundedText<32>>(), 40);
-    assert_eq!(size_of::<MessageHeader>(), 16);
+    // Sequence, stamp, and a hop trace of 8 (stage, time) pairs.
+    let header = 16 + 8 + 8 * 16;
+    assert_eq!(size_of::<MessageHeader>(), header);
     assert_eq!(size_of::<VehicleState>(), 120);
     assert_eq!(size_of::<ConflictData>(), 64);
-    assert_eq!(size_of::<SceneFrame>(), 16 + 8 + 120 + 16 * 120 + 16 * 64);
-    assert_eq!(size_of::<HvInstruction>(), 16 + 8 + 8 + 264);
-    assert_eq!(size_of::<ReasonerVerdict>(), 16 + 8 + 8 + 72 + 56 + 32);
-    assert_eq!(size_of::<ActorCommand>(), 16 + 8 + 8 + 8 + 8 + 8);
-    assert_eq!(size_of::<ActuationState>(), 16 + 8 + 8 + 24 + 72);
+    assert_eq!(
+        size_of::<SceneFrame>(),
+        header + 8 + 120 + 16 * 120 + 16 * 64
+    );
+    assert_eq!(size_of::<HvInstruction>(), header + 8 + 8 + 264);
+    assert_eq!(size_of::<ReasonerVerdict>(), header + 8 + 8 + 72 + 56 + 32);
+    assert_eq!(size_of::<ActorCommand>(), header + 8 + 8 + 8 + 8 + 8);
+    assert_eq!(size_of::<ActuationState>(), header + 8 + 8 + 24 + 72);
     for align in [
         align_of::<SceneFrame>(),
         align_of::<HvInstruction>(),
@@ -41,7 +46,7 @@ fn payloads_are_zero_copy_send_with_versioned_names() {
     // SAFETY-free: type_name is an unsafe fn only because iceoryx2 trusts it for matching.
     #[allow(unsafe_code)]
     let name = unsafe { SceneFrame::type_name() };
-    assert_eq!(name, "actor_reasoner::SceneFrame.v1");
+    assert_eq!(name, "actor_reasoner::SceneFrame.v2");
 }
 
 #[test]
@@ -109,7 +114,16 @@ fn sample_scene(others: usize) -> SceneFrame {
     scene.header = MessageHeader {
         sequence: 42,
         stamp_ns: 1_500_000_000,
+        ..MessageHeader::default()
     };
+    scene
+        .header
+        .trace
+        .push(ipc_schema::HopStage::V2vReceived, 123);
+    scene
+        .header
+        .trace
+        .push(ipc_schema::HopStage::ScenePublished, 456);
     for i in 0..others {
         let mut hv = VehicleState::new(i as u32 + 1, VehicleRole::Hv, "w-e");
         hv.arc_length_m = 10.0 * i as f64;
@@ -230,6 +244,7 @@ fn over_long_json_text_is_cut_and_flagged() {
         header: HeaderJson {
             sequence: 1,
             stamp_ns: 0,
+            hops: Vec::new(),
         },
         vehicle_id: 1,
         spoken_at_ns: 0,
