@@ -3,8 +3,10 @@
 mod agent_eval;
 mod bench;
 mod calibrate;
+mod demo;
 mod eval;
 mod intent_cmd;
+mod launch;
 mod memory_cmd;
 mod models_cmd;
 mod plots;
@@ -73,6 +75,19 @@ enum Command {
         #[command(subcommand)]
         what: memory_cmd::MemoryCommand,
     },
+    /// The README's main job: the full multi-process stack on simulated intersections,
+    /// decisions and eHMI messages printed as they happen (fetches models, builds a memory).
+    Demo(demo::DemoArgs),
+    /// Start the stack's services as separate processes and supervise them.
+    Launch(launch::LaunchArgs),
+    /// Run one service of the stack in this process (what `launch` and the `ar-*` binaries run).
+    Service {
+        #[arg(value_enum)]
+        name: stack::service::ServiceName,
+        /// The stack's TOML configuration.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -107,6 +122,16 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Eval(args) => eval::run(args),
+        Command::Demo(args) => demo::run(args),
+        Command::Launch(args) => launch::run(args),
+        Command::Service { name, config } => {
+            let config = match &config {
+                Some(path) => stack::config::StackConfig::load(path)?,
+                None => stack::config::StackConfig::default(),
+            };
+            stack::service::run(name, &config)
+                .map_err(|e| anyhow::anyhow!("{} failed: {e}", name.binary()))
+        }
         Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
         Command::Reason(args) => reason_cmd::run(args),

@@ -48,6 +48,19 @@ pub struct ReasonerArgs {
     pub weights: WeightsArg,
 }
 
+impl ReasonerArgs {
+    /// The defaults of the command line: the default model in deployment mode.
+    pub fn deployment_defaults() -> Self {
+        Self {
+            model: None,
+            mode: ModeArg::Deployment,
+            llm_weight: None,
+            intent_model: None,
+            weights: WeightsArg::Auto,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 pub enum WeightsArg {
     /// Whichever of Q8_0 and f32 is faster here, measured at start-up.

@@ -5,7 +5,7 @@
 //! limits whoever comes first. A deployment prefix (`[ipc] prefix`) keeps parallel stacks —
 //! tests, two simulated vehicles on one host — apart.
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -274,15 +274,17 @@ pub struct Inbox<T: Topic> {
 
 impl<T: Topic> Inbox<T> {
     /// Sleeps until a publisher signals new data or `timeout` passes; true when signalled.
+    /// A signal (SIGTERM) ends the wait early with `false`: the caller's loop then sees the
+    /// termination request.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        let woken = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| IpcError::Wait {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(woken) => Ok(woken > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(IpcError::Wait {
                 topic: T::NAME,
                 detail: format!("{e:?}"),
-            })?;
-        Ok(woken > 0)
+            }),
+        }
     }
 
     /// Takes the pending notifications without blocking (when several inboxes are read on one

@@ -1,0 +1,5 @@
+//! `ar-perception`: see `stack::service::perception`.
+
+fn main() -> anyhow::Result<()> {
+    stack::service_main(stack::service::ServiceName::Perception)
+}

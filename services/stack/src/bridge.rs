@@ -1,0 +1,222 @@
+//! `ar-bridge`: every local topic to zenoh, for remote monitors.
+//!
+//! - input: `scene`, `instruction`, `verdict`, `command`, `actuation` (iceoryx2); with
+//!   `bridge.accept_remote_instructions`, zenoh `av/<vehicle>/instruction/remote`
+//! - output: zenoh `av/<vehicle>/<topic>` (JSON mirrors carrying `schema_version`); remote
+//!   instructions that pass validation, to the local `instruction` topic
+//!
+//! Defaults keep the vehicle closed: peer mode, loopback only, no multicast scouting, no
+//! gossip, remote instructions refused. Who may publish remote instructions is zenoh's
+//! access control's business (see deploy/README.md); the bridge still validates each one.
+
+use crate::config::{BridgeSection, StackConfig};
+use crate::ipc::{Inbox, Ipc, Topic};
+use crate::service::{ServiceError, Supervision};
+use ipc_schema::mirror::{
+    ActorCommandJson, ActuationStateJson, HvInstructionJson, ReasonerVerdictJson, SceneFrameJson,
+};
+use ipc_schema::{
+    ActorCommand, ActuationState, HopStage, HvInstruction, ReasonerVerdict, SceneFrame,
+    SchemaError, monotonic_ns,
+};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// The zenoh key of a topic.
+pub fn key_of(vehicle: &str, topic: &str) -> String {
+    format!("av/{vehicle}/{topic}")
+}
+
+/// The key remote instructions arrive on.
+pub fn remote_instruction_key(vehicle: &str) -> String {
+    format!("av/{vehicle}/instruction/remote")
+}
+
+/// The zenoh configuration of a bridge (or of a monitor connecting to one): the section's
+/// file if it names one, else a closed peer; `listen` and `connect` from the section.
+pub fn zenoh_config(section: &BridgeSection) -> Result<zenoh::Config, ServiceError> {
+    let setup =
+        |what: &str, e: zenoh::Error| ServiceError::Setup(format!("zenoh config {what}: {e}"));
+    let mut config = match &section.zenoh_config {
+        Some(path) => {
+            zenoh::Config::from_file(path).map_err(|e| setup(&path.display().to_string(), e))?
+        }
+        None => {
+            let mut c = zenoh::Config::default();
+            c.insert_json5("mode", "\"peer\"")
+                .map_err(|e| setup("mode", e))?;
+            c.insert_json5("scouting/multicast/enabled", "false")
+                .map_err(|e| setup("scouting/multicast/enabled", e))?;
+            c.insert_json5("scouting/gossip/enabled", "false")
+                .map_err(|e| setup("scouting/gossip/enabled", e))?;
+            c
+        }
+    };
+    let endpoints = |list: &[String]| {
+        serde_json::to_string(list).map_err(|e| ServiceError::Setup(format!("endpoints: {e}")))
+    };
+    config
+        .insert_json5("listen/endpoints", &endpoints(&section.listen)?)
+        .map_err(|e| setup("bridge.listen", e))?;
+    config
+        .insert_json5("connect/endpoints", &endpoints(&section.connect)?)
+        .map_err(|e| setup("bridge.connect", e))?;
+    Ok(config)
+}
+
+/// One topic forwarded to zenoh, at most `min_interval` apart.
+struct Forward<T: Topic> {
+    inbox: Inbox<T>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    min_interval: Duration,
+    last_sent: Option<Instant>,
+    sent: u64,
+    skipped: u64,
+}
+
+impl<T: Topic> Forward<T> {
+    fn new(
+        ipc: &Ipc,
+        session: &zenoh::Session,
+        vehicle: &str,
+        min_interval: Duration,
+    ) -> Result<Self, ServiceError> {
+        let key = key_of(vehicle, T::NAME);
+        let publisher = session
+            .declare_publisher(key.clone())
+            .wait()
+            .map_err(|e| ServiceError::Setup(format!("zenoh publisher {key}: {e}")))?;
+        Ok(Self {
+            inbox: ipc.subscriber::<T>()?,
+            publisher,
+            min_interval,
+            last_sent: None,
+            sent: 0,
+            skipped: 0,
+        })
+    }
+
+    /// Forwards the newest message if the rate allows (older ones in between are skipped).
+    fn pump<J: Serialize>(
+        &mut self,
+        to_json: impl Fn(&T) -> Result<J, SchemaError>,
+    ) -> Result<(), ServiceError> {
+        self.inbox.clear_signal();
+        let mut newest = None;
+        let count = self.inbox.drain(|m| newest = Some(m))?;
+        let Some(message) = newest else {
+            return Ok(());
+        };
+        let due = self
+            .last_sent
+            .is_none_or(|t| t.elapsed() >= self.min_interval);
+        if !due {
+            self.skipped += count as u64;
+            return Ok(());
+        }
+        self.skipped += count as u64 - 1;
+        match to_json(&message) {
+            Ok(json) => {
+                let bytes = serde_json::to_vec(&json)
+                    .map_err(|e| ServiceError::Setup(format!("JSON of {}: {e}", T::NAME)))?;
+                if let Err(e) = self.publisher.put(bytes).wait() {
+                    tracing::warn!("zenoh put on {}: {e}", T::NAME);
+                } else {
+                    self.sent += 1;
+                    self.last_sent = Some(Instant::now());
+                }
+            }
+            // Corrupt shared memory is reported, not forwarded.
+            Err(e) => tracing::warn!("not forwarding a {}: {e}", T::NAME),
+        }
+        Ok(())
+    }
+}
+
+pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
+    let b = &config.bridge;
+    let vehicle = config.ipc.vehicle.as_str();
+    let ipc = Ipc::open("ar-bridge", &config.ipc_settings())?;
+    let session = zenoh::open(zenoh_config(b)?)
+        .wait()
+        .map_err(|e| ServiceError::Setup(format!("opening the zenoh session: {e}")))?;
+    let limited = Duration::from_secs_f64(1.0 / b.max_rate_hz);
+    let mut scenes = Forward::<SceneFrame>::new(&ipc, &session, vehicle, limited)?;
+    let mut commands = Forward::<ActorCommand>::new(&ipc, &session, vehicle, limited)?;
+    let mut actuation = Forward::<ActuationState>::new(&ipc, &session, vehicle, limited)?;
+    // Verdicts and instructions are rare and each one matters: never rate-limited.
+    let mut verdicts = Forward::<ReasonerVerdict>::new(&ipc, &session, vehicle, Duration::ZERO)?;
+    let mut instructions = Forward::<HvInstruction>::new(&ipc, &session, vehicle, Duration::ZERO)?;
+    let remote = if b.accept_remote_instructions {
+        let key = remote_instruction_key(vehicle);
+        let subscriber = session
+            .declare_subscriber(key.clone())
+            .wait()
+            .map_err(|e| ServiceError::Setup(format!("zenoh subscriber {key}: {e}")))?;
+        Some((subscriber, ipc.publisher::<HvInstruction>()?))
+    } else {
+        None
+    };
+    let mut supervision = Supervision::new("bridge");
+    supervision.ready(&format!(
+        "zenoh {} on {:?}, remote instructions {}",
+        session.zid(),
+        b.listen,
+        if remote.is_some() {
+            "accepted"
+        } else {
+            "refused"
+        }
+    ));
+    let mut remote = remote;
+    let (mut remote_accepted, mut remote_refused) = (0u64, 0u64);
+    while !ipc.termination_requested() {
+        scenes
+            .inbox
+            .wait(Duration::from_millis(10).min(supervision.max_sleep()))?;
+        scenes.pump(|m| SceneFrameJson::try_from(m))?;
+        commands.pump(|m| ActorCommandJson::try_from(m))?;
+        actuation.pump(|m| ActuationStateJson::try_from(m))?;
+        verdicts.pump(|m| ReasonerVerdictJson::try_from(m))?;
+        instructions.pump(|m| HvInstructionJson::try_from(m))?;
+        if let Some((subscriber, local)) = remote.as_mut() {
+            while let Ok(Some(sample)) = subscriber.try_recv() {
+                let parsed =
+                    serde_json::from_slice::<HvInstructionJson>(&sample.payload().to_bytes())
+                        .map_err(|e| e.to_string())
+                        .and_then(|j| HvInstruction::try_from(&j).map_err(|e| e.to_string()));
+                match parsed {
+                    Ok(mut instruction) => {
+                        let now = monotonic_ns();
+                        instruction.header.stamp_ns = now;
+                        instruction.header.trace.clear();
+                        instruction
+                            .header
+                            .trace
+                            .push(HopStage::InstructionPublished, now);
+                        local.send(instruction)?;
+                        remote_accepted += 1;
+                    }
+                    Err(e) => {
+                        remote_refused += 1;
+                        tracing::warn!("refused a remote instruction: {e}");
+                    }
+                }
+            }
+        }
+        if supervision.tick() {
+            supervision.status(&format!(
+                "sent scene {} command {} actuation {} verdict {} instruction {} (rate-limited {}); remote instructions {remote_accepted} accepted, {remote_refused} refused",
+                scenes.sent,
+                commands.sent,
+                actuation.sent,
+                verdicts.sent,
+                instructions.sent,
+                scenes.skipped + commands.skipped + actuation.skipped
+            ));
+        }
+    }
+    supervision.stopping();
+    Ok(())
+}

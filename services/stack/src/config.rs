@@ -1,0 +1,390 @@
+//! The stack's configuration: one TOML file per vehicle, one section per service. Every key
+//! has a default; an unknown key or a bad value is an error naming it, at start-up.
+
+use crate::v2v::geo::MapOrigin;
+use crate::v2v::{GateLimits, HeaderMode};
+use ipc_schema::ScenarioKind;
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("reading config {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config {path}: {detail}")]
+    Parse { path: PathBuf, detail: String },
+    #[error("config key `{key}`: {detail}")]
+    Invalid { key: &'static str, detail: String },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IpcSection {
+    /// iceoryx2 file prefix; processes of one stack share it.
+    pub prefix: String,
+    /// Vehicle name, part of every topic name (`av/<vehicle>/scene`).
+    pub vehicle: String,
+}
+
+impl Default for IpcSection {
+    fn default() -> Self {
+        Self {
+            prefix: "ar_".into(),
+            vehicle: "av1".into(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MapSection {
+    pub scenario: ScenarioKind,
+    pub origin: MapOrigin,
+}
+
+impl Default for MapSection {
+    fn default() -> Self {
+        Self {
+            scenario: ScenarioKind::Intersection,
+            origin: MapOrigin::default(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerceptionSection {
+    /// UDP address the V2V bridge listens on (CAMs and instruction messages).
+    pub listen: SocketAddr,
+    pub headers: HeaderMode,
+    pub limits: GateLimits,
+    /// The AV's own CAM station id.
+    pub ego_station_id: u32,
+    pub scene_rate_hz: f64,
+    pub track_timeout_ms: u64,
+    pub road_speed_limit_mps: f64,
+    pub ego_speed_limit_mps: f64,
+}
+
+impl Default for PerceptionSection {
+    fn default() -> Self {
+        Self {
+            listen: SocketAddr::from(([127, 0, 0, 1], 47_001)),
+            headers: HeaderMode::Auto,
+            limits: GateLimits::default(),
+            ego_station_id: 100,
+            scene_rate_hz: 100.0,
+            track_timeout_ms: 1_000,
+            road_speed_limit_mps: 10.0,
+            ego_speed_limit_mps: 8.0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WeightsSetting {
+    /// Time Q8_0 and f32 at start-up and keep the faster.
+    Auto,
+    Q8_0,
+    F32,
+    AsShipped,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReasonerSection {
+    /// A llama-family GGUF (default: the fetched SmolLM2-135M-Instruct).
+    pub model: Option<PathBuf>,
+    pub weights: WeightsSetting,
+    /// Scenes are fed to the evidence at most this often (the observer expects ~10 Hz).
+    pub observe_period_ms: u64,
+}
+
+impl Default for ReasonerSection {
+    fn default() -> Self {
+        Self {
+            model: None,
+            weights: WeightsSetting::Auto,
+            observe_period_ms: 100,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EmptyLayerSetting {
+    Slower,
+    Nearest,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActorSection {
+    /// The trained memory file.
+    pub memory: PathBuf,
+    pub empty_layer: EmptyLayerSetting,
+    /// Scenes older than this are not acted on.
+    pub max_scene_age_ms: u64,
+    /// Without a verdict for this long the Actor reports the Reasoner lost.
+    pub verdict_timeout_ms: u64,
+    /// Pin the Actor's thread to this CPU core.
+    pub cpu_core: Option<usize>,
+}
+
+impl Default for ActorSection {
+    fn default() -> Self {
+        Self {
+            memory: PathBuf::from("out/memory.sqlite"),
+            empty_layer: EmptyLayerSetting::Nearest,
+            max_scene_age_ms: 200,
+            verdict_timeout_ms: 5_000,
+            cpu_core: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ActuationSection {
+    /// Without a fresh command for this long, brake to a stop.
+    pub command_deadline_ms: u64,
+    pub rate_hz: f64,
+    pub max_accel_mps2: f64,
+    pub max_decel_mps2: f64,
+    pub max_jerk_mps3: f64,
+    /// Deceleration of the controlled stop after commands went stale.
+    pub safe_stop_decel_mps2: f64,
+}
+
+impl Default for ActuationSection {
+    fn default() -> Self {
+        Self {
+            command_deadline_ms: 300,
+            rate_hz: 100.0,
+            max_accel_mps2: 2.0,
+            max_decel_mps2: 6.0,
+            max_jerk_mps3: 40.0,
+            safe_stop_decel_mps2: 3.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldSection {
+    /// Where the simulated radio sends CAMs and instructions (perception's `listen`).
+    pub v2v_target: SocketAddr,
+    /// Seed of the episodes (the same episodes as `eval --seed`).
+    pub seed: u64,
+    /// Episodes to play one after another.
+    pub episodes: u64,
+    pub hvs: usize,
+    /// Simulated seconds per wall-clock second.
+    pub speed: f64,
+    /// How long to wait for the stack's first actuation output before starting.
+    pub start_timeout_s: f64,
+    /// Episode outcomes, one JSON line per episode.
+    pub summary: Option<PathBuf>,
+    /// Each vehicle's CAM station id is this plus its index (the AV is index 0).
+    pub station_id_base: u32,
+}
+
+impl Default for WorldSection {
+    fn default() -> Self {
+        Self {
+            v2v_target: SocketAddr::from(([127, 0, 0, 1], 47_001)),
+            seed: 1,
+            episodes: 1,
+            hvs: 1,
+            speed: 1.0,
+            start_timeout_s: 120.0,
+            summary: None,
+            station_id_base: 100,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BridgeSection {
+    /// zenoh endpoints this bridge listens on.
+    pub listen: Vec<String>,
+    /// zenoh endpoints it connects to (a router, for remote monitors).
+    pub connect: Vec<String>,
+    /// Most messages per second and topic sent to zenoh (scenes come at 100 Hz).
+    pub max_rate_hz: f64,
+    /// A zenoh JSON5 config file to start from (access control, TLS, credentials).
+    pub zenoh_config: Option<PathBuf>,
+    /// Accept HV instructions published remotely on `av/<vehicle>/instruction/remote`.
+    pub accept_remote_instructions: bool,
+}
+
+impl Default for BridgeSection {
+    fn default() -> Self {
+        Self {
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            connect: Vec::new(),
+            max_rate_hz: 20.0,
+            zenoh_config: None,
+            accept_remote_instructions: false,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StackConfig {
+    pub ipc: IpcSection,
+    pub map: MapSection,
+    pub perception: PerceptionSection,
+    pub reasoner: ReasonerSection,
+    pub actor: ActorSection,
+    pub actuation: ActuationSection,
+    pub world: WorldSection,
+    pub bridge: BridgeSection,
+}
+
+fn positive(key: &'static str, value: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            key,
+            detail: format!("must be a positive number, got {value}"),
+        })
+    }
+}
+
+impl StackConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let config: StackConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let ipc_name_ok = |s: &str| {
+            !s.is_empty()
+                && s.len() <= 32
+                && s.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        };
+        if !ipc_name_ok(&self.ipc.prefix) {
+            return Err(ConfigError::Invalid {
+                key: "ipc.prefix",
+                detail: format!(
+                    "{:?}: 1 to 32 ASCII letters, digits, '_' or '-'",
+                    self.ipc.prefix
+                ),
+            });
+        }
+        if !ipc_name_ok(&self.ipc.vehicle) {
+            return Err(ConfigError::Invalid {
+                key: "ipc.vehicle",
+                detail: format!(
+                    "{:?}: 1 to 32 ASCII letters, digits, '_' or '-'",
+                    self.ipc.vehicle
+                ),
+            });
+        }
+        crate::v2v::geo::LocalFrame::new(self.map.origin).map_err(|e| ConfigError::Invalid {
+            key: "map.origin",
+            detail: e.to_string(),
+        })?;
+        let p = &self.perception;
+        positive("perception.scene_rate_hz", p.scene_rate_hz)?;
+        positive("perception.road_speed_limit_mps", p.road_speed_limit_mps)?;
+        positive("perception.ego_speed_limit_mps", p.ego_speed_limit_mps)?;
+        if p.limits.max_datagram_bytes < 64 {
+            return Err(ConfigError::Invalid {
+                key: "perception.limits.max_datagram_bytes",
+                detail: format!("{} is too small for any CAM", p.limits.max_datagram_bytes),
+            });
+        }
+        let a = &self.actuation;
+        positive("actuation.rate_hz", a.rate_hz)?;
+        positive("actuation.max_accel_mps2", a.max_accel_mps2)?;
+        positive("actuation.max_decel_mps2", a.max_decel_mps2)?;
+        positive("actuation.max_jerk_mps3", a.max_jerk_mps3)?;
+        positive("actuation.safe_stop_decel_mps2", a.safe_stop_decel_mps2)?;
+        if a.safe_stop_decel_mps2 > a.max_decel_mps2 {
+            return Err(ConfigError::Invalid {
+                key: "actuation.safe_stop_decel_mps2",
+                detail: "exceeds actuation.max_decel_mps2".into(),
+            });
+        }
+        if a.command_deadline_ms == 0 {
+            return Err(ConfigError::Invalid {
+                key: "actuation.command_deadline_ms",
+                detail: "must be at least 1".into(),
+            });
+        }
+        positive("world.speed", self.world.speed)?;
+        positive("world.start_timeout_s", self.world.start_timeout_s)?;
+        positive("bridge.max_rate_hz", self.bridge.max_rate_hz)?;
+        if self.world.episodes == 0 {
+            return Err(ConfigError::Invalid {
+                key: "world.episodes",
+                detail: "must be at least 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    pub fn ipc_settings(&self) -> crate::ipc::IpcSettings {
+        crate::ipc::IpcSettings {
+            prefix: self.ipc.prefix.clone(),
+            vehicle: self.ipc.vehicle.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<StackConfig, ConfigError> {
+        StackConfig::parse(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn an_empty_file_is_the_defaults() {
+        assert_eq!(parse("").expect("defaults"), StackConfig::default());
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let e = parse("[actor]\nmemmory = \"x\"\n").expect_err("typo");
+        assert!(e.to_string().contains("memmory"), "{e}");
+        let e = parse("[actuator]\n").expect_err("unknown section");
+        assert!(e.to_string().contains("actuator"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let e = parse("[actuation]\nrate_hz = -1.0\n").expect_err("negative");
+        assert!(e.to_string().contains("actuation.rate_hz"), "{e}");
+        let e = parse("[ipc]\nprefix = \"../etc\"\n").expect_err("path in prefix");
+        assert!(e.to_string().contains("ipc.prefix"), "{e}");
+        let e = parse("[map]\nscenario = \"highway\"\n").expect_err("scenario");
+        assert!(e.to_string().contains("highway"), "{e}");
+        let e = parse("[perception]\nlisten = \"nowhere\"\n").expect_err("address");
+        assert!(e.to_string().contains("listen"), "{e}");
+    }
+}

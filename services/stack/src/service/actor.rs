@@ -1,0 +1,173 @@
+//! `ar-actor`: retrieval from the memory on every scene.
+//!
+//! - input: `scene` (wakes it), `verdict` and `instruction` (read without waiting)
+//! - output: `command`, one per fresh scene
+//!
+//! It never waits for the Reasoner: it acts on the newest verdict it has. When verdicts stop
+//! it keeps the last style (or general) and says so in its status; scenes older than
+//! `actor.max_scene_age_ms` are not acted on (actuation then brakes when its deadline passes).
+
+use super::{ServiceError, Supervision};
+use crate::config::{EmptyLayerSetting, StackConfig};
+use crate::ipc::Ipc;
+use agent::{Actor, Belief, NO_CONFLICT_ACTION, initial_experience};
+use ipc_schema::{
+    ActorCommand, DrivingStyle, HopStage, HvInstruction, HvIntent, ReasonerVerdict, SceneFrame,
+    monotonic_ns,
+};
+use memory_index::{Experience, MemoryStore, RetrievalConfig, RetrievalMode};
+use std::collections::HashMap;
+
+pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
+    let a = &config.actor;
+    if let Some(core) = a.cpu_core {
+        super::pin_to_core(core)?;
+    }
+    let ipc = Ipc::open("ar-actor", &config.ipc_settings())?;
+    let scenes = ipc.subscriber::<SceneFrame>()?;
+    let verdicts = ipc.subscriber::<ReasonerVerdict>()?;
+    let instructions = ipc.subscriber::<HvInstruction>()?;
+    let mut commands = ipc.publisher::<ActorCommand>()?;
+    let retrieval = RetrievalConfig {
+        empty_rule: match a.empty_layer {
+            EmptyLayerSetting::Slower => memory_index::EmptyLayerRule::Slower,
+            EmptyLayerSetting::Nearest => memory_index::EmptyLayerRule::NearestAnyway,
+        },
+        ..RetrievalConfig::default()
+    };
+    let memory = MemoryStore::open_read_only(&a.memory)
+        .and_then(|store| store.load(retrieval))
+        .map_err(|e| {
+            ServiceError::Setup(format!(
+                "memory {}: {e} (train one with `actor-reasoner train`)",
+                a.memory.display()
+            ))
+        })?;
+    let cache = models::fetch::default_cache_dir();
+    let embedder = models::embedder::Embedder::load(&cache.join(models::fetch::MINILM_DIR))
+        .map_err(|e| {
+            ServiceError::Setup(format!(
+                "embedder in {}: {e} (run `actor-reasoner models fetch`)",
+                cache.display()
+            ))
+        })?;
+    let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
+    let mut supervision = Supervision::new("actor");
+    supervision.ready(&format!(
+        "{} memories from {}",
+        memory.len(),
+        a.memory.display()
+    ));
+    let max_scene_age_ns = a.max_scene_age_ms * 1_000_000;
+    let verdict_timeout_ns = a.verdict_timeout_ms * 1_000_000;
+    let mut latest_verdict: Option<(ReasonerVerdict, u64)> = None;
+    let mut said: HashMap<u32, String> = HashMap::new();
+    let (mut acted, mut stale, mut fallbacks) = (0u64, 0u64, 0u64);
+    let mut last_action = NO_CONFLICT_ACTION;
+    while !ipc.termination_requested() {
+        let woken = scenes.wait(supervision.max_sleep())?;
+        verdicts.clear_signal();
+        instructions.clear_signal();
+        if let Some(v) = verdicts.latest()? {
+            latest_verdict = Some((v, monotonic_ns()));
+        }
+        instructions.drain(|i| {
+            if let Ok(text) = i.text.as_str() {
+                said.insert(i.vehicle_id, text.to_string());
+            }
+        })?;
+        let scene = if woken { scenes.latest()? } else { None };
+        if let Some(scene) = scene {
+            let received_ns = monotonic_ns();
+            if received_ns.saturating_sub(scene.header.stamp_ns) > max_scene_age_ns {
+                stale += 1;
+            } else {
+                let mut command = match agent::opponent(&scene) {
+                    None => ActorCommand::new(
+                        scene.header.sequence,
+                        NO_CONFLICT_ACTION,
+                        DrivingStyle::General,
+                    ),
+                    Some((index, hv)) => {
+                        let words = said.get(&hv).map(String::as_str);
+                        let known = latest_verdict
+                            .as_ref()
+                            .filter(|(v, _)| v.hv_vehicle_id == hv)
+                            .and_then(|(v, _)| {
+                                Some((
+                                    Experience {
+                                        intent: v.intent().ok()?,
+                                        style: v.style().ok()?,
+                                        instruction: words.unwrap_or_default().to_string(),
+                                        ehmi: v.ehmi.as_str().ok()?.to_string(),
+                                    },
+                                    v.style().ok()?,
+                                    v.intent().ok()?,
+                                ))
+                            });
+                        let (experience, style, intent) = known.unwrap_or_else(|| {
+                            (
+                                initial_experience(words),
+                                DrivingStyle::General,
+                                HvIntent::Unknown,
+                            )
+                        });
+                        let decision = actor.decide(
+                            scene.scenario().unwrap_or(config.map.scenario),
+                            &scene,
+                            index,
+                            &Belief {
+                                experience: &experience,
+                                style,
+                                intent,
+                            },
+                            Some(&embedder),
+                        );
+                        let mut c =
+                            ActorCommand::new(scene.header.sequence, decision.action, style);
+                        c.set_fallback(decision.record_id.is_none());
+                        fallbacks += u64::from(decision.record_id.is_none());
+                        c.memory_record_id =
+                            decision.record_id.unwrap_or(ipc_schema::NO_MEMORY_RECORD);
+                        c.retrieval_time_ns = decision.retrieval_ns.unwrap_or(0);
+                        c
+                    }
+                };
+                last_action = command.meta_action().unwrap_or(NO_CONFLICT_ACTION);
+                command.header.stamp_ns = scene.header.stamp_ns;
+                command.header.trace = scene.header.trace;
+                command
+                    .header
+                    .trace
+                    .push(HopStage::ActorReceived, received_ns);
+                command
+                    .header
+                    .trace
+                    .push(HopStage::CommandPublished, monotonic_ns());
+                commands.send(command)?;
+                acted += 1;
+            }
+        }
+        if supervision.tick() {
+            let now = monotonic_ns();
+            let reasoner = match &latest_verdict {
+                None => "no verdict yet: general block".to_string(),
+                Some((v, at)) if now.saturating_sub(*at) > verdict_timeout_ns => format!(
+                    "REASONER LOST ({:.1} s without a verdict): keeping style {}",
+                    now.saturating_sub(*at) as f64 / 1e9,
+                    v.style().map_or("general", |s| s.as_str())
+                ),
+                Some((v, at)) => format!(
+                    "verdict {:.1} s old: style {}",
+                    now.saturating_sub(*at) as f64 / 1e9,
+                    v.style().map_or("general", |s| s.as_str())
+                ),
+            };
+            supervision.status(&format!(
+                "{acted} commands ({fallbacks} fallback, {stale} stale scenes skipped), last {last_action}; {reasoner}"
+            ));
+        }
+    }
+    supervision.stopping();
+    Ok(())
+}
