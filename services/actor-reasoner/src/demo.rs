@@ -25,7 +25,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
     /// The memory the Actor retrieves from; built here when missing.
-    #[arg(long, default_value = "out/demo/memory.sqlite")]
+    #[arg(long, default_value = DEFAULT_MEMORY)]
     pub memory: PathBuf,
     /// Episodes the Reasoner drives to build a missing memory.
     #[arg(long, default_value_t = 8)]
@@ -57,23 +57,18 @@ fn ensure_models() -> Result<()> {
 
 /// A memory the Reasoner builds by driving seeded intersections (deployment mode: its
 /// decisions come from the evidence, as they do on the vehicle with the default model).
-fn ensure_memory(args: &DemoArgs) -> Result<()> {
-    if let Ok(store) = MemoryStore::open_read_only(&args.memory)
+fn ensure_memory(memory: &std::path::Path, train_episodes: u64, seed: u64) -> Result<()> {
+    if let Ok(store) = MemoryStore::open_read_only(memory)
         && store.count().unwrap_or(0) > 0
-        && !agent::train::progress_path(&args.memory).exists()
+        && !agent::train::progress_path(memory).exists()
     {
-        println!(
-            "memory: {} ({} records)",
-            args.memory.display(),
-            store.count()?
-        );
+        println!("memory: {} ({} records)", memory.display(), store.count()?);
         return Ok(());
     }
     println!(
-        "building a memory: the Reasoner drives {} intersection episodes (resumable)",
-        args.train_episodes
+        "building a memory: the Reasoner drives {train_episodes} intersection episodes (resumable)"
     );
-    crate::prepare_output(&args.memory)?;
+    crate::prepare_output(memory)?;
     let reasoner_args = crate::reason_cmd::ReasonerArgs::deployment_defaults();
     let mut reasoner = crate::reason_cmd::load_reasoner(
         &reasoner_args,
@@ -83,11 +78,12 @@ fn ensure_memory(args: &DemoArgs) -> Result<()> {
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("the memory needs the embedder");
     };
-    let mut store = MemoryStore::open_or_create(&args.memory, dim)?;
+    let mut store = MemoryStore::open_or_create(memory, dim)?;
     let options = agent::TrainOptions {
         scenarios: vec![ScenarioKind::Intersection],
-        episodes: args.train_episodes,
-        seed: args.seed.wrapping_add(1_000),
+        episodes: train_episodes,
+        // Training episodes are drawn apart from the evaluated ones.
+        seed: seed.wrapping_add(1_000),
         reason_every_steps: 5,
         insertion: InsertionPolicy::default(),
         world: sim::WorldConfig::default(),
@@ -101,7 +97,7 @@ fn ensure_memory(args: &DemoArgs) -> Result<()> {
         );
     })?;
     // The progress file marks an unfinished run; a finished memory needs none.
-    let _ = std::fs::remove_file(agent::train::progress_path(&args.memory));
+    let _ = std::fs::remove_file(agent::train::progress_path(memory));
     println!(
         "memory: {} records in {:.0} s",
         store.count()?,
@@ -120,32 +116,61 @@ fn free_tcp_port() -> Result<u16> {
     Ok(listener.local_addr()?.port())
 }
 
-pub fn run(args: DemoArgs) -> Result<()> {
-    if !(args.speed.is_finite() && args.speed > 0.0) {
-        bail!("--speed must be a positive number, got {}", args.speed);
+pub const DEFAULT_MEMORY: &str = "out/demo/memory.sqlite";
+
+/// A simulated run of the full stack.
+pub struct RunPlan {
+    pub out: PathBuf,
+    pub memory: PathBuf,
+    pub episodes: u64,
+    pub seed: u64,
+    pub hvs: usize,
+    pub speed: f64,
+    pub train_episodes: u64,
+}
+
+/// Models fetched, memory built, and the run's configuration written (private iceoryx2
+/// prefix, loopback ports picked free): its path and contents.
+pub fn prepare_simulated_run(plan: &RunPlan) -> Result<(PathBuf, stack::config::StackConfig)> {
+    if !(plan.speed.is_finite() && plan.speed > 0.0) {
+        bail!("--speed must be a positive number, got {}", plan.speed);
     }
-    install_stop_handler();
     ensure_models()?;
-    ensure_memory(&args)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let summary_path = args.out.join("summary.jsonl");
+    ensure_memory(&plan.memory, plan.train_episodes, plan.seed)?;
+    std::fs::create_dir_all(&plan.out)
+        .with_context(|| format!("creating {}", plan.out.display()))?;
+    let summary_path = plan.out.join("summary.jsonl");
     let _ = std::fs::remove_file(&summary_path);
     let prefix = format!("ardemo{}_", std::process::id());
     let v2v_port = free_port()?;
     let config_text = format!(
         "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\n\n[actor]\nmemory = {memory:?}\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
-        memory = std::fs::canonicalize(&args.memory)?.display().to_string(),
-        episodes = args.episodes,
-        seed = args.seed,
-        hvs = args.hvs,
-        speed = args.speed,
+        memory = std::fs::canonicalize(&plan.memory)?.display().to_string(),
+        episodes = plan.episodes,
+        seed = plan.seed,
+        hvs = plan.hvs,
+        speed = plan.speed,
         summary = summary_path.display().to_string(),
         zenoh = free_tcp_port()?,
     );
-    let config_path = args.out.join("stack.toml");
+    let config_path = plan.out.join("stack.toml");
     std::fs::write(&config_path, &config_text)?;
     let config = stack::config::StackConfig::load(&config_path)?;
+    Ok((config_path, config))
+}
+
+pub fn run(args: DemoArgs) -> Result<()> {
+    install_stop_handler();
+    let (config_path, config) = prepare_simulated_run(&RunPlan {
+        out: args.out.clone(),
+        memory: args.memory.clone(),
+        episodes: args.episodes,
+        seed: args.seed,
+        hvs: args.hvs,
+        speed: args.speed,
+        train_episodes: args.train_episodes,
+    })?;
+    let summary_path = args.out.join("summary.jsonl");
     let mut supervisor = Supervisor::new(Some(config_path.clone()), &args.out, 2)?;
     for name in ServiceName::STACK {
         supervisor.start(name)?;

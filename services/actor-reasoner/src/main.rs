@@ -10,6 +10,7 @@ mod launch;
 mod memory_cmd;
 mod models_cmd;
 mod plots;
+mod profile;
 mod reason_cmd;
 mod train_cmd;
 
@@ -80,6 +81,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Start the stack's services as separate processes and supervise them.
     Launch(launch::LaunchArgs),
+    /// Latency of the running stack hop by hop (`--launch`: of a simulated run it starts).
+    Profile(profile::ProfileArgs),
     /// Run one service of the stack in this process (what `launch` and the `ar-*` binaries run).
     Service {
         #[arg(value_enum)]
@@ -124,6 +127,7 @@ fn main() -> Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Launch(args) => launch::run(args),
+        Command::Profile(args) => profile::run(args),
         Command::Service { name, config } => {
             let config = match &config {
                 Some(path) => stack::config::StackConfig::load(path)?,
