@@ -33,6 +33,9 @@ pub struct DemoArgs {
     /// Where the run's config, logs and summary go.
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
+    /// Run perception, Actor and actuation at SCHED_FIFO priorities (needs CAP_SYS_NICE).
+    #[arg(long)]
+    pub realtime: bool,
 }
 
 fn ensure_models() -> Result<()> {
@@ -127,6 +130,8 @@ pub struct RunPlan {
     pub hvs: usize,
     pub speed: f64,
     pub train_episodes: u64,
+    /// SCHED_FIFO for perception, Actor and actuation (needs CAP_SYS_NICE).
+    pub realtime: bool,
 }
 
 /// Models fetched, memory built, and the run's configuration written (private iceoryx2
@@ -153,8 +158,13 @@ pub fn prepare_simulated_run(plan: &RunPlan) -> Result<(PathBuf, stack::config::
         summary = summary_path.display().to_string(),
         zenoh = free_tcp_port()?,
     );
+    let scheduling = if plan.realtime {
+        "\n[scheduling]\nperception = 40\nactor = 50\nactuation = 60\n"
+    } else {
+        ""
+    };
     let config_path = plan.out.join("stack.toml");
-    std::fs::write(&config_path, &config_text)?;
+    std::fs::write(&config_path, format!("{config_text}{scheduling}"))?;
     let config = stack::config::StackConfig::load(&config_path)?;
     Ok((config_path, config))
 }
@@ -169,6 +179,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         hvs: args.hvs,
         speed: args.speed,
         train_episodes: args.train_episodes,
+        realtime: args.realtime,
     })?;
     let summary_path = args.out.join("summary.jsonl");
     let mut supervisor = Supervisor::new(Some(config_path.clone()), &args.out, 2)?;
@@ -184,9 +195,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
         println!("  {line}");
     }
     let ipc = stack::ipc::Ipc::open("demo-watch", &config.ipc_settings())?;
-    let verdicts = ipc.subscriber::<ReasonerVerdict>()?;
-    let commands = ipc.subscriber::<ActorCommand>()?;
-    let actuation = ipc.subscriber::<ActuationState>()?;
+    let verdicts = ipc.reader::<ReasonerVerdict>()?;
+    let commands = ipc.reader::<ActorCommand>()?;
+    let actuation = ipc.reader::<ActuationState>()?;
     supervisor.start(ServiceName::World)?;
     println!(
         "simulating {} intersection episode(s), seed {}, {}x real time\n",
@@ -208,9 +219,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
         if let Some(status) = supervisor.poll()? {
             break Some(status);
         }
-        let _ = commands.wait(Duration::from_millis(50))?;
-        verdicts.clear_signal();
-        actuation.clear_signal();
+        // A reader, not a listener: watching must not add a process for the chain to wake.
+        ipc.sleep(Duration::from_millis(50));
         verdicts.drain(|v| {
             reasoning_ms.push(v.latency.total_ns as f64 / 1e6);
             // A verdict that repeats the last one (the Reasoner confirms it at 10 Hz) is not news.

@@ -31,6 +31,9 @@ pub struct ProfileArgs {
     /// Latency plot (SVG).
     #[arg(long, default_value = "out/profile/latency.svg")]
     pub plot: PathBuf,
+    /// With --launch: perception, Actor and actuation at SCHED_FIFO priorities.
+    #[arg(long)]
+    pub realtime: bool,
     /// With --launch: where the run's config and logs go.
     #[arg(long, default_value = "out/profile")]
     pub out: PathBuf,
@@ -168,6 +171,7 @@ pub fn run(args: ProfileArgs) -> Result<()> {
             hvs: 1,
             speed: 1.0,
             train_episodes: 8,
+            realtime: args.realtime,
         })?;
         let mut s = Supervisor::new(Some(path), &args.out, 0)?;
         for name in ServiceName::STACK {
@@ -183,9 +187,9 @@ pub fn run(args: ProfileArgs) -> Result<()> {
         }
     };
     let ipc = stack::ipc::Ipc::open("profile", &config.ipc_settings())?;
-    let commands = ipc.subscriber::<ActorCommand>()?;
-    let actuation = ipc.subscriber::<ActuationState>()?;
-    let verdicts = ipc.subscriber::<ReasonerVerdict>()?;
+    let commands = ipc.reader::<ActorCommand>()?;
+    let actuation = ipc.reader::<ActuationState>()?;
+    let verdicts = ipc.reader::<ReasonerVerdict>()?;
     if let Some(s) = supervisor.as_mut() {
         s.start(ServiceName::World)?;
     }
@@ -193,7 +197,7 @@ pub fn run(args: ProfileArgs) -> Result<()> {
         "profiling {} (prefix {:?}) ...",
         config.ipc.vehicle, config.ipc.prefix
     );
-    let mut perception = Series::new("perception: CAM in -> scene out");
+    let mut perception = Series::new("scene data age (since its last CAM)");
     let mut to_actor = Series::new("scene -> Actor (iceoryx2)");
     let mut actor = Series::new("Actor: scene in -> command out");
     let mut retrieval = Series::new("retrieval itself");
@@ -216,9 +220,8 @@ pub fn run(args: ProfileArgs) -> Result<()> {
         if done {
             break;
         }
-        let _ = commands.wait(Duration::from_millis(50))?;
-        actuation.clear_signal();
-        verdicts.clear_signal();
+        // A reader, not a listener: watching must not add a process for the chain to wake.
+        ipc.sleep(Duration::from_millis(20));
         commands.drain(|c| {
             let t = &c.header.trace;
             perception.push_between(t, HopStage::V2vReceived, HopStage::ScenePublished);

@@ -10,7 +10,7 @@
 //! access control's business (see deploy/README.md); the bridge still validates each one.
 
 use crate::config::{BridgeSection, StackConfig};
-use crate::ipc::{Inbox, Ipc, Topic};
+use crate::ipc::{Ipc, Reader, Topic};
 use crate::service::{ServiceError, Supervision};
 use ipc_schema::mirror::{
     ActorCommandJson, ActuationStateJson, HvInstructionJson, ReasonerVerdictJson, SceneFrameJson,
@@ -67,7 +67,7 @@ pub fn zenoh_config(section: &BridgeSection) -> Result<zenoh::Config, ServiceErr
 
 /// One topic forwarded to zenoh, at most `min_interval` apart.
 struct Forward<T: Topic> {
-    inbox: Inbox<T>,
+    inbox: Reader<T>,
     publisher: zenoh::pubsub::Publisher<'static>,
     min_interval: Duration,
     last_sent: Option<Instant>,
@@ -88,7 +88,7 @@ impl<T: Topic> Forward<T> {
             .wait()
             .map_err(|e| ServiceError::Setup(format!("zenoh publisher {key}: {e}")))?;
         Ok(Self {
-            inbox: ipc.subscriber::<T>()?,
+            inbox: ipc.reader::<T>()?,
             publisher,
             min_interval,
             last_sent: None,
@@ -102,7 +102,6 @@ impl<T: Topic> Forward<T> {
         &mut self,
         to_json: impl Fn(&T) -> Result<J, SchemaError>,
     ) -> Result<(), ServiceError> {
-        self.inbox.clear_signal();
         let mut newest = None;
         let count = self.inbox.drain(|m| newest = Some(m))?;
         let Some(message) = newest else {
@@ -172,9 +171,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let mut remote = remote;
     let (mut remote_accepted, mut remote_refused) = (0u64, 0u64);
     while !ipc.termination_requested() {
-        scenes
-            .inbox
-            .wait(Duration::from_millis(10).min(supervision.max_sleep()))?;
+        // A 20 Hz forwarder needs no wake-up per scene: it reads what arrived every 10 ms
+        // (and adds no listener the 100 Hz chain would have to notify).
+        if !ipc.sleep(Duration::from_millis(10)) {
+            break;
+        }
         scenes.pump(|m| SceneFrameJson::try_from(m))?;
         commands.pump(|m| ActorCommandJson::try_from(m))?;
         actuation.pump(|m| ActuationStateJson::try_from(m))?;

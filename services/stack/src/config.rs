@@ -236,6 +236,17 @@ impl Default for BridgeSection {
     }
 }
 
+/// Real-time priorities of the latency chain: SCHED_FIFO 1..=99, 0 for the normal scheduler.
+/// Raising them needs CAP_SYS_NICE (root, or `LimitRTPRIO=` under systemd); without it the
+/// service warns and runs normally.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SchedulingSection {
+    pub perception: u8,
+    pub actor: u8,
+    pub actuation: u8,
+}
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct StackConfig {
@@ -247,6 +258,7 @@ pub struct StackConfig {
     pub actuation: ActuationSection,
     pub world: WorldSection,
     pub bridge: BridgeSection,
+    pub scheduling: SchedulingSection,
 }
 
 fn positive(key: &'static str, value: f64) -> Result<(), ConfigError> {
@@ -338,6 +350,18 @@ impl StackConfig {
         positive("world.speed", self.world.speed)?;
         positive("world.start_timeout_s", self.world.start_timeout_s)?;
         positive("bridge.max_rate_hz", self.bridge.max_rate_hz)?;
+        for (key, priority) in [
+            ("scheduling.perception", self.scheduling.perception),
+            ("scheduling.actor", self.scheduling.actor),
+            ("scheduling.actuation", self.scheduling.actuation),
+        ] {
+            if priority > 99 {
+                return Err(ConfigError::Invalid {
+                    key,
+                    detail: format!("{priority}: SCHED_FIFO priorities are 1 to 99 (0: normal)"),
+                });
+            }
+        }
         if self.world.episodes == 0 {
             return Err(ConfigError::Invalid {
                 key: "world.episodes",

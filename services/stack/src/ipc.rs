@@ -192,25 +192,35 @@ impl Ipc {
         })
     }
 
-    /// A subscriber of `T` with the listener it sleeps on.
-    pub fn subscriber<T: Topic>(&self) -> Result<Inbox<T>, IpcError> {
-        let port_error = |port, detail: String| IpcError::Port {
-            topic: T::NAME,
-            port,
-            detail,
-        };
+    /// A subscriber of `T` for reading without waking: it adds no listener, so publishers
+    /// of `T` have one process fewer to notify.
+    pub fn reader<T: Topic>(&self) -> Result<Reader<T>, IpcError> {
         let subscriber = self
             .pubsub::<T>()?
             .subscriber_builder()
             .create()
-            .map_err(|e| port_error("subscriber", e.to_string()))?;
+            .map_err(|e| IpcError::Port {
+                topic: T::NAME,
+                port: "subscriber",
+                detail: e.to_string(),
+            })?;
+        Ok(Reader { subscriber })
+    }
+
+    /// A subscriber of `T` with the listener it sleeps on.
+    pub fn subscriber<T: Topic>(&self) -> Result<Inbox<T>, IpcError> {
+        let reader = self.reader::<T>()?;
         let listener = self
             .event_service(T::NAME, &self.service_name::<T>("/event")?)?
             .listener_builder()
             .create()
-            .map_err(|e| port_error("listener", e.to_string()))?;
+            .map_err(|e| IpcError::Port {
+                topic: T::NAME,
+                port: "listener",
+                detail: e.to_string(),
+            })?;
         Ok(Inbox {
-            subscriber,
+            reader,
             listener,
             _payload: PhantomData,
         })
@@ -265,34 +275,12 @@ impl<T: Topic> Outbox<T> {
     }
 }
 
-/// The receiving end of a topic.
-pub struct Inbox<T: Topic> {
+/// The receiving end of a topic, read when the owner chooses.
+pub struct Reader<T: Topic> {
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
-    _payload: PhantomData<T>,
 }
 
-impl<T: Topic> Inbox<T> {
-    /// Sleeps until a publisher signals new data or `timeout` passes; true when signalled.
-    /// A signal (SIGTERM) ends the wait early with `false`: the caller's loop then sees the
-    /// termination request.
-    pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(woken) => Ok(woken > 0),
-            Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(IpcError::Wait {
-                topic: T::NAME,
-                detail: format!("{e:?}"),
-            }),
-        }
-    }
-
-    /// Takes the pending notifications without blocking (when several inboxes are read on one
-    /// wake-up).
-    pub fn clear_signal(&self) {
-        let _ = self.listener.try_wait(|_| {});
-    }
-
+impl<T: Topic> Reader<T> {
     /// Every received message, oldest first, handed to `each` as a copy.
     pub fn drain(&self, mut each: impl FnMut(T)) -> Result<usize, IpcError> {
         let mut count = 0;
@@ -318,5 +306,36 @@ impl<T: Topic> Inbox<T> {
         let mut newest = None;
         self.drain(|v| newest = Some(v))?;
         Ok(newest)
+    }
+}
+
+/// The receiving end of a topic that its owner sleeps on.
+pub struct Inbox<T: Topic> {
+    reader: Reader<T>,
+    listener: Listener<ipc::Service>,
+    _payload: PhantomData<T>,
+}
+
+impl<T: Topic> Inbox<T> {
+    /// Sleeps until a publisher signals new data or `timeout` passes; true when signalled.
+    /// A signal (SIGTERM) ends the wait early with `false`: the caller's loop then sees the
+    /// termination request.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(woken) => Ok(woken > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(IpcError::Wait {
+                topic: T::NAME,
+                detail: format!("{e:?}"),
+            }),
+        }
+    }
+
+    pub fn drain(&self, each: impl FnMut(T)) -> Result<usize, IpcError> {
+        self.reader.drain(each)
+    }
+
+    pub fn latest(&self) -> Result<Option<T>, IpcError> {
+        self.reader.latest()
     }
 }

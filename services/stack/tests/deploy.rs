@@ -107,3 +107,46 @@ fn services_share_one_user_and_keep_shared_memory_visible() {
     }
     assert_eq!(users.len(), 1, "one user for every unit: {users:?}");
 }
+
+#[test]
+fn the_install_script_stages_every_file() {
+    let stage = std::env::temp_dir().join(format!("ar-install-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&stage);
+    let bin_dir = Path::new(env!("CARGO_BIN_EXE_ar-actor"))
+        .parent()
+        .expect("bin dir")
+        .to_path_buf();
+    let out = Command::new("bash")
+        .arg(deploy_dir().join("install.sh"))
+        .arg("--destdir")
+        .arg(&stage)
+        .arg("--bin-dir")
+        .arg(&bin_dir)
+        .output()
+        .expect("bash");
+    assert!(
+        out.status.success(),
+        "install.sh: {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for file in [
+        "usr/local/bin/ar-perception",
+        "usr/local/bin/ar-reasoner",
+        "usr/local/bin/ar-actor",
+        "usr/local/bin/ar-actuation",
+        "usr/local/bin/ar-bridge",
+        "usr/local/bin/ar-world",
+        "etc/systemd/system/actor-reasoner.target",
+        "etc/systemd/system/ar-actor.service",
+        "etc/actor-reasoner/stack.toml",
+        "etc/actor-reasoner/zenoh/bridge-acl.json5",
+        "usr/local/share/doc/actor-reasoner/deploy/README.md",
+    ] {
+        assert!(stage.join(file).exists(), "{file} not staged");
+    }
+    // The staged config is the example, and still valid.
+    stack::config::StackConfig::load(&stage.join("etc/actor-reasoner/stack.toml"))
+        .expect("staged config");
+    let _ = std::fs::remove_dir_all(&stage);
+}

@@ -23,10 +23,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     if let Some(core) = a.cpu_core {
         super::pin_to_core(core)?;
     }
+    super::set_realtime("actor", config.scheduling.actor);
     let ipc = Ipc::open("ar-actor", &config.ipc_settings())?;
     let scenes = ipc.subscriber::<SceneFrame>()?;
-    let verdicts = ipc.subscriber::<ReasonerVerdict>()?;
-    let instructions = ipc.subscriber::<HvInstruction>()?;
+    let verdicts = ipc.reader::<ReasonerVerdict>()?;
+    let instructions = ipc.reader::<HvInstruction>()?;
     let mut commands = ipc.publisher::<ActorCommand>()?;
     let retrieval = RetrievalConfig {
         empty_rule: match a.empty_layer {
@@ -66,8 +67,9 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let mut last_action = NO_CONFLICT_ACTION;
     while !ipc.termination_requested() {
         let woken = scenes.wait(supervision.max_sleep())?;
-        verdicts.clear_signal();
-        instructions.clear_signal();
+        // The scene first: its arrival time is the hop's end.
+        let received_ns = monotonic_ns();
+        let scene = if woken { scenes.latest()? } else { None };
         if let Some(v) = verdicts.latest()? {
             latest_verdict = Some((v, monotonic_ns()));
         }
@@ -76,9 +78,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 said.insert(i.vehicle_id, text.to_string());
             }
         })?;
-        let scene = if woken { scenes.latest()? } else { None };
         if let Some(scene) = scene {
-            let received_ns = monotonic_ns();
             if received_ns.saturating_sub(scene.header.stamp_ns) > max_scene_age_ns {
                 stale += 1;
             } else {

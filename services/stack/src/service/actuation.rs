@@ -76,10 +76,11 @@ impl Controller {
 }
 
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
+    super::set_realtime("actuation", config.scheduling.actuation);
     let ipc = Ipc::open("ar-actuation", &config.ipc_settings())?;
     let commands = ipc.subscriber::<ActorCommand>()?;
-    let verdicts = ipc.subscriber::<ReasonerVerdict>()?;
-    let scenes = ipc.subscriber::<SceneFrame>()?;
+    let verdicts = ipc.reader::<ReasonerVerdict>()?;
+    let scenes = ipc.reader::<SceneFrame>()?;
     let mut outputs = ipc.publisher::<ActuationState>()?;
     let limits = config.actuation.clone();
     let deadline = Duration::from_millis(limits.command_deadline_ms);
@@ -97,8 +98,6 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     while !ipc.termination_requested() {
         let remaining = period.saturating_sub(last_output.elapsed());
         let woken = commands.wait(remaining)?;
-        verdicts.clear_signal();
-        scenes.clear_signal();
         if let Some(v) = verdicts.latest()? {
             ehmi = v.ehmi;
         }

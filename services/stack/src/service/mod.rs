@@ -152,6 +152,27 @@ pub fn init_logging() {
         .try_init();
 }
 
+/// SCHED_FIFO at `priority` for this process (0: leave the normal scheduler). Without the
+/// privilege it warns and goes on: a slower chain, not a dead one.
+pub fn set_realtime(service: &str, priority: u8) {
+    if priority == 0 {
+        return;
+    }
+    let param = libc::sched_param {
+        sched_priority: libc::c_int::from(priority),
+    };
+    // SAFETY: a valid sched_param; pid 0 is this process.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        tracing::info!("{service}: SCHED_FIFO priority {priority}");
+    } else {
+        tracing::warn!(
+            "{service}: could not set SCHED_FIFO priority {priority} ({}); running with the normal scheduler",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 /// Pins the calling thread to `core` (the Actor's tick must not be moved around by the
 /// scheduler while the Reasoner saturates the other cores).
 pub fn pin_to_core(core: usize) -> Result<(), ServiceError> {

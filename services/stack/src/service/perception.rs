@@ -39,9 +39,27 @@ fn enlarge_receive_buffer(socket: &UdpSocket) {
     }
 }
 
+/// Waits until `socket` has a datagram (true) or `timeout` passed or a signal came (false).
+fn readable_within(socket: &UdpSocket, timeout: Duration) -> bool {
+    use std::os::fd::AsRawFd;
+    let mut fd = libc::pollfd {
+        fd: socket.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    let ready = unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
+    ready > 0 && fd.revents & libc::POLLIN != 0
+}
+
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     crate::v2v::install_quiet_decoder_panic_hook();
     let p = &config.perception;
+    super::set_realtime("perception", config.scheduling.perception);
     let ipc = Ipc::open("ar-perception", &config.ipc_settings())?;
     let mut scenes = ipc.publisher::<SceneFrame>()?;
     let mut instructions = ipc.publisher::<HvInstruction>()?;
@@ -50,6 +68,9 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         p.listen
     )))?;
     enlarge_receive_buffer(&socket);
+    socket
+        .set_nonblocking(true)
+        .map_err(ServiceError::io("making the V2V socket non-blocking"))?;
     let frame = LocalFrame::new(config.map.origin)
         .map_err(|e| ServiceError::Setup(format!("map origin: {e}")))?;
     let mut perception = Perception::new(
@@ -73,11 +94,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     while !ipc.termination_requested() {
         let now = Instant::now();
         if now < next_scene {
-            // Sleep in the socket until the next datagram or the next scene is due.
-            let wait = (next_scene - now).max(Duration::from_micros(50));
-            socket
-                .set_read_timeout(Some(wait))
-                .map_err(ServiceError::io("setting the socket timeout"))?;
+            // Sleep until the next datagram or the next scene is due. ppoll's timeout is a
+            // high-resolution timer; SO_RCVTIMEO would round up to the next jiffy (4 ms).
+            if !readable_within(&socket, next_scene - now) {
+                continue;
+            }
             match socket.recv_from(&mut buffer) {
                 Ok((len, _from)) => {
                     let received_ns = monotonic_ns();

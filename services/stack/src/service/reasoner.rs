@@ -17,6 +17,7 @@ use models::reasoner::{Reasoner, ReasonerConfig, ReasonerMode, Understanding, Ve
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
+const SCENE_CHECK_PERIOD: Duration = Duration::from_millis(10);
 /// No scene for this long ends an encounter: the evidence is forgotten.
 const ENCOUNTER_GAP: Duration = Duration::from_secs(1);
 
@@ -60,8 +61,10 @@ fn load(config: &StackConfig) -> Result<Reasoner, ServiceError> {
 
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let ipc = Ipc::open("ar-reasoner", &config.ipc_settings())?;
-    let scenes = ipc.subscriber::<SceneFrame>()?;
-    let instructions = ipc.subscriber::<HvInstruction>()?;
+    // A reader: the Actor is the one process each scene wakes; the Reasoner looks every
+    // 10 ms, which is as often as scenes come and far more often than it is free.
+    let scenes = ipc.reader::<SceneFrame>()?;
+    let instructions = ipc.reader::<HvInstruction>()?;
     let mut verdicts = ipc.publisher::<ReasonerVerdict>()?;
     let mut supervision = Supervision::new("reasoner");
     let loading = Instant::now();
@@ -78,8 +81,9 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let mut last_scene_at = Instant::now();
     let (mut calls, mut fallbacks, mut last_ms) = (0u64, 0u64, 0.0f64);
     while !ipc.termination_requested() {
-        let woken = scenes.wait(supervision.max_sleep())?;
-        instructions.clear_signal();
+        if !ipc.sleep(SCENE_CHECK_PERIOD) {
+            break;
+        }
         instructions.drain(|i| {
             if let Ok(text) = i.text.as_str() {
                 said.insert(i.vehicle_id, text.to_string());
@@ -87,7 +91,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         })?;
         let received_ns = monotonic_ns();
         let mut newest: Option<SceneFrame> = None;
-        scenes.drain(|scene| {
+        let arrived = scenes.drain(|scene| {
             let due = last_observed_ns
                 .is_none_or(|t| scene.header.stamp_ns.saturating_sub(t) >= observe_period_ns);
             if due && reasoner.observe(&scene).is_ok() {
@@ -95,7 +99,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 newest = Some(scene);
             }
         })?;
-        if woken {
+        if arrived > 0 {
             last_scene_at = Instant::now();
         } else if last_scene_at.elapsed() > ENCOUNTER_GAP && last_observed_ns.is_some() {
             reasoner.reset();

@@ -137,7 +137,7 @@ impl Radio {
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let w = &config.world;
     let ipc = Ipc::open("ar-world", &config.ipc_settings())?;
-    let actuation = ipc.subscriber::<ActuationState>()?;
+    let actuation = ipc.reader::<ActuationState>()?;
     let socket = UdpSocket::bind(("127.0.0.1", 0))
         .map_err(ServiceError::io("binding the simulated radio"))?;
     let frame = LocalFrame::new(config.map.origin)
@@ -191,7 +191,6 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             }
             radio.broadcast(&world)?;
             let mut following = false;
-            actuation.clear_signal();
             actuation.drain(|a| {
                 following |= a.status() == Ok(ActuationStatus::Nominal) && a.command_sequence > 0;
             })?;
@@ -229,7 +228,6 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             }
             next_step += step;
             let mut heard = false;
-            actuation.clear_signal();
             actuation.drain(|a| {
                 heard = true;
                 applied_mps2 = a.applied_acceleration_mps2;

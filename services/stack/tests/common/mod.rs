@@ -120,7 +120,11 @@ impl Stack {
 
     /// A stack whose Actor is not started (no memory is trained for it).
     pub fn without_actor(test: &str) -> Self {
-        Self::with_memory(test, "", std::path::Path::new("no-memory.sqlite"))
+        Self::without_actor_with(test, "")
+    }
+
+    pub fn without_actor_with(test: &str, extra: &str) -> Self {
+        Self::with_memory(test, extra, std::path::Path::new("no-memory.sqlite"))
     }
 
     fn with_memory(test: &str, extra: &str, memory: &std::path::Path) -> Self {
