@@ -100,12 +100,16 @@ fn only_an_allowed_identity_may_publish_an_instruction() {
         received
             .iter()
             .any(|(id, t)| *id == 102 && t == "operator says go"),
-        "the operator's instruction was delivered: {received:?}\n{}",
+        "the operator's instruction was not delivered ({} received)\n{}",
+        received.len(),
         stack.log("bridge")
     );
-    assert!(
-        received.iter().all(|(id, _)| *id != 101),
-        "the monitor's instruction was refused: {received:?}"
+    let from_monitor = received.iter().filter(|(id, _)| *id == 101).count();
+    assert_eq!(
+        from_monitor,
+        0,
+        "{from_monitor} of the monitor's instructions got through ({} received in all)",
+        received.len()
     );
     // A monitor can still watch: it receives what the bridge forwards.
     let watch = monitor
