@@ -192,6 +192,8 @@ pub struct WorldSection {
     pub summary: Option<PathBuf>,
     /// Each vehicle's CAM station id is this plus its index (the AV is index 0).
     pub station_id_base: u32,
+    /// Send CAMs behind GeoNetworking + BTP-B headers, as an OBU forwards them.
+    pub gn_btp_headers: bool,
 }
 
 impl Default for WorldSection {
@@ -205,6 +207,7 @@ impl Default for WorldSection {
             start_timeout_s: 120.0,
             summary: None,
             station_id_base: 100,
+            gn_btp_headers: false,
         }
     }
 }

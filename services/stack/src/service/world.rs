@@ -83,6 +83,7 @@ struct Radio {
     station_id_base: u32,
     last_lights: Option<Instant>,
     instruction_sequence: u32,
+    gn_btp_headers: bool,
 }
 
 impl Radio {
@@ -108,7 +109,11 @@ impl Radio {
             );
             let bytes = cam::encode(&report)
                 .map_err(|e| ServiceError::Setup(format!("encoding a CAM: {e}")))?;
-            self.send(&bytes)?;
+            if self.gn_btp_headers {
+                self.send(&crate::v2v::gn::wrap_cam(&bytes, &report, its_ms))?;
+            } else {
+                self.send(&bytes)?;
+            }
         }
         for said in world.new_instructions() {
             self.instruction_sequence += 1;
@@ -149,6 +154,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         station_id_base: w.station_id_base,
         last_lights: None,
         instruction_sequence: 0,
+        gn_btp_headers: w.gn_btp_headers,
     };
     let mut summary_file = match &w.summary {
         Some(path) => Some(

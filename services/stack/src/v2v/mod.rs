@@ -5,6 +5,7 @@
 
 pub mod cam;
 pub mod geo;
+pub mod gn;
 pub mod instruction;
 
 use cam::{CamError, CamReport};

@@ -156,6 +156,8 @@ v2v_target = "127.0.0.1:{v2v_port}"
 summary = "{summary}"
 speed = 2.0
 start_timeout_s = 90.0
+# The process tests send what an OBU forwards; the bare framing has tests of its own.
+gn_btp_headers = true
 
 [bridge]
 listen = ["tcp/127.0.0.1:{zenoh_port}"]
