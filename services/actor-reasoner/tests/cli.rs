@@ -309,3 +309,50 @@ fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
     assert!(stdout.contains("held-out phrases: 90"), "{stdout}");
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
+
+/// The README's main job, small: a memory built by the Reasoner, the six services as
+/// processes supervised by the launcher, one episode, the summary.
+#[test]
+fn demo_runs_the_whole_stack_and_summarises() {
+    let dir = scratch("demo");
+    let out = succeeds(cli().args([
+        "demo",
+        "--episodes",
+        "1",
+        "--train-episodes",
+        "2",
+        "--speed",
+        "2",
+        "--out",
+        dir.to_str().expect("path"),
+        "--memory",
+        dir.join("memory.sqlite").to_str().expect("path"),
+    ]));
+    assert!(out.contains("building a memory"), "{out}");
+    assert!(out.contains("Actor"), "decisions printed: {out}");
+    assert!(out.contains("0 collision(s)"), "{out}");
+    assert!(out.contains("scene -> command across processes"), "{out}");
+    for log in [
+        "ar-perception",
+        "ar-reasoner",
+        "ar-actor",
+        "ar-actuation",
+        "ar-bridge",
+        "ar-world",
+    ] {
+        assert!(dir.join(format!("{log}.log")).exists(), "{log}.log");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn launch_refuses_a_bad_config_naming_the_key() {
+    let dir = scratch("launch-bad");
+    let config = dir.join("stack.toml");
+    std::fs::write(&config, "[actuation]\nmax_jerk_mps3 = 0.0\n").expect("config");
+    fails_with(
+        &["launch", "--config", config.to_str().expect("path")],
+        "actuation.max_jerk_mps3",
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
