@@ -250,7 +250,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     .saturating_sub(scene)
                     .saturating_sub(c.retrieval_time_ns);
                 chain_us.push(hop_ns as f64 / 1e3);
-                retrieval_us.push(c.retrieval_time_ns as f64 / 1e3);
+                // Commands without a conflict search nothing.
+                if c.retrieval_time_ns > 0 {
+                    retrieval_us.push(c.retrieval_time_ns as f64 / 1e3);
+                }
             }
             let action = c.meta_action().ok();
             if action != last_action {
@@ -324,7 +327,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     println!("  {successes}/{episodes} reached their exit, {collisions} collision(s)");
     let pct = |v: &mut Vec<f64>, q: f64| crate::quantile_of(v, q);
-    if !chain_us.is_empty() {
+    if !chain_us.is_empty() && !retrieval_us.is_empty() {
         println!(
             "  scene -> command across processes (retrieval excluded): p50 {:.0} us, p99 {:.0} us over {} commands; retrieval p50 {:.1} us",
             pct(&mut chain_us, 0.5),

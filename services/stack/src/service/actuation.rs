@@ -10,8 +10,8 @@ use super::{ServiceError, Supervision};
 use crate::config::{ActuationSection, StackConfig};
 use crate::ipc::Ipc;
 use ipc_schema::{
-    ActorCommand, ActuationState, ActuationStatus, EhmiText, HopStage, ReasonerVerdict, SceneFrame,
-    monotonic_ns,
+    ActorCommand, ActuationState, ActuationStatus, DrivingStyle, EhmiText, HopStage, HvIntent,
+    MetaAction, ReasonerVerdict, SceneFrame, monotonic_ns,
 };
 use std::time::{Duration, Instant};
 
@@ -19,6 +19,19 @@ use std::time::{Duration, Instant};
 const STOPPED_MPS: f64 = 0.05;
 /// What the display says during a fail-safe stop.
 pub const STOPPING_MESSAGE: &str = "Stopping";
+
+/// What the display shows while following `action`: the Reasoner's message when its verdict
+/// recommends the very action the car is executing, else the plain message for that action.
+/// The display must never announce "I will go first" while the car slows down (the Actor
+/// and the Reasoner can disagree: the Actor acts on memory, the Reasoner is seconds late).
+pub fn display_for(verdict: Option<&ReasonerVerdict>, action: Option<MetaAction>) -> EhmiText {
+    match (verdict, action) {
+        (Some(v), Some(a)) if v.av_action().ok() == Some(a) => v.ehmi,
+        (_, Some(a)) => EhmiText::new(models::reasoner::fusion::rule_ehmi(a)),
+        (Some(v), None) => v.ehmi,
+        (None, None) => EhmiText::empty(),
+    }
+}
 
 /// The controller, free of I/O so it can be tested on its own.
 #[derive(Clone, Debug)]
@@ -89,7 +102,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let mut supervision = Supervision::new("actuation");
     supervision.ready(&format!("deadline {} ms", deadline.as_millis()));
     let mut last_command: Option<(ActorCommand, Instant)> = None;
-    let mut ehmi = EhmiText::empty();
+    let mut verdict: Option<ReasonerVerdict> = None;
     let mut ego_speed_mps = 0.0;
     let mut last_output = Instant::now();
     let mut stale_since: Option<Instant> = None;
@@ -99,7 +112,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         let remaining = period.saturating_sub(last_output.elapsed());
         let woken = commands.wait(remaining)?;
         if let Some(v) = verdicts.latest()? {
-            ehmi = v.ehmi;
+            verdict = Some(v);
         }
         if let Some(s) = scenes.latest()? {
             ego_speed_mps = s.ego.speed_mps;
@@ -135,7 +148,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         out.applied_acceleration_mps2 = applied;
         (out.throttle_fraction, out.brake_fraction) = controller.pedals(applied);
         out.ehmi = if status == ActuationStatus::Nominal {
-            ehmi
+            display_for(verdict.as_ref(), current.and_then(|c| c.meta_action().ok()))
         } else {
             EhmiText::new(STOPPING_MESSAGE)
         };
@@ -171,6 +184,31 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_display_never_contradicts_the_action() {
+        let go_first = ReasonerVerdict::new(
+            1,
+            101,
+            HvIntent::Yield,
+            DrivingStyle::Conservative,
+            MetaAction::Faster,
+            "Thank you, I will go first",
+        );
+        let shown = |action| display_for(Some(&go_first), Some(action));
+        assert_eq!(
+            shown(MetaAction::Faster).as_str(),
+            Ok("Thank you, I will go first")
+        );
+        assert_eq!(
+            shown(MetaAction::Slower).as_str(),
+            Ok("I am slowing down, you go first")
+        );
+        assert_eq!(
+            display_for(None, Some(MetaAction::Idle)).as_str(),
+            Ok("I am keeping my speed")
+        );
+    }
 
     #[test]
     fn commands_are_clamped_and_jerk_limited() {
