@@ -10,8 +10,8 @@ use super::{ServiceError, Supervision};
 use crate::config::{ActuationSection, StackConfig};
 use crate::ipc::Ipc;
 use ipc_schema::{
-    ActorCommand, ActuationState, ActuationStatus, DrivingStyle, EhmiText, HopStage, HvIntent,
-    MetaAction, ReasonerVerdict, SceneFrame, monotonic_ns,
+    ActorCommand, ActuationState, ActuationStatus, EhmiText, HopStage, MetaAction, ReasonerVerdict,
+    SceneFrame, monotonic_ns,
 };
 use std::time::{Duration, Instant};
 
@@ -184,6 +184,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc_schema::{DrivingStyle, HvIntent};
 
     #[test]
     fn the_display_never_contradicts_the_action() {
