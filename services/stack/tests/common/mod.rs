@@ -311,12 +311,37 @@ listen = ["tcp/127.0.0.1:{zenoh_port}"]
     }
 }
 
+/// Removes the iceoryx2 files of `prefix` (every process of it is gone): a killed process
+/// leaves its resources behind, and iceoryx2 keeps a management file per prefix.
+fn remove_ipc_files(prefix: &str) {
+    fn walk(dir: &std::path::Path, prefix: &str) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                walk(&path, prefix);
+                // A node's own directory, once empty, goes too (never the shared ones).
+                if dir.ends_with("nodes") {
+                    let _ = std::fs::remove_dir(&path);
+                }
+            } else if entry.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+    walk(std::path::Path::new("/dev/shm"), prefix);
+    walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
+}
+
 impl Drop for Stack {
     fn drop(&mut self) {
         for (_, mut child) in self.children.drain() {
             let _ = child.kill();
             let _ = child.wait();
         }
+        remove_ipc_files(&self.prefix);
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
