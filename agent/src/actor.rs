@@ -265,10 +265,14 @@ impl<'m> Actor<'m> {
                 None => return decision,
             }
         }
-        let Ok(features) = ScenarioFeatures::from_scene(scene, opponent_index, belief.intent)
-        else {
-            decision.action = NO_CONFLICT_ACTION;
-            return decision;
+        let features = match ScenarioFeatures::from_scene(scene, opponent_index, belief.intent) {
+            Ok(f) => f,
+            Err(memory_index::features::FeatureError::NoConflict { .. }) => {
+                decision.action = NO_CONFLICT_ACTION;
+                return decision;
+            }
+            // Corrupt or non-finite scene data: the safe action, never "faster".
+            Err(_) => return decision,
         };
         let query = Query {
             scenario,
@@ -320,5 +324,50 @@ impl Policy for ActorReasoner<'_> {
             (_, Some((index, id))) => self.retrieve(world, &scene, index, id),
         };
         AvCommand::Meta(action)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_schema::{
+        ConflictData, ConflictKind, ScenarioKind, SceneFrame, VehicleRole, VehicleState,
+    };
+
+    /// A scene whose conflict data arrived corrupt (NaN) must not make the Actor speed up.
+    #[test]
+    fn corrupt_scene_data_gives_the_safe_action() {
+        let memory = Memory::new(4, memory_index::RetrievalConfig::default());
+        let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
+        let mut scene = SceneFrame::new(
+            ScenarioKind::Intersection,
+            VehicleState::new(100, VehicleRole::Av, "n2-straight"),
+        );
+        let mut conflict = ConflictData::none(101);
+        conflict.set_kind(ConflictKind::Crossing);
+        conflict.delta_ttcp_s = f64::NAN;
+        scene
+            .push_other(
+                VehicleState::new(101, VehicleRole::Hv, "e2-straight"),
+                conflict,
+            )
+            .expect("room");
+        let experience = crate::initial_experience(None);
+        // The experience embedding is cached already: no embedder needed for this call.
+        actor.experience_text = experience.text();
+        actor.experience_embedding = vec![0.5; 4];
+        let decision = actor.decide(
+            ScenarioKind::Intersection,
+            &scene,
+            0,
+            &Belief {
+                experience: &experience,
+                style: DrivingStyle::General,
+                intent: HvIntent::Unknown,
+            },
+            None,
+        );
+        assert_eq!(decision.action, MetaAction::Slower);
+        assert_eq!(decision.record_id, None);
     }
 }
