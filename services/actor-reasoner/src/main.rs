@@ -12,6 +12,7 @@ mod models_cmd;
 mod plots;
 mod profile;
 mod reason_cmd;
+mod record_cmd;
 mod train_cmd;
 
 use anyhow::Result;
@@ -83,6 +84,10 @@ enum Command {
     Launch(launch::LaunchArgs),
     /// Latency of the running stack hop by hop (`--launch`: of a simulated run it starts).
     Profile(profile::ProfileArgs),
+    /// Record a vehicle's zenoh topics into an MCAP file (Foxglove, ROS 2 tools open it).
+    Record(record_cmd::RecordArgs),
+    /// Republish an MCAP recording on zenoh, at the recorded pace or faster.
+    Replay(record_cmd::ReplayArgs),
     /// Run one service of the stack in this process (what `launch` and the `ar-*` binaries run).
     Service {
         #[arg(value_enum)]
@@ -128,6 +133,8 @@ fn main() -> Result<()> {
         Command::Demo(args) => demo::run(args),
         Command::Launch(args) => launch::run(args),
         Command::Profile(args) => profile::run(args),
+        Command::Record(args) => record_cmd::run_record(args),
+        Command::Replay(args) => record_cmd::run_replay(args),
         Command::Service { name, config } => {
             let config = match &config {
                 Some(path) => stack::config::StackConfig::load(path)?,

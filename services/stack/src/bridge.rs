@@ -115,6 +115,15 @@ impl<T: Topic> Forward<T> {
             return Ok(());
         }
         self.skipped += count as u64 - 1;
+        // Nobody listening remotely: nothing to send (and nothing counted as sent).
+        if !self
+            .publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|m| m.matching())
+        {
+            return Ok(());
+        }
         match to_json(&message) {
             Ok(json) => {
                 let bytes = serde_json::to_vec(&json)
@@ -218,6 +227,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             ));
         }
     }
+    // The final counts, for whoever compares them with a recording.
+    supervision.status(&format!(
+        "final: sent scene {} command {} actuation {} verdict {} instruction {}",
+        scenes.sent, commands.sent, actuation.sent, verdicts.sent, instructions.sent
+    ));
     supervision.stopping();
     Ok(())
 }

@@ -12,6 +12,7 @@ pub mod bridge;
 pub mod config;
 pub mod ipc;
 pub mod perception;
+pub mod recording;
 pub mod service;
 pub mod v2v;
 

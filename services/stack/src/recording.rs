@@ -1,0 +1,216 @@
+//! Recordings: a vehicle's zenoh topics into MCAP (JSON messages, a JSON Schema per topic:
+//! what Foxglove and ROS 2 tooling open), and back onto zenoh at the recorded pace.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::BufWriter;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("MCAP {path}: {detail}")]
+    Mcap { path: String, detail: String },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// The JSON Schema of a topic's messages (the mirrors of `ipc_schema::mirror`).
+pub fn schema_for(topic: &str) -> (&'static str, &'static str) {
+    match topic {
+        "scene" => ("actor_reasoner.SceneFrame", SCENE_SCHEMA),
+        "verdict" => ("actor_reasoner.ReasonerVerdict", VERDICT_SCHEMA),
+        "command" => ("actor_reasoner.ActorCommand", COMMAND_SCHEMA),
+        "actuation" => ("actor_reasoner.ActuationState", ACTUATION_SCHEMA),
+        "instruction" => ("actor_reasoner.HvInstruction", INSTRUCTION_SCHEMA),
+        _ => ("actor_reasoner.Unknown", r#"{"type": "object"}"#),
+    }
+}
+
+const SCENE_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "SceneFrame", "type": "object",
+ "properties": {"schema_version": {"type": "integer"}, "header": {"type": "object"}, "scenario": {"type": "string"},
+  "ego": {"type": "object"}, "others": {"type": "array", "items": {"type": "object", "properties": {"vehicle": {"type": "object"}, "conflict": {"type": "object"}}}}},
+ "required": ["schema_version", "header", "scenario", "ego", "others"]}"#;
+const VERDICT_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "ReasonerVerdict", "type": "object",
+ "properties": {"schema_version": {"type": "integer"}, "header": {"type": "object"}, "answered_scene_sequence": {"type": "integer"},
+  "hv_vehicle_id": {"type": "integer"}, "intent": {"type": "string"}, "style": {"type": "string"}, "av_action": {"type": "string"},
+  "is_fallback": {"type": "boolean"}, "ehmi": {"type": "object"}, "model_tag": {"type": "object"}, "latency": {"type": "object"}},
+ "required": ["schema_version", "header", "hv_vehicle_id", "intent", "style", "av_action", "ehmi"]}"#;
+const COMMAND_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "ActorCommand", "type": "object",
+ "properties": {"schema_version": {"type": "integer"}, "header": {"type": "object"}, "scene_sequence": {"type": "integer"},
+  "meta_action": {"type": "string"}, "style_block": {"type": "string"}, "is_fallback": {"type": "boolean"},
+  "acceleration_mps2": {"type": "number"}, "memory_record_id": {"type": ["integer", "null"]}, "retrieval_time_ns": {"type": "integer"}},
+ "required": ["schema_version", "header", "meta_action", "style_block", "acceleration_mps2"]}"#;
+const ACTUATION_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "ActuationState", "type": "object",
+ "properties": {"schema_version": {"type": "integer"}, "header": {"type": "object"}, "command_sequence": {"type": "integer"},
+  "status": {"type": "string"}, "throttle_fraction": {"type": "number"}, "brake_fraction": {"type": "number"},
+  "applied_acceleration_mps2": {"type": "number"}, "ehmi": {"type": "object"}},
+ "required": ["schema_version", "header", "status", "throttle_fraction", "brake_fraction", "ehmi"]}"#;
+const INSTRUCTION_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "HvInstruction", "type": "object",
+ "properties": {"schema_version": {"type": "integer"}, "header": {"type": "object"}, "vehicle_id": {"type": "integer"},
+  "spoken_at_ns": {"type": "integer"}, "text": {"type": "object"}},
+ "required": ["schema_version", "header", "vehicle_id", "text"]}"#;
+
+/// An MCAP file being written: one channel per zenoh key, created on its first message.
+pub struct Recording {
+    path: String,
+    writer: mcap::Writer<BufWriter<std::fs::File>>,
+    channels: HashMap<String, u16>,
+    sequences: HashMap<u16, u32>,
+    pub counts: BTreeMap<String, u64>,
+    last_log_time_ns: u64,
+}
+
+impl Recording {
+    pub fn create(path: &Path) -> Result<Self, RecordingError> {
+        let name = path.display().to_string();
+        let file = std::fs::File::create(path).map_err(|source| RecordingError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        let writer = mcap::WriteOptions::new()
+            .profile("")
+            .library("actor-reasoner")
+            .create(BufWriter::new(file))
+            .map_err(|e| RecordingError::Mcap {
+                path: name.clone(),
+                detail: e.to_string(),
+            })?;
+        Ok(Self {
+            path: name,
+            writer,
+            channels: HashMap::new(),
+            sequences: HashMap::new(),
+            counts: BTreeMap::new(),
+            last_log_time_ns: 0,
+        })
+    }
+
+    fn mcap_error(&self, e: mcap::McapError) -> RecordingError {
+        RecordingError::Mcap {
+            path: self.path.clone(),
+            detail: e.to_string(),
+        }
+    }
+
+    /// Appends one message of `key`, received at `wall_ns` (ns since the Unix epoch; kept
+    /// monotonic in the file even if the clock steps back).
+    pub fn write(&mut self, key: &str, payload: &[u8], wall_ns: u64) -> Result<(), RecordingError> {
+        let channel = match self.channels.get(key) {
+            Some(c) => *c,
+            None => {
+                let topic = key.rsplit('/').next().unwrap_or(key);
+                let (name, schema) = schema_for(topic);
+                let schema_id = self
+                    .writer
+                    .add_schema(name, "jsonschema", schema.as_bytes())
+                    .map_err(|e| self.mcap_error(e))?;
+                let channel = self
+                    .writer
+                    .add_channel(schema_id, key, "json", &BTreeMap::new())
+                    .map_err(|e| self.mcap_error(e))?;
+                self.channels.insert(key.to_string(), channel);
+                channel
+            }
+        };
+        let log_time = wall_ns.max(self.last_log_time_ns);
+        self.last_log_time_ns = log_time;
+        let sequence = self.sequences.entry(channel).or_default();
+        *sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        self.writer
+            .write_to_known_channel(&header, payload)
+            .map_err(|e| self.mcap_error(e))?;
+        *self.counts.entry(key.to_string()).or_default() += 1;
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file; the message count per key.
+    pub fn finish(mut self) -> Result<BTreeMap<String, u64>, RecordingError> {
+        self.writer.finish().map_err(|e| self.mcap_error(e))?;
+        Ok(self.counts)
+    }
+}
+
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Records every topic of `vehicle` from `session` into `out` until `stop` says so.
+pub fn record(
+    session: &zenoh::Session,
+    vehicle: &str,
+    out: &Path,
+    mut stop: impl FnMut(&Recording) -> bool,
+) -> Result<BTreeMap<String, u64>, RecordingError> {
+    let subscriber = session
+        .declare_subscriber(format!("av/{vehicle}/*"))
+        .wait()
+        .map_err(|e| RecordingError::Zenoh(e.to_string()))?;
+    let mut recording = Recording::create(out)?;
+    while !stop(&recording) {
+        match subscriber.recv_timeout(Duration::from_millis(50)) {
+            Ok(Some(sample)) => {
+                let key = sample.key_expr().as_str().to_string();
+                recording.write(&key, &sample.payload().to_bytes(), wall_ns())?;
+            }
+            Ok(None) => {}
+            Err(e) => return Err(RecordingError::Zenoh(e.to_string())),
+        }
+    }
+    recording.finish()
+}
+
+/// Republishes a recording on `session` at `speed` times the recorded pace; the number of
+/// messages sent.
+pub fn replay(
+    session: &zenoh::Session,
+    path: &Path,
+    speed: f64,
+    mut stop: impl FnMut() -> bool,
+) -> Result<u64, RecordingError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| RecordingError::Mcap {
+        path: name.clone(),
+        detail: e.to_string(),
+    })?;
+    let started = Instant::now();
+    let mut first: Option<u64> = None;
+    let mut sent = 0;
+    for message in stream {
+        let message = message.map_err(|e| RecordingError::Mcap {
+            path: name.clone(),
+            detail: e.to_string(),
+        })?;
+        if stop() {
+            break;
+        }
+        let first = *first.get_or_insert(message.log_time);
+        let due = Duration::from_nanos(((message.log_time - first) as f64 / speed) as u64);
+        if let Some(wait) = due.checked_sub(started.elapsed()) {
+            std::thread::sleep(wait);
+        }
+        session
+            .put(message.channel.topic.as_str(), message.data.as_ref())
+            .wait()
+            .map_err(|e| RecordingError::Zenoh(e.to_string()))?;
+        sent += 1;
+    }
+    Ok(sent)
+}
