@@ -34,6 +34,22 @@ pub struct MessageHeader {
     pub trace: HopTrace,
 }
 
+impl MessageHeader {
+    /// Makes this message a continuation of `source`: its data time and hops, then the hop
+    /// at which `source` was received and the one at which this message leaves (now).
+    pub fn continue_from(
+        &mut self,
+        source: &MessageHeader,
+        received: (crate::HopStage, u64),
+        leaving: crate::HopStage,
+    ) {
+        self.stamp_ns = source.stamp_ns;
+        self.trace = source.trace;
+        self.trace.push(received.0, received.1);
+        self.trace.push(leaving, crate::monotonic_ns());
+    }
+}
+
 /// One vehicle as perception sees it, along its own route.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]

@@ -136,10 +136,7 @@ fn main() -> Result<()> {
         Command::Record(args) => record_cmd::run_record(args),
         Command::Replay(args) => record_cmd::run_replay(args),
         Command::Service { name, config } => {
-            let config = match &config {
-                Some(path) => stack::config::StackConfig::load(path)?,
-                None => stack::config::StackConfig::default(),
-            };
+            let config = stack::config::StackConfig::load_or_default(config.as_deref())?;
             stack::service::run(name, &config)
                 .map_err(|e| anyhow::anyhow!("{} failed: {e}", name.binary()))
         }

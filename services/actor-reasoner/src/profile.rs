@@ -181,10 +181,7 @@ pub fn run(args: ProfileArgs) -> Result<()> {
         supervisor = Some(s);
         config
     } else {
-        match &args.config {
-            Some(path) => stack::config::StackConfig::load(path)?,
-            None => stack::config::StackConfig::default(),
-        }
+        stack::config::StackConfig::load_or_default(args.config.as_deref())?
     };
     let ipc = stack::ipc::Ipc::open("profile", &config.ipc_settings())?;
     let commands = ipc.reader::<ActorCommand>()?;

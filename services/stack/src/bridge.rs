@@ -156,7 +156,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     // Verdicts and instructions are rare and each one matters: never rate-limited.
     let mut verdicts = Forward::<ReasonerVerdict>::new(&ipc, &session, vehicle, Duration::ZERO)?;
     let mut instructions = Forward::<HvInstruction>::new(&ipc, &session, vehicle, Duration::ZERO)?;
-    let remote = if b.accept_remote_instructions {
+    let mut remote = if b.accept_remote_instructions {
         let key = remote_instruction_key(vehicle);
         let subscriber = session
             .declare_subscriber(key.clone())
@@ -177,7 +177,6 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             "refused"
         }
     ));
-    let mut remote = remote;
     let (mut remote_accepted, mut remote_refused) = (0u64, 0u64);
     while !ipc.termination_requested() {
         // A 20 Hz forwarder needs no wake-up per scene: it reads what arrived every 10 ms

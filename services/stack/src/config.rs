@@ -284,6 +284,11 @@ impl StackConfig {
         Self::parse(&text, path)
     }
 
+    /// The file at `path`, or every default when there is none.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Self, ConfigError> {
+        path.map_or_else(|| Ok(Self::default()), Self::load)
+    }
+
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
         let config: StackConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),

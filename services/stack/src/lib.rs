@@ -31,9 +31,6 @@ pub fn service_main(name: service::ServiceName) -> anyhow::Result<()> {
     use clap::Parser;
     let args = ServiceArgs::parse();
     service::init_logging();
-    let config = match &args.config {
-        Some(path) => config::StackConfig::load(path)?,
-        None => config::StackConfig::default(),
-    };
+    let config = config::StackConfig::load_or_default(args.config.as_deref())?;
     service::run(name, &config).with_context(|| format!("{} failed", name.binary()))
 }

@@ -134,16 +134,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                     }
                 };
                 last_action = command.meta_action().unwrap_or(NO_CONFLICT_ACTION);
-                command.header.stamp_ns = scene.header.stamp_ns;
-                command.header.trace = scene.header.trace;
-                command
-                    .header
-                    .trace
-                    .push(HopStage::ActorReceived, received_ns);
-                command
-                    .header
-                    .trace
-                    .push(HopStage::CommandPublished, monotonic_ns());
+                command.header.continue_from(
+                    &scene.header,
+                    (HopStage::ActorReceived, received_ns),
+                    HopStage::CommandPublished,
+                );
                 commands.send(command)?;
                 acted += 1;
             }

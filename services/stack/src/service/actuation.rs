@@ -153,14 +153,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             EhmiText::new(STOPPING_MESSAGE)
         };
         if new_command && let Some(c) = current {
-            out.header.stamp_ns = c.header.stamp_ns;
-            out.header.trace = c.header.trace;
-            out.header
-                .trace
-                .push(HopStage::ActuationReceived, received_ns);
-            out.header
-                .trace
-                .push(HopStage::ActuationPublished, monotonic_ns());
+            out.header.continue_from(
+                &c.header,
+                (HopStage::ActuationReceived, received_ns),
+                HopStage::ActuationPublished,
+            );
         } else {
             out.header.stamp_ns = received_ns;
         }

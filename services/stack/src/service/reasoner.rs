@@ -119,16 +119,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                     last_ms = verdict.latency.total_ns as f64 / 1e6;
                     let mut payload = verdict.to_payload();
                     payload.answered_scene_sequence = scene.header.sequence;
-                    payload.header.stamp_ns = scene.header.stamp_ns;
-                    payload.header.trace = scene.header.trace;
-                    payload
-                        .header
-                        .trace
-                        .push(HopStage::ReasonerReceived, received_ns);
-                    payload
-                        .header
-                        .trace
-                        .push(HopStage::VerdictPublished, monotonic_ns());
+                    payload.header.continue_from(
+                        &scene.header,
+                        (HopStage::ReasonerReceived, received_ns),
+                        HopStage::VerdictPublished,
+                    );
                     verdicts.send(payload)?;
                     previous = Some(verdict);
                 }
