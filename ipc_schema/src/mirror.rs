@@ -440,3 +440,30 @@ impl TryFrom<&ActuationStateJson> for ActuationState {
         Ok(state)
     }
 }
+
+/// What the bridge saw of one local topic.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TopicHealthJson {
+    pub topic: String,
+    /// Messages read from shared memory since the bridge started.
+    pub received: u64,
+    /// Messages forwarded to zenoh (fewer when rate-limited or nobody listens).
+    pub sent: u64,
+    /// How long ago the newest message arrived locally; `None` before the first one.
+    pub last_received_ago_ms: Option<u64>,
+}
+
+/// The bridge's heartbeat on zenoh `av/<vehicle>/health`, about once a second: what it sees
+/// of each local topic, so a monitor can tell a quiet vehicle from a silent service and a
+/// rate-limited link from a dead one. It exists only on zenoh (no shared-memory payload).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BridgeHealthJson {
+    pub schema_version: u32,
+    /// The vehicle's CLOCK_MONOTONIC when this was sent: lets a monitor age messages by the
+    /// stamps in their headers rather than by when they reached it.
+    pub monotonic_ns: u64,
+    pub uptime_s: f64,
+    pub topics: Vec<TopicHealthJson>,
+    pub remote_instructions_accepted: u64,
+    pub remote_instructions_refused: u64,
+}

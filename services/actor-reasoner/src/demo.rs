@@ -194,6 +194,12 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for line in supervisor.status_block() {
         println!("  {line}");
     }
+    if let Some(endpoint) = config.bridge.listen.first() {
+        println!(
+            "watch it live from another terminal: actor-reasoner monitor --connect {endpoint} --vehicle {}",
+            config.ipc.vehicle
+        );
+    }
     let ipc = stack::ipc::Ipc::open("demo-watch", &config.ipc_settings())?;
     let verdicts = ipc.reader::<ReasonerVerdict>()?;
     let commands = ipc.reader::<ActorCommand>()?;

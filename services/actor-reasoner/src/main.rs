@@ -9,6 +9,7 @@ mod intent_cmd;
 mod launch;
 mod memory_cmd;
 mod models_cmd;
+mod monitor_cmd;
 mod plots;
 mod profile;
 mod reason_cmd;
@@ -84,6 +85,9 @@ enum Command {
     Launch(launch::LaunchArgs),
     /// Latency of the running stack hop by hop (`--launch`: of a simulated run it starts).
     Profile(profile::ProfileArgs),
+    /// Live terminal view of a vehicle over zenoh: the scene from above, verdicts, actions,
+    /// eHMI, latencies and service health (read-only).
+    Monitor(monitor_cmd::MonitorArgs),
     /// Record a vehicle's zenoh topics into an MCAP file (Foxglove, ROS 2 tools open it).
     Record(record_cmd::RecordArgs),
     /// Republish an MCAP recording on zenoh, at the recorded pace or faster.
@@ -119,20 +123,25 @@ enum BenchCommand {
 }
 
 fn main() -> Result<()> {
+    let cli = Cli::parse();
+    // Log lines would scribble over the monitor's screen: it logs only when RUST_LOG asks.
+    let default_filter = match cli.command {
+        Command::Monitor(_) => "off",
+        _ => "info,hnsw_rs=warn,anndists=warn",
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                tracing_subscriber::EnvFilter::new("info,hnsw_rs=warn,anndists=warn")
-            }),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
         )
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
     match cli.command {
         Command::Eval(args) => eval::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Launch(args) => launch::run(args),
         Command::Profile(args) => profile::run(args),
+        Command::Monitor(args) => monitor_cmd::run(args),
         Command::Record(args) => record_cmd::run_record(args),
         Command::Replay(args) => record_cmd::run_replay(args),
         Command::Service { name, config } => {

@@ -356,3 +356,116 @@ fn launch_refuses_a_bad_config_naming_the_key() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A recording of a simulated intersection (scenes at 10 Hz, a verdict, bridge heartbeats)
+/// written with the same MCAP writer `record` uses.
+fn simulated_recording(path: &std::path::Path) {
+    use ipc_schema::mirror::{
+        BridgeHealthJson, JSON_SCHEMA_VERSION, ReasonerVerdictJson, SceneFrameJson,
+    };
+    use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ReasonerVerdict, ScenarioKind};
+    let spec = sim::EpisodeSpec::draw(
+        sim::EpisodeKind {
+            scenario: ScenarioKind::Intersection,
+            hv_count: 2,
+            style: None,
+        },
+        sim::episode_seed(11, 0),
+    )
+    .expect("spec");
+    let mut world = sim::World::new(
+        &spec,
+        sim::WorldConfig::default(),
+        Box::new(sim::speech::ReferenceSpeech::from_book(None)),
+    )
+    .expect("world");
+    let scenario = sim::scenario::Scenario::get(ScenarioKind::Intersection);
+    let mut recording = stack::recording::Recording::create(path).expect("recording");
+    let t0 = 1_000_000_000_000u64;
+    for step in 0..30u64 {
+        world.step(sim::AvCommand::Meta(MetaAction::Idle));
+        let mut scene = sim::world::scene_of(&scenario, world.vehicles(), step, step as f64 * 0.1);
+        scene.header.stamp_ns = t0 + step * 100_000_000;
+        let json =
+            serde_json::to_vec(&SceneFrameJson::try_from(&scene).expect("mirror")).expect("JSON");
+        let wall = t0 + step * 100_000_000;
+        recording
+            .write("av/replaycar/scene", &json, wall)
+            .expect("write");
+        if step % 10 == 0 {
+            let health = BridgeHealthJson {
+                schema_version: JSON_SCHEMA_VERSION,
+                monotonic_ns: scene.header.stamp_ns,
+                uptime_s: step as f64 / 10.0,
+                topics: vec![],
+                remote_instructions_accepted: 0,
+                remote_instructions_refused: 0,
+            };
+            let json = serde_json::to_vec(&health).expect("JSON");
+            recording
+                .write("av/replaycar/health", &json, wall)
+                .expect("write");
+        }
+        if step == 15 {
+            let hv = scene.others().expect("others")[0].vehicle_id;
+            let mut verdict = ReasonerVerdict::new(
+                step,
+                hv,
+                HvIntent::Yield,
+                DrivingStyle::Conservative,
+                MetaAction::Faster,
+                "Thank you",
+            );
+            verdict.header.stamp_ns = scene.header.stamp_ns;
+            let json =
+                serde_json::to_vec(&ReasonerVerdictJson::try_from(&verdict).expect("mirror"))
+                    .expect("JSON");
+            recording
+                .write("av/replaycar/verdict", &json, wall)
+                .expect("write");
+        }
+    }
+    recording.finish().expect("finish");
+}
+
+#[test]
+fn monitor_shows_a_replayed_recording_and_then_its_silence() {
+    let dir = scratch("monitor");
+    let file = dir.join("run.mcap");
+    simulated_recording(&file);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("port")
+        .local_addr()
+        .expect("addr")
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    // The monitor first (it waits for the vehicle), then the replay (3 s of recording).
+    let monitor = cli()
+        .args(["monitor", "--vehicle", "replaycar", "--connect", &endpoint])
+        .args(["--snapshot-after", "6", "--snapshot-size", "140x44"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("monitor starts");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let replay = succeeds(
+        cli()
+            .arg("replay")
+            .arg(&file)
+            .args(["--listen", &endpoint, "--speed", "1"]),
+    );
+    assert!(replay.contains("messages replayed"), "{replay}");
+    let output = monitor.wait_with_output().expect("monitor ends");
+    let screen = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{screen}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(screen.contains("vehicle replaycar"), "{screen}");
+    assert!(screen.contains("intersection · scene #"), "{screen}");
+    assert!(screen.contains("style conservative"), "{screen}");
+    assert!(screen.contains("\"Thank you\""), "{screen}");
+    // The replay ended seconds before the snapshot: the monitor says so.
+    assert!(screen.contains("NO DATA for"), "{screen}");
+}

@@ -3,7 +3,8 @@
 //! - input: `scene`, `instruction`, `verdict`, `command`, `actuation` (iceoryx2); with
 //!   `bridge.accept_remote_instructions`, zenoh `av/<vehicle>/instruction/remote`
 //! - output: zenoh `av/<vehicle>/<topic>` (JSON mirrors carrying `schema_version`); remote
-//!   instructions that pass validation, to the local `instruction` topic
+//!   instructions that pass validation, to the local `instruction` topic; once a second its own
+//!   heartbeat `av/<vehicle>/health` (what it sees of each local topic)
 //!
 //! Defaults keep the vehicle closed: peer mode, loopback only, no multicast scouting, no
 //! gossip, remote instructions refused. Who may publish remote instructions is zenoh's
@@ -13,7 +14,8 @@ use crate::config::{BridgeSection, StackConfig};
 use crate::ipc::{Ipc, Reader, Topic};
 use crate::service::{ServiceError, Supervision};
 use ipc_schema::mirror::{
-    ActorCommandJson, ActuationStateJson, HvInstructionJson, ReasonerVerdictJson, SceneFrameJson,
+    ActorCommandJson, ActuationStateJson, BridgeHealthJson, HvInstructionJson, JSON_SCHEMA_VERSION,
+    ReasonerVerdictJson, SceneFrameJson, TopicHealthJson,
 };
 use ipc_schema::{
     ActorCommand, ActuationState, HopStage, HvInstruction, ReasonerVerdict, SceneFrame,
@@ -22,6 +24,9 @@ use ipc_schema::{
 use serde::Serialize;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
+
+/// How often the bridge says how it is (whether or not anything else flows).
+const HEALTH_PERIOD: Duration = Duration::from_secs(1);
 
 /// The zenoh key of a topic.
 pub fn key_of(vehicle: &str, topic: &str) -> String {
@@ -71,8 +76,14 @@ struct Forward<T: Topic> {
     publisher: zenoh::pubsub::Publisher<'static>,
     min_interval: Duration,
     last_sent: Option<Instant>,
+    last_received: Option<Instant>,
+    received: u64,
     sent: u64,
     skipped: u64,
+    /// Rare topics keep their newest unsent message for a monitor that joins later (a verdict
+    /// may not change for a minute).
+    hold_for_late_joiners: bool,
+    held: Option<T>,
 }
 
 impl<T: Topic> Forward<T> {
@@ -92,8 +103,13 @@ impl<T: Topic> Forward<T> {
             publisher,
             min_interval,
             last_sent: None,
+            last_received: None,
+            received: 0,
             sent: 0,
             skipped: 0,
+            // Unlimited topics are the rare ones (verdicts, instructions).
+            hold_for_late_joiners: min_interval.is_zero(),
+            held: None,
         })
     }
 
@@ -104,17 +120,26 @@ impl<T: Topic> Forward<T> {
     ) -> Result<(), ServiceError> {
         let mut newest = None;
         let count = self.inbox.drain(|m| newest = Some(m))?;
-        let Some(message) = newest else {
-            return Ok(());
+        let message = match newest {
+            Some(message) => {
+                self.received += count as u64;
+                self.last_received = Some(Instant::now());
+                let due = self
+                    .last_sent
+                    .is_none_or(|t| t.elapsed() >= self.min_interval);
+                if !due {
+                    self.skipped += count as u64;
+                    return Ok(());
+                }
+                self.skipped += count as u64 - 1;
+                message
+            }
+            // Nothing new: a held message goes to whoever has started listening since.
+            None => match self.held.take() {
+                Some(message) => message,
+                None => return Ok(()),
+            },
         };
-        let due = self
-            .last_sent
-            .is_none_or(|t| t.elapsed() >= self.min_interval);
-        if !due {
-            self.skipped += count as u64;
-            return Ok(());
-        }
-        self.skipped += count as u64 - 1;
         // Nobody listening remotely: nothing to send (and nothing counted as sent).
         if !self
             .publisher
@@ -122,6 +147,9 @@ impl<T: Topic> Forward<T> {
             .wait()
             .is_ok_and(|m| m.matching())
         {
+            if self.hold_for_late_joiners {
+                self.held = Some(message);
+            }
             return Ok(());
         }
         match to_json(&message) {
@@ -140,6 +168,20 @@ impl<T: Topic> Forward<T> {
         }
         Ok(())
     }
+
+    fn health(&self) -> TopicHealthJson {
+        TopicHealthJson {
+            topic: T::NAME.to_string(),
+            received: self.received,
+            sent: self.sent,
+            last_received_ago_ms: self.last_received.map(|t| t.elapsed().as_millis() as u64),
+        }
+    }
+}
+
+/// The key of the bridge's heartbeat.
+pub fn health_key(vehicle: &str) -> String {
+    key_of(vehicle, "health")
 }
 
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
@@ -166,6 +208,14 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     } else {
         None
     };
+    let health = session
+        .declare_publisher(health_key(vehicle))
+        .wait()
+        .map_err(|e| {
+            ServiceError::Setup(format!("zenoh publisher {}: {e}", health_key(vehicle)))
+        })?;
+    let started = Instant::now();
+    let mut last_health: Option<Instant> = None;
     let mut supervision = Supervision::new("bridge");
     supervision.ready(&format!(
         "zenoh {} on {:?}, remote instructions {}",
@@ -212,6 +262,31 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                         tracing::warn!("refused a remote instruction: {e}");
                     }
                 }
+            }
+        }
+        if last_health.is_none_or(|t| t.elapsed() >= HEALTH_PERIOD) {
+            last_health = Some(Instant::now());
+            let report = BridgeHealthJson {
+                schema_version: JSON_SCHEMA_VERSION,
+                monotonic_ns: monotonic_ns(),
+                uptime_s: started.elapsed().as_secs_f64(),
+                topics: vec![
+                    scenes.health(),
+                    commands.health(),
+                    actuation.health(),
+                    verdicts.health(),
+                    instructions.health(),
+                ],
+                remote_instructions_accepted: remote_accepted,
+                remote_instructions_refused: remote_refused,
+            };
+            match serde_json::to_vec(&report) {
+                Ok(bytes) => {
+                    if let Err(e) = health.put(bytes).wait() {
+                        tracing::warn!("zenoh put on health: {e}");
+                    }
+                }
+                Err(e) => tracing::warn!("JSON of the health report: {e}"),
             }
         }
         if supervision.tick() {

@@ -1,6 +1,15 @@
-//! Recordings: a vehicle's zenoh topics into MCAP (JSON messages, a JSON Schema per topic:
-//! what Foxglove and ROS 2 tooling open), and back onto zenoh at the recorded pace.
+//! Recordings: a vehicle's topics into MCAP (JSON messages, a JSON Schema per topic: what
+//! Foxglove and ROS 2 tooling open), from zenoh or straight from iceoryx2 on the vehicle, and
+//! back onto zenoh at the recorded pace.
 
+use crate::ipc::{Ipc, Reader, Topic};
+use ipc_schema::mirror::{
+    ActorCommandJson, ActuationStateJson, HvInstructionJson, ReasonerVerdictJson, SceneFrameJson,
+};
+use ipc_schema::{
+    ActorCommand, ActuationState, HvInstruction, ReasonerVerdict, SceneFrame, SchemaError,
+};
+use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::io::BufWriter;
 use std::path::Path;
@@ -18,6 +27,10 @@ pub enum RecordingError {
     Mcap { path: String, detail: String },
     #[error("zenoh: {0}")]
     Zenoh(String),
+    #[error("shared memory: {0}")]
+    Ipc(#[from] crate::ipc::IpcError),
+    #[error("{topic}: {detail}")]
+    Payload { topic: &'static str, detail: String },
 }
 
 /// The JSON Schema of a topic's messages (the mirrors of `ipc_schema::mirror`).
@@ -28,6 +41,7 @@ pub fn schema_for(topic: &str) -> (&'static str, &'static str) {
         "command" => ("actor_reasoner.ActorCommand", COMMAND_SCHEMA),
         "actuation" => ("actor_reasoner.ActuationState", ACTUATION_SCHEMA),
         "instruction" => ("actor_reasoner.HvInstruction", INSTRUCTION_SCHEMA),
+        "health" => ("actor_reasoner.BridgeHealth", HEALTH_SCHEMA),
         _ => ("actor_reasoner.Unknown", r#"{"type": "object"}"#),
     }
 }
@@ -55,6 +69,13 @@ const INSTRUCTION_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2
  "properties": {"schema_version": {"type": "integer"}, "header": {"type": "object"}, "vehicle_id": {"type": "integer"},
   "spoken_at_ns": {"type": "integer"}, "text": {"type": "object"}},
  "required": ["schema_version", "header", "vehicle_id", "text"]}"#;
+
+const HEALTH_SCHEMA: &str = r#"{"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "BridgeHealth", "type": "object",
+ "properties": {"schema_version": {"type": "integer"}, "monotonic_ns": {"type": "integer"}, "uptime_s": {"type": "number"},
+  "topics": {"type": "array", "items": {"type": "object", "properties": {"topic": {"type": "string"}, "received": {"type": "integer"},
+   "sent": {"type": "integer"}, "last_received_ago_ms": {"type": ["integer", "null"]}}}},
+  "remote_instructions_accepted": {"type": "integer"}, "remote_instructions_refused": {"type": "integer"}},
+ "required": ["schema_version", "monotonic_ns", "uptime_s", "topics"]}"#;
 
 /// An MCAP file being written: one channel per zenoh key, created on its first message.
 pub struct Recording {
@@ -171,6 +192,91 @@ pub fn record(
         }
     }
     recording.finish()
+}
+
+/// One local topic read for a recording.
+struct Tap<T: Topic> {
+    reader: Reader<T>,
+    key: String,
+}
+
+impl<T: Topic> Tap<T> {
+    fn new(ipc: &Ipc, vehicle: &str) -> Result<Self, RecordingError> {
+        Ok(Self {
+            reader: ipc.reader::<T>()?,
+            key: format!("av/{vehicle}/{}", T::NAME),
+        })
+    }
+
+    /// Writes every message that arrived as its JSON mirror; a corrupt one is counted, not
+    /// written (the file holds only what a reader can parse).
+    fn drain_into<J: Serialize>(
+        &self,
+        recording: &mut Recording,
+        corrupt: &mut u64,
+        to_json: impl Fn(&T) -> Result<J, SchemaError>,
+    ) -> Result<(), RecordingError> {
+        let mut messages = Vec::new();
+        self.reader.drain(|m| messages.push(m))?;
+        for message in &messages {
+            match to_json(message) {
+                Ok(json) => {
+                    let bytes = serde_json::to_vec(&json).map_err(|e| RecordingError::Payload {
+                        topic: T::NAME,
+                        detail: e.to_string(),
+                    })?;
+                    recording.write(&self.key, &bytes, wall_ns())?;
+                }
+                Err(e) => {
+                    *corrupt += 1;
+                    tracing::warn!("not recording a {}: {e}", T::NAME);
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Records every topic straight from iceoryx2 (on the vehicle: no bridge, no rate limit, no
+/// message lost while the reader keeps up) under the same keys the bridge uses, until `stop`
+/// says so or the process is asked to terminate. The counts per key, and how many messages
+/// were corrupt.
+pub fn record_local(
+    ipc: &Ipc,
+    vehicle: &str,
+    out: &Path,
+    mut stop: impl FnMut(&Recording) -> bool,
+) -> Result<(BTreeMap<String, u64>, u64), RecordingError> {
+    let scenes = Tap::<SceneFrame>::new(ipc, vehicle)?;
+    let commands = Tap::<ActorCommand>::new(ipc, vehicle)?;
+    let actuation = Tap::<ActuationState>::new(ipc, vehicle)?;
+    let verdicts = Tap::<ReasonerVerdict>::new(ipc, vehicle)?;
+    let instructions = Tap::<HvInstruction>::new(ipc, vehicle)?;
+    let mut recording = Recording::create(out)?;
+    let mut corrupt = 0;
+    // Each subscriber buffers 16 messages: at 100 Hz a 5 ms poll never lets one overflow.
+    loop {
+        let go_on = ipc.sleep(Duration::from_millis(5));
+        scenes.drain_into(&mut recording, &mut corrupt, |m| {
+            SceneFrameJson::try_from(m)
+        })?;
+        commands.drain_into(&mut recording, &mut corrupt, |m| {
+            ActorCommandJson::try_from(m)
+        })?;
+        actuation.drain_into(&mut recording, &mut corrupt, |m| {
+            ActuationStateJson::try_from(m)
+        })?;
+        verdicts.drain_into(&mut recording, &mut corrupt, |m| {
+            ReasonerVerdictJson::try_from(m)
+        })?;
+        instructions.drain_into(&mut recording, &mut corrupt, |m| {
+            HvInstructionJson::try_from(m)
+        })?;
+        if !go_on || stop(&recording) {
+            break;
+        }
+    }
+    Ok((recording.finish()?, corrupt))
 }
 
 /// Republishes a recording on `session` at `speed` times the recorded pace; the number of

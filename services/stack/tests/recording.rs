@@ -153,3 +153,60 @@ fn a_recorded_run_has_every_topic_and_replays_the_same_messages() {
     assert!(received == payloads, "the same messages in the same order");
     stack.stop_all();
 }
+
+#[test]
+fn a_run_recorded_straight_from_shared_memory_loses_no_message() {
+    let _serial = one_at_a_time();
+    let mut stack = Stack::new("recording_local", "");
+    stack.start_all(&["perception", "reasoner", "actor", "actuation"]);
+    let file = stack.path("local.mcap");
+    let stop = Arc::new(AtomicBool::new(false));
+    let recorder = {
+        let stop = Arc::clone(&stop);
+        let file = file.clone();
+        let settings = stack.ipc();
+        std::thread::spawn(move || {
+            let ipc = stack::ipc::Ipc::open("test-recorder", &settings).expect("ipc");
+            stack::recording::record_local(&ipc, "testcar", &file, |_| stop.load(Ordering::SeqCst))
+                .expect("recording")
+        })
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    stack.start("world");
+    let started = Instant::now();
+    while stack.summaries().is_empty() && started.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(stack.summaries().len(), 1, "the episode ended");
+    std::thread::sleep(Duration::from_millis(200));
+    stop.store(true, Ordering::SeqCst);
+    let (recorded, corrupt) = recorder.join().expect("recorder thread");
+    assert_eq!(corrupt, 0);
+
+    let bytes = std::fs::read(&file).expect("mcap file");
+    let mut sequences: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+    let mut last_time = 0;
+    for message in mcap::MessageStream::new(&bytes).expect("MCAP") {
+        let message = message.expect("message");
+        assert!(message.log_time >= last_time, "log times are monotonic");
+        last_time = message.log_time;
+        let json: serde_json::Value = serde_json::from_slice(&message.data).expect("JSON");
+        assert_eq!(json["schema_version"], 1);
+        let sequence = json["header"]["sequence"].as_u64().expect("sequence");
+        sequences
+            .entry(message.channel.topic.clone())
+            .or_default()
+            .push(sequence);
+    }
+    for topic in ["scene", "command", "actuation", "verdict"] {
+        let key = format!("av/testcar/{topic}");
+        let seen = sequences.get(&key).cloned().unwrap_or_default();
+        assert!(seen.len() > 10, "{key}: {} messages", seen.len());
+        assert_eq!(recorded.get(&key).copied(), Some(seen.len() as u64));
+        // Every message its publisher numbered, from the first one recorded on: none lost.
+        for pair in seen.windows(2) {
+            assert_eq!(pair[1], pair[0] + 1, "{key}: a gap after {}", pair[0]);
+        }
+    }
+    stack.stop_all();
+}
