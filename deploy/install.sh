@@ -9,7 +9,8 @@
 #   /usr/local/bin/ar-*  /usr/local/bin/actor-reasoner     binaries
 #   /etc/systemd/system/ar-*.service, actor-reasoner.target units
 #   /etc/actor-reasoner/stack.toml                          config (kept if present)
-#   /etc/actor-reasoner/zenoh/                              zenoh access-control example
+#   /etc/actor-reasoner/zenoh/                              zenoh configurations (bridge ACL,
+#                                                           bridge to router, router, monitors)
 #   /var/lib/actor-reasoner/                                models, memory (user actor-reasoner)
 set -euo pipefail
 
@@ -52,7 +53,11 @@ install -m 0644 "$repo"/deploy/systemd/*.service "$repo"/deploy/systemd/*.target
 if [ ! -e "$destdir/etc/actor-reasoner/stack.toml" ]; then
   install -m 0644 "$repo/deploy/config/stack.toml" "$destdir/etc/actor-reasoner/stack.toml"
 fi
-install -m 0644 "$repo/deploy/zenoh/bridge-acl.json5" "$destdir/etc/actor-reasoner/zenoh/"
+install -m 0644 "$repo/deploy/zenoh/bridge-acl.json5" "$repo/deploy/zenoh/bridge-to-router.json5" \
+  "$repo/deploy/zenoh/router.json5" "$repo/deploy/zenoh/monitor-local.json5" \
+  "$destdir/etc/actor-reasoner/zenoh/"
+# It holds a password: readable by its owner only (copy it to the monitor's machine).
+install -m 0600 "$repo/deploy/zenoh/monitor-remote.json5" "$destdir/etc/actor-reasoner/zenoh/"
 install -m 0644 "$repo/deploy/README.md" "$destdir/usr/local/share/doc/actor-reasoner/deploy/"
 
 if [ -n "$destdir" ]; then

@@ -14,6 +14,7 @@ mod plots;
 mod profile;
 mod reason_cmd;
 mod record_cmd;
+mod router_cmd;
 mod train_cmd;
 
 use anyhow::Result;
@@ -92,6 +93,9 @@ enum Command {
     Record(record_cmd::RecordArgs),
     /// Republish an MCAP recording on zenoh, at the recorded pace or faster.
     Replay(record_cmd::ReplayArgs),
+    /// A zenoh router from a configuration file (TLS, logins, access control): how monitors
+    /// on another site reach vehicles (deploy/zenoh/router.json5).
+    Router(router_cmd::RouterArgs),
     /// Run one service of the stack in this process (what `launch` and the `ar-*` binaries run).
     Service {
         #[arg(value_enum)]
@@ -144,6 +148,7 @@ fn main() -> Result<()> {
         Command::Monitor(args) => monitor_cmd::run(args),
         Command::Record(args) => record_cmd::run_record(args),
         Command::Replay(args) => record_cmd::run_replay(args),
+        Command::Router(args) => router_cmd::run(args),
         Command::Service { name, config } => {
             let config = stack::config::StackConfig::load_or_default(config.as_deref())?;
             stack::service::run(name, &config)

@@ -141,6 +141,10 @@ fn the_install_script_stages_every_file() {
         "etc/systemd/system/ar-actor.service",
         "etc/actor-reasoner/stack.toml",
         "etc/actor-reasoner/zenoh/bridge-acl.json5",
+        "etc/actor-reasoner/zenoh/bridge-to-router.json5",
+        "etc/actor-reasoner/zenoh/router.json5",
+        "etc/actor-reasoner/zenoh/monitor-local.json5",
+        "etc/actor-reasoner/zenoh/monitor-remote.json5",
         "usr/local/share/doc/actor-reasoner/deploy/README.md",
     ] {
         assert!(stage.join(file).exists(), "{file} not staged");
