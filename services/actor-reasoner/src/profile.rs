@@ -3,7 +3,8 @@
 //!
 //! It subscribes to `command`, `actuation` and `verdict` like any other process. With
 //! `--launch` it first starts the whole stack and the simulator itself (as `demo` does), so
-//! one command measures the chain while the Reasoner is busy on the same cores.
+//! one command measures the chain while the Reasoner is busy on the same cores. With
+//! `--recording` it reads the hops from an MCAP recording instead.
 
 use crate::launch::{Supervisor, install_stop_handler, stop_requested};
 use anyhow::{Context, Result, anyhow};
@@ -34,6 +35,9 @@ pub struct ProfileArgs {
     /// With --launch: perception, Actor and actuation at SCHED_FIFO priorities.
     #[arg(long)]
     pub realtime: bool,
+    /// Profile a recording (`record`, best with `--local`) instead of a running stack.
+    #[arg(long, conflicts_with = "launch")]
+    pub recording: Option<PathBuf>,
     /// With --launch: where the run's config and logs go.
     #[arg(long, default_value = "out/profile")]
     pub out: PathBuf,
@@ -159,7 +163,176 @@ fn plot(path: &std::path::Path, series: &[&Series]) -> Result<()> {
     Ok(())
 }
 
+/// Every hop series, fed message by message (live from iceoryx2 or from a recording).
+struct Profile {
+    perception: Series,
+    to_actor: Series,
+    actor: Series,
+    retrieval: Series,
+    chain: Series,
+    to_actuation: Series,
+    end_to_end: Series,
+    reasoning: Series,
+    intervals: Series,
+    last_command_at: Option<u64>,
+    commands_seen: u64,
+}
+
+impl Profile {
+    fn new() -> Self {
+        Self {
+            perception: Series::new("scene data age (since its last CAM)"),
+            to_actor: Series::new("scene -> Actor (iceoryx2)"),
+            actor: Series::new("Actor: scene in -> command out"),
+            retrieval: Series::new("retrieval itself"),
+            chain: Series::new("scene -> command, retrieval excluded"),
+            to_actuation: Series::new("command -> actuation (iceoryx2)"),
+            end_to_end: Series::new("scene -> actuation out"),
+            reasoning: Series::new("Reasoner: scene in -> verdict out"),
+            intervals: Series::new("interval between commands"),
+            last_command_at: None,
+            commands_seen: 0,
+        }
+    }
+
+    fn command(&mut self, c: &ActorCommand) {
+        let t = &c.header.trace;
+        self.perception
+            .push_between(t, HopStage::V2vReceived, HopStage::ScenePublished);
+        self.to_actor
+            .push_between(t, HopStage::ScenePublished, HopStage::ActorReceived);
+        self.actor
+            .push_between(t, HopStage::ActorReceived, HopStage::CommandPublished);
+        if let (Some(a), Some(b)) = (
+            t.at(HopStage::ScenePublished),
+            t.at(HopStage::CommandPublished),
+        ) {
+            self.chain
+                .us
+                .push(b.saturating_sub(a).saturating_sub(c.retrieval_time_ns) as f64 / 1e3);
+            if let Some(last) = self.last_command_at {
+                self.intervals.us.push(b.saturating_sub(last) as f64 / 1e3);
+            }
+            self.last_command_at = Some(b);
+        }
+        if c.retrieval_time_ns > 0 {
+            self.retrieval.us.push(c.retrieval_time_ns as f64 / 1e3);
+        }
+        self.commands_seen += 1;
+    }
+
+    fn actuation(&mut self, a: &ActuationState) {
+        let t = &a.header.trace;
+        self.to_actuation
+            .push_between(t, HopStage::CommandPublished, HopStage::ActuationReceived);
+        self.end_to_end
+            .push_between(t, HopStage::ScenePublished, HopStage::ActuationPublished);
+    }
+
+    fn verdict(&mut self, v: &ReasonerVerdict) {
+        self.reasoning.push_between(
+            &v.header.trace,
+            HopStage::ReasonerReceived,
+            HopStage::VerdictPublished,
+        );
+    }
+
+    /// The table, the sustained rate, and the plot.
+    fn report(mut self, plot_path: &std::path::Path) -> Result<()> {
+        // The rate while the Actor is at work: gaps between episodes (no scenes) left out.
+        let active: Vec<f64> = self
+            .intervals
+            .us
+            .iter()
+            .copied()
+            .filter(|us| *us < 500_000.0)
+            .collect();
+        let rate_hz = if active.is_empty() {
+            0.0
+        } else {
+            active.len() as f64 / (active.iter().sum::<f64>() / 1e6)
+        };
+        let late = active.iter().filter(|us| **us > 15_000.0).count();
+        println!("\n| hop | messages | p50 | p90 | p99 | max |\n|---|---|---|---|---|---|");
+        for s in [
+            &mut self.perception,
+            &mut self.to_actor,
+            &mut self.actor,
+            &mut self.retrieval,
+            &mut self.chain,
+            &mut self.to_actuation,
+            &mut self.end_to_end,
+            &mut self.reasoning,
+            &mut self.intervals,
+        ] {
+            println!("{}", s.row());
+        }
+        println!(
+            "\nActor: {} commands, {rate_hz:.1} Hz sustained while scenes flowed; {late} of {} intervals over 15 ms",
+            self.commands_seen,
+            active.len()
+        );
+        plot(
+            plot_path,
+            &[
+                &self.chain,
+                &self.retrieval,
+                &self.to_actor,
+                &self.to_actuation,
+                &self.end_to_end,
+                &self.reasoning,
+            ],
+        )
+        .with_context(|| format!("writing {}", plot_path.display()))?;
+        println!("plot: {}", plot_path.display());
+        Ok(())
+    }
+}
+
+/// The same table from a recording (`record`): every hop the messages carry. A recording made
+/// through the bridge holds at most 20 commands a second, so its intervals say so; one made
+/// with `record --local` holds every message.
+fn from_recording(path: &std::path::Path, plot_path: &std::path::Path) -> Result<()> {
+    use ipc_schema::mirror::{ActorCommandJson, ActuationStateJson, ReasonerVerdictJson};
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let stream = mcap::MessageStream::new(&bytes)
+        .map_err(|e| anyhow!("{}: not an MCAP file: {e}", path.display()))?;
+    let mut profile = Profile::new();
+    let mut unreadable = 0u64;
+    for message in stream {
+        let message = message.map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        let topic = message.channel.topic.rsplit('/').next().unwrap_or_default();
+        let parsed: Result<(), String> = match topic {
+            "command" => serde_json::from_slice::<ActorCommandJson>(&message.data)
+                .map_err(|e| e.to_string())
+                .and_then(|j| ActorCommand::try_from(&j).map_err(|e| e.to_string()))
+                .map(|c| profile.command(&c)),
+            "actuation" => serde_json::from_slice::<ActuationStateJson>(&message.data)
+                .map_err(|e| e.to_string())
+                .and_then(|j| ActuationState::try_from(&j).map_err(|e| e.to_string()))
+                .map(|a| profile.actuation(&a)),
+            "verdict" => serde_json::from_slice::<ReasonerVerdictJson>(&message.data)
+                .map_err(|e| e.to_string())
+                .and_then(|j| ReasonerVerdict::try_from(&j).map_err(|e| e.to_string()))
+                .map(|v| profile.verdict(&v)),
+            _ => Ok(()),
+        };
+        if let Err(e) = parsed {
+            unreadable += 1;
+            tracing::warn!("{}: skipping a {topic} message: {e}", path.display());
+        }
+    }
+    println!(
+        "profile of {} ({unreadable} messages unreadable; a recording made through the bridge holds at most [bridge] max_rate_hz commands a second, one made with `record --local` every one)",
+        path.display()
+    );
+    profile.report(plot_path)
+}
+
 pub fn run(args: ProfileArgs) -> Result<()> {
+    if let Some(recording) = &args.recording {
+        return from_recording(recording, &args.plot);
+    }
     install_stop_handler();
     let mut supervisor = None;
     let config = if args.launch {
@@ -194,18 +367,8 @@ pub fn run(args: ProfileArgs) -> Result<()> {
         "profiling {} (prefix {:?}) ...",
         config.ipc.vehicle, config.ipc.prefix
     );
-    let mut perception = Series::new("scene data age (since its last CAM)");
-    let mut to_actor = Series::new("scene -> Actor (iceoryx2)");
-    let mut actor = Series::new("Actor: scene in -> command out");
-    let mut retrieval = Series::new("retrieval itself");
-    let mut chain = Series::new("scene -> command, retrieval excluded");
-    let mut to_actuation = Series::new("command -> actuation (iceoryx2)");
-    let mut end_to_end = Series::new("scene -> actuation out");
-    let mut reasoning = Series::new("Reasoner: scene in -> verdict out");
-    let mut intervals = Series::new("interval between commands");
+    let mut profile = Profile::new();
     let started = Instant::now();
-    let mut last_command_at: Option<u64> = None;
-    let mut commands_seen = 0u64;
     loop {
         if stop_requested() {
             break;
@@ -219,87 +382,12 @@ pub fn run(args: ProfileArgs) -> Result<()> {
         }
         // A reader, not a listener: watching must not add a process for the chain to wake.
         ipc.sleep(Duration::from_millis(20));
-        commands.drain(|c| {
-            let t = &c.header.trace;
-            perception.push_between(t, HopStage::V2vReceived, HopStage::ScenePublished);
-            to_actor.push_between(t, HopStage::ScenePublished, HopStage::ActorReceived);
-            actor.push_between(t, HopStage::ActorReceived, HopStage::CommandPublished);
-            if let (Some(a), Some(b)) = (
-                t.at(HopStage::ScenePublished),
-                t.at(HopStage::CommandPublished),
-            ) {
-                chain
-                    .us
-                    .push(b.saturating_sub(a).saturating_sub(c.retrieval_time_ns) as f64 / 1e3);
-                if let Some(last) = last_command_at {
-                    intervals.us.push(b.saturating_sub(last) as f64 / 1e3);
-                }
-                last_command_at = Some(b);
-            }
-            if c.retrieval_time_ns > 0 {
-                retrieval.us.push(c.retrieval_time_ns as f64 / 1e3);
-            }
-            commands_seen += 1;
-        })?;
-        actuation.drain(|a| {
-            let t = &a.header.trace;
-            to_actuation.push_between(t, HopStage::CommandPublished, HopStage::ActuationReceived);
-            end_to_end.push_between(t, HopStage::ScenePublished, HopStage::ActuationPublished);
-        })?;
-        verdicts.drain(|v| {
-            reasoning.push_between(
-                &v.header.trace,
-                HopStage::ReasonerReceived,
-                HopStage::VerdictPublished,
-            );
-        })?;
+        commands.drain(|c| profile.command(&c))?;
+        actuation.drain(|a| profile.actuation(&a))?;
+        verdicts.drain(|v| profile.verdict(&v))?;
     }
     if let Some(s) = supervisor.as_mut() {
         s.stop(Duration::from_secs(5));
     }
-    // The rate while the Actor is at work: gaps between episodes (no scenes) left out.
-    let active: Vec<f64> = intervals
-        .us
-        .iter()
-        .copied()
-        .filter(|us| *us < 500_000.0)
-        .collect();
-    let rate_hz = if active.is_empty() {
-        0.0
-    } else {
-        active.len() as f64 / (active.iter().sum::<f64>() / 1e6)
-    };
-    let late = active.iter().filter(|us| **us > 15_000.0).count();
-    println!("\n| hop | messages | p50 | p90 | p99 | max |\n|---|---|---|---|---|---|");
-    for s in [
-        &mut perception,
-        &mut to_actor,
-        &mut actor,
-        &mut retrieval,
-        &mut chain,
-        &mut to_actuation,
-        &mut end_to_end,
-        &mut reasoning,
-        &mut intervals,
-    ] {
-        println!("{}", s.row());
-    }
-    println!(
-        "\nActor: {commands_seen} commands, {rate_hz:.1} Hz sustained while scenes flowed; {late} of {} intervals over 15 ms",
-        active.len()
-    );
-    plot(
-        &args.plot,
-        &[
-            &chain,
-            &retrieval,
-            &to_actor,
-            &to_actuation,
-            &end_to_end,
-            &reasoning,
-        ],
-    )
-    .with_context(|| format!("writing {}", args.plot.display()))?;
-    println!("plot: {}", args.plot.display());
-    Ok(())
+    profile.report(&args.plot)
 }

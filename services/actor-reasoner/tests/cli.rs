@@ -392,6 +392,27 @@ fn simulated_recording(path: &std::path::Path) {
         recording
             .write("av/replaycar/scene", &json, wall)
             .expect("write");
+        // The Actor's command for it, 30 us later, with the hops the services stamp.
+        let mut command =
+            ipc_schema::ActorCommand::new(step, MetaAction::Idle, DrivingStyle::General);
+        let hops = [
+            (ipc_schema::HopStage::ScenePublished, 0),
+            (ipc_schema::HopStage::ActorReceived, 10_000),
+            (ipc_schema::HopStage::CommandPublished, 30_000),
+        ];
+        for (stage, after_ns) in hops {
+            command
+                .header
+                .trace
+                .push(stage, scene.header.stamp_ns + after_ns);
+        }
+        let json = serde_json::to_vec(
+            &ipc_schema::mirror::ActorCommandJson::try_from(&command).expect("mirror"),
+        )
+        .expect("JSON");
+        recording
+            .write("av/replaycar/command", &json, wall)
+            .expect("write");
         if step % 10 == 0 {
             let health = BridgeHealthJson {
                 schema_version: JSON_SCHEMA_VERSION,
@@ -468,4 +489,33 @@ fn monitor_shows_a_replayed_recording_and_then_its_silence() {
     assert!(screen.contains("\"Thank you\""), "{screen}");
     // The replay ended seconds before the snapshot: the monitor says so.
     assert!(screen.contains("NO DATA for"), "{screen}");
+}
+
+#[test]
+fn profile_reads_the_hops_of_a_recording() {
+    let dir = scratch("profile-recording");
+    let file = dir.join("run.mcap");
+    simulated_recording(&file);
+    let out = succeeds(
+        cli()
+            .args(["profile", "--recording"])
+            .arg(&file)
+            .arg("--plot")
+            .arg(dir.join("latency.svg")),
+    );
+    assert!(out.contains("0 messages unreadable"), "{out}");
+    assert!(
+        out.contains("| Actor: scene in -> command out | 30 | 20.0 us |"),
+        "{out}"
+    );
+    assert!(
+        out.contains("| scene -> Actor (iceoryx2) | 30 | 10.0 us |"),
+        "{out}"
+    );
+    assert!(out.contains("10.0 Hz sustained"), "{out}");
+    assert!(dir.join("latency.svg").exists());
+    fails_with(
+        &["profile", "--recording", "/nonexistent/run.mcap"],
+        "/nonexistent/run.mcap",
+    );
 }
