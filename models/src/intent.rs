@@ -368,6 +368,18 @@ fn fit_temperature(held: &[([f64; 3], usize)]) -> f64 {
     (0.5 * (lo + hi)).exp()
 }
 
+/// The file name under which the model of the shipped corpus trained with `training` is kept:
+/// it changes whenever the corpus or the settings do.
+pub fn default_model_file_name(training: &IntentTraining) -> String {
+    use sha2::Digest;
+    let mut hash = sha2::Sha256::new();
+    hash.update(DEFAULT_CORPUS.as_bytes());
+    hash.update(serde_json::to_vec(training).unwrap_or_default());
+    let digest = hash.finalize();
+    let hex: String = digest[..8].iter().map(|b| format!("{b:02x}")).collect();
+    format!("intent-model-{hex}.json")
+}
+
 impl IntentModel {
     /// Trains on the corpus's training split only.
     pub fn train(
@@ -515,8 +527,9 @@ impl IntentModel {
             detail,
         };
         let json = serde_json::to_string(self).map_err(|e| bad(e.to_string()))?;
-        // Written aside and renamed, so a crash never leaves half a model behind.
-        let tmp = path.with_extension("tmp");
+        // Written aside and renamed, so a crash never leaves half a model behind (and two
+        // processes saving at once each rename a whole file).
+        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
         std::fs::write(&tmp, json).map_err(|e| bad(e.to_string()))?;
         std::fs::rename(&tmp, path).map_err(|e| bad(e.to_string()))
     }

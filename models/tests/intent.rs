@@ -82,14 +82,15 @@ fn the_model_reads_held_out_paraphrases_far_better_than_the_nearest_reference_se
             model.read(&embedder, &p.text).expect("reads").intent,
         );
     }
-    // Measured 76 % (docs/INSTRUCTIONS.md); the nearest reference sentence gets 34 %.
+    // Measured 93.4 % on 166 held-out phrases (docs/INSTRUCTIONS.md); the nearest reference
+    // sentence gets 34 %.
     assert!(
-        score.accuracy() >= 0.70,
+        score.accuracy() >= 0.90,
         "held-out accuracy {:.3}",
         score.accuracy()
     );
     assert!(
-        score.reversed * 4 <= score.total,
+        score.reversed * 25 <= score.total,
         "{} of {} read as the opposite intent",
         score.reversed,
         score.total

@@ -211,8 +211,11 @@ pub struct Understanding {
 }
 
 impl Understanding {
-    /// The embedder from the model cache and an intent model trained now on the shipped
-    /// corpus (a few seconds), or `model` when one is given.
+    /// The embedder from the model cache and the intent model of the shipped corpus, or
+    /// `model` when one is given. The shipped model is trained once (about half a minute on
+    /// two cores) and kept in the cache under a key of the corpus and the training settings;
+    /// training is deterministic, so the kept model is the one training would give. A cache
+    /// that cannot be read or written only costs the training.
     pub fn load_default(
         cache_dir: &std::path::Path,
         model: Option<IntentModel>,
@@ -221,12 +224,19 @@ impl Understanding {
         let model = match model {
             Some(m) => m,
             None => {
-                let corpus = crate::intent::parse_corpus(crate::intent::DEFAULT_CORPUS)?;
-                IntentModel::train(
-                    &embedder,
-                    &corpus,
-                    &crate::intent::IntentTraining::default(),
-                )?
+                let training = crate::intent::IntentTraining::default();
+                let kept = cache_dir.join(crate::intent::default_model_file_name(&training));
+                match IntentModel::load(&kept, embedder.dim()) {
+                    Ok(m) => m,
+                    Err(_) => {
+                        let corpus = crate::intent::parse_corpus(crate::intent::DEFAULT_CORPUS)?;
+                        let m = IntentModel::train(&embedder, &corpus, &training)?;
+                        if let Err(e) = m.save(&kept) {
+                            tracing::warn!("intent model not kept for the next start: {e}");
+                        }
+                        m
+                    }
+                }
             }
         };
         Ok(Self { embedder, model })

@@ -18,6 +18,14 @@ use ipc_schema::{
 use memory_index::{Experience, MemoryStore, RetrievalConfig, RetrievalMode};
 use std::collections::HashMap;
 
+/// What the Actor's belief about its opponent was built from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct BeliefKey {
+    hv: u32,
+    verdict_sequence: Option<u64>,
+    words_generation: u64,
+}
+
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let a = &config.actor;
     if let Some(core) = a.cpu_core {
@@ -63,6 +71,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let verdict_timeout_ns = a.verdict_timeout_ms * 1_000_000;
     let mut latest_verdict: Option<(ReasonerVerdict, u64)> = None;
     let mut said: HashMap<u32, String> = HashMap::new();
+    let mut words_generation = 0u64;
+    let mut belief: Option<(BeliefKey, Experience, DrivingStyle, HvIntent)> = None;
     let (mut acted, mut stale, mut fallbacks) = (0u64, 0u64, 0u64);
     let mut last_action = NO_CONFLICT_ACTION;
     while !ipc.termination_requested() {
@@ -76,6 +86,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         instructions.drain(|i| {
             if let Ok(text) = i.text.as_str() {
                 said.insert(i.vehicle_id, text.to_string());
+                words_generation += 1;
             }
         })?;
         if let Some(scene) = scene {
@@ -89,11 +100,23 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                         DrivingStyle::General,
                     ),
                     Some((index, hv)) => {
-                        let words = said.get(&hv).map(String::as_str);
-                        let known = latest_verdict
+                        // The belief changes only with a new verdict or new words: rebuilt
+                        // then, not on every 100 Hz scene (no allocation on the hot path).
+                        let verdict_about_hv = latest_verdict
                             .as_ref()
                             .filter(|(v, _)| v.hv_vehicle_id == hv)
-                            .and_then(|(v, _)| {
+                            .map(|(v, _)| v);
+                        let key = BeliefKey {
+                            hv,
+                            verdict_sequence: verdict_about_hv.map(|v| v.header.sequence),
+                            words_generation,
+                        };
+                        if belief.as_ref().is_some_and(|(k, ..)| *k != key) {
+                            belief = None;
+                        }
+                        let (_, experience, style, intent) = belief.get_or_insert_with(|| {
+                            let words = said.get(&hv).map(String::as_str);
+                            let known = verdict_about_hv.and_then(|v| {
                                 Some((
                                     Experience {
                                         intent: v.intent().ok()?,
@@ -105,19 +128,22 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                                     v.intent().ok()?,
                                 ))
                             });
-                        let (experience, style, intent) = known.unwrap_or_else(|| {
-                            (
-                                initial_experience(words),
-                                DrivingStyle::General,
-                                HvIntent::Unknown,
-                            )
+                            let (experience, style, intent) = known.unwrap_or_else(|| {
+                                (
+                                    initial_experience(words),
+                                    DrivingStyle::General,
+                                    HvIntent::Unknown,
+                                )
+                            });
+                            (key, experience, style, intent)
                         });
+                        let (style, intent) = (*style, *intent);
                         let decision = actor.decide(
                             scene.scenario().unwrap_or(config.map.scenario),
                             &scene,
                             index,
                             &Belief {
-                                experience: &experience,
+                                experience,
                                 style,
                                 intent,
                             },
