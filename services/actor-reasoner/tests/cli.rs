@@ -306,7 +306,7 @@ fn reason_answers_a_scene_file_and_refuses_a_bad_one() {
 #[test]
 fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
     let stdout = succeeds(cli().args(["intent", "eval", "--epochs", "300"]));
-    assert!(stdout.contains("held-out phrases: 90"), "{stdout}");
+    assert!(stdout.contains("held-out phrases: 166"), "{stdout}");
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
 
@@ -517,5 +517,57 @@ fn profile_reads_the_hops_of_a_recording() {
     fails_with(
         &["profile", "--recording", "/nonexistent/run.mcap"],
         "/nonexistent/run.mcap",
+    );
+}
+
+#[test]
+fn understand_reads_misleading_keywords_and_keeps_its_model_safely() {
+    // A model directory of its own (the real embedder linked in), so the kept intent model
+    // of this test is its own.
+    let dir = scratch("understand");
+    let real = std::path::PathBuf::from(std::env::var_os("HOME").expect("HOME"))
+        .join(".cache/actor-reasoner/models");
+    let real = std::env::var_os("AR_MODEL_DIR").map_or(real, std::path::PathBuf::from);
+    std::os::unix::fs::symlink(real.join("all-MiniLM-L6-v2"), dir.join("all-MiniLM-L6-v2"))
+        .expect("link the embedder");
+    let understand =
+        |text: &str| succeeds(cli().env("AR_MODEL_DIR", &dir).args(["understand", text]));
+    let kept = || {
+        std::fs::read_dir(&dir)
+            .expect("dir")
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("intent-model-") && n.ends_with(".json"))
+            })
+            .collect::<Vec<_>>()
+    };
+    let out = understand("go ahead, I'm waiting");
+    assert!(out.contains(": yield (confidence"), "{out}");
+    let files = kept();
+    assert_eq!(files.len(), 1, "the trained model is kept: {files:?}");
+    // Bare "not stopping" comes back unclear today (rush 0.63 under the 0.68 threshold;
+    // docs/INSTRUCTIONS.md): never a yield, and rush ahead of yield.
+    let out = understand("not stopping");
+    assert!(!out.contains(": yield (confidence"), "{out}");
+    let probability = |name: &str| -> f64 {
+        let at = out.find(&format!("{name} ")).expect("probability") + name.len() + 1;
+        out[at..at + 4].parse().expect("number")
+    };
+    assert!(probability("rush") > probability("yield"), "{out}");
+    let out = understand("I'm not stopping, sorry");
+    assert!(out.contains(": rush (confidence"), "{out}");
+    let out = understand("nice weather today, isn't it");
+    assert!(out.contains(": unclear (confidence"), "{out}");
+    // A kept model that went bad is trained again and replaced, not trusted.
+    std::fs::write(&files[0], "{\"embedding_dim\": 384, \"weights\": [[1e999").expect("corrupt");
+    let out = understand("after you");
+    assert!(out.contains(": yield (confidence"), "{out}");
+    let text = std::fs::read_to_string(&files[0]).expect("kept again");
+    assert!(
+        serde_json::from_str::<serde_json::Value>(&text).is_ok(),
+        "the kept model is whole again"
     );
 }
