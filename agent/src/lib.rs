@@ -15,7 +15,7 @@ pub mod train;
 
 pub use actor::{Actor, ActorReasoner, ActorStats, Belief, Decision, ReasonerLatency, Variant};
 pub use driver::{DriverStats, ReasonerDriver};
-pub use train::{TrainError, TrainOptions, TrainProgress, train};
+pub use train::{TrainError, TrainLock, TrainOptions, TrainProgress, train};
 
 use ipc_schema::{HvIntent, MetaAction};
 use memory_index::Experience;

@@ -58,6 +58,53 @@ pub enum TrainError {
     Episode(#[from] sim::EpisodeError),
     #[error("simulator: {0}")]
     Sim(#[from] sim::world::SimError),
+    #[error(
+        "{path}: another `train` is writing this memory (its lock {lock} is held); wait for it or stop it first"
+    )]
+    Busy { path: PathBuf, lock: PathBuf },
+    #[error("lock file {path}: {detail}")]
+    Lock { path: PathBuf, detail: String },
+}
+
+/// The lock file of a memory file under training.
+pub fn lock_path(memory: &Path) -> PathBuf {
+    let mut name = memory.file_name().unwrap_or_default().to_os_string();
+    name.push(".train.lock");
+    memory.with_file_name(name)
+}
+
+/// Holds the memory's training lock until dropped. Two trainers on one file would both run
+/// the next episode and write its records twice; the operating system releases the lock when
+/// the holder exits, however it exits.
+#[derive(Debug)]
+pub struct TrainLock {
+    _file: std::fs::File,
+}
+
+impl TrainLock {
+    pub fn acquire(memory: &Path) -> Result<Self, TrainError> {
+        let lock = lock_path(memory);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock)
+            .map_err(|e| TrainError::Lock {
+                path: lock.clone(),
+                detail: e.to_string(),
+            })?;
+        match file.try_lock() {
+            Ok(()) => Ok(Self { _file: file }),
+            Err(std::fs::TryLockError::WouldBlock) => Err(TrainError::Busy {
+                path: memory.to_path_buf(),
+                lock,
+            }),
+            Err(std::fs::TryLockError::Error(e)) => Err(TrainError::Lock {
+                path: lock,
+                detail: e.to_string(),
+            }),
+        }
+    }
 }
 
 /// The progress file of a memory file.
@@ -102,6 +149,7 @@ pub fn train(
     options: &TrainOptions,
     mut on_episode: impl FnMut(&TrainProgress),
 ) -> Result<u64, TrainError> {
+    let _lock = TrainLock::acquire(store.path())?;
     let progress_file = progress_path(store.path());
     let mut progress = match read_progress(&progress_file)? {
         Some(p) => {

@@ -38,11 +38,14 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
     // Training asks the model for its reasoning and scores every field.
     args.reasoner.mode = crate::reason_cmd::ModeArg::Training;
     let phrase_book = args.phrases.book(crate::intent_cmd::SplitArg::Train)?;
+    crate::prepare_output(&args.memory)?;
+    // Refused now rather than after loading the models if another trainer holds this memory
+    // (`train` itself holds the lock for the whole run).
+    drop(agent::TrainLock::acquire(&args.memory)?);
     let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.format(), true)?;
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("training needs the embedder (run `actor-reasoner models fetch`)");
     };
-    crate::prepare_output(&args.memory)?;
     let mut store = MemoryStore::open_or_create(&args.memory, dim)
         .with_context(|| format!("opening the memory {}", args.memory.display()))?;
     let options = TrainOptions {
