@@ -289,6 +289,16 @@ impl Profile {
     }
 }
 
+/// A recorded JSON mirror back to its payload (whose validation it passes).
+fn decode<J, T>(data: &[u8]) -> Result<T, String>
+where
+    J: serde::de::DeserializeOwned,
+    T: for<'a> TryFrom<&'a J, Error = ipc_schema::SchemaError>,
+{
+    let json: J = serde_json::from_slice(data).map_err(|e| e.to_string())?;
+    T::try_from(&json).map_err(|e| e.to_string())
+}
+
 /// The same table from a recording (`record`): every hop the messages carry. A recording made
 /// through the bridge holds at most 20 commands a second, so its intervals say so; one made
 /// with `record --local` holds every message.
@@ -303,17 +313,12 @@ fn from_recording(path: &std::path::Path, plot_path: &std::path::Path) -> Result
         let message = message.map_err(|e| anyhow!("{}: {e}", path.display()))?;
         let topic = message.channel.topic.rsplit('/').next().unwrap_or_default();
         let parsed: Result<(), String> = match topic {
-            "command" => serde_json::from_slice::<ActorCommandJson>(&message.data)
-                .map_err(|e| e.to_string())
-                .and_then(|j| ActorCommand::try_from(&j).map_err(|e| e.to_string()))
-                .map(|c| profile.command(&c)),
-            "actuation" => serde_json::from_slice::<ActuationStateJson>(&message.data)
-                .map_err(|e| e.to_string())
-                .and_then(|j| ActuationState::try_from(&j).map_err(|e| e.to_string()))
+            "command" => {
+                decode::<ActorCommandJson, ActorCommand>(&message.data).map(|c| profile.command(&c))
+            }
+            "actuation" => decode::<ActuationStateJson, ActuationState>(&message.data)
                 .map(|a| profile.actuation(&a)),
-            "verdict" => serde_json::from_slice::<ReasonerVerdictJson>(&message.data)
-                .map_err(|e| e.to_string())
-                .and_then(|j| ReasonerVerdict::try_from(&j).map_err(|e| e.to_string()))
+            "verdict" => decode::<ReasonerVerdictJson, ReasonerVerdict>(&message.data)
                 .map(|v| profile.verdict(&v)),
             _ => Ok(()),
         };

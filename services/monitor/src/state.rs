@@ -301,7 +301,11 @@ impl VehicleView {
                     at: now,
                 });
             }
-            _ => unreachable!("TOPICS is matched above"),
+            _ => {
+                return Err(IngestError::UnknownTopic {
+                    key: key.to_string(),
+                });
+            }
         }
         *self.received.entry(topic).or_default() += 1;
         self.last_message_at = Some(now);
@@ -364,13 +368,5 @@ impl Default for Staleness {
         Self {
             stream_after: Duration::from_millis(1_000),
         }
-    }
-}
-
-impl Staleness {
-    pub fn is_stale<T>(&self, message: &Option<Received<T>>, now: Instant) -> bool {
-        message
-            .as_ref()
-            .is_none_or(|m| m.age(now) > self.stream_after)
     }
 }
