@@ -193,9 +193,17 @@ pub fn train(
     }
     // Written now, so that the settings are bound to this memory even before an episode ends.
     write_progress(&progress_file, &progress)?;
-    let resumed_from: u64 = progress.done.values().sum();
+    // Only this run's scenarios count: a memory may hold others trained by earlier runs.
+    let resumed_from: u64 = options
+        .scenarios
+        .iter()
+        .map(|s| {
+            let done = progress.done.get(s.as_str()).copied().unwrap_or(0);
+            done.min(options.episodes)
+        })
+        .sum();
     let total = options.episodes * options.scenarios.len() as u64;
-    let mut episodes_done = resumed_from.min(total);
+    let mut episodes_done = resumed_from;
     let (mut kept, mut skipped) = (0u64, 0u64);
     for scenario in &options.scenarios {
         let key = scenario.as_str().to_string();

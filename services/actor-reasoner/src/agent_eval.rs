@@ -38,9 +38,10 @@ pub enum EmptyLayerArg {
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct AgentReport {
     pub scenario: ScenarioKind,
-    pub policy: &'static str,
+    pub policy: String,
     pub episodes: u64,
     pub reasoner_calls: u64,
     pub reasoner_p50_ms: f64,
@@ -131,6 +132,29 @@ impl AgentSetup {
         })
     }
 
+    /// The Reasoner's model, as verdicts name it.
+    pub fn model_tag(&self) -> Option<String> {
+        self.deployment
+            .as_ref()
+            .or(self.training.as_ref())
+            .map(|r| r.model_tag())
+    }
+
+    /// Record counts of the loaded memory per (scenario, style block).
+    pub fn memory_blocks(&self) -> Vec<(ScenarioKind, ipc_schema::DrivingStyle, usize)> {
+        let Some(memory) = &self.memory else {
+            return Vec::new();
+        };
+        ScenarioKind::ALL
+            .iter()
+            .flat_map(|scenario| {
+                ipc_schema::DrivingStyle::ALL
+                    .iter()
+                    .map(|style| (*scenario, *style, memory.block_len(*scenario, Some(*style))))
+            })
+            .collect()
+    }
+
     pub fn run(
         &mut self,
         scenario: ScenarioKind,
@@ -215,7 +239,7 @@ impl AgentSetup {
         let retrieval_us: Vec<f64> = stats.retrieval_ns.iter().map(|n| *n as f64 / 1e3).collect();
         let report = AgentReport {
             scenario,
-            policy: variant.as_str(),
+            policy: variant.as_str().to_string(),
             episodes,
             reasoner_calls: stats.reasoner_calls,
             reasoner_p50_ms: quantile(

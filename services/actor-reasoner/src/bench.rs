@@ -146,6 +146,9 @@ pub struct BenchRetrievalArgs {
     /// Also build and measure an HNSW index (hnsw_rs) for layer 1 up to this block size.
     #[arg(long, default_value_t = 100_000)]
     pub hnsw_up_to: usize,
+    /// Also write the retrieval rows as JSON here (`report` reads DIR/bench-retrieval.json).
+    #[arg(long)]
+    pub json: Option<std::path::PathBuf>,
 }
 
 /// Scenario features as the Actor would compute them, from simulated episodes.
@@ -298,6 +301,7 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
     );
     println!("|---|---|---|---|---|---|---|---|");
     let mut build_rows = Vec::new();
+    let mut json_rows = Vec::new();
     for &n in &args.sizes {
         let mut memory = synthetic_memory(&pool, &experiences, n, args.dim, args.seed ^ n as u64)?;
         let t = Instant::now();
@@ -340,14 +344,24 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
                     fallbacks += u64::from(r.is_fallback());
                 }
                 let median = percentile_us(&mut times, 0.5);
+                let p99 = percentile_us(&mut times, 0.99);
                 if !linear {
                     p50[m] = median;
                 }
+                let search = if linear { "linear scan" } else { "k-d tree" };
+                json_rows.push(crate::results::RetrievalRow {
+                    records_per_block: n,
+                    partitioned: mode == RetrievalMode::TwoLayer,
+                    records_searched: records,
+                    search: search.to_string(),
+                    queries,
+                    p50_us: median,
+                    p99_us: p99,
+                });
                 println!(
-                    "| {n} | {label} ({records}) | {} | {queries} | {:.2} | {:.2} | {:.1} | {:.1}% |",
-                    if linear { "linear scan" } else { "k-d tree" },
+                    "| {n} | {label} ({records}) | {search} | {queries} | {:.2} | {:.2} | {:.1} | {:.1}% |",
                     median,
-                    percentile_us(&mut times, 0.99),
+                    p99,
                     candidates as f64 / queries as f64,
                     100.0 * fallbacks as f64 / queries as f64
                 );
@@ -383,6 +397,17 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
             (None, None)
         };
         build_rows.push((n, build_s, write_s, load_s, p50));
+    }
+    if let Some(path) = &args.json {
+        let path = crate::prepare_output(path)?;
+        let bench = crate::results::RetrievalBench {
+            machine: crate::results::machine(),
+            command: crate::eval::command_line(),
+            rows: json_rows,
+        };
+        std::fs::write(&path, serde_json::to_string_pretty(&bench)?)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))?;
+        println!("retrieval rows written to {}", path.display());
     }
     hnsw_comparison(&args, &pool, &experiences)?;
     println!(

@@ -99,6 +99,13 @@ pub struct EvalArgs {
     /// Write plots (SVG) into this directory.
     #[arg(long)]
     pub plots: Option<PathBuf>,
+    /// Keep this run in a results directory for `actor-reasoner report`: NAME.run.json (how it
+    /// was run, its aggregates) and NAME.episodes.jsonl (every episode).
+    #[arg(long)]
+    pub results: Option<PathBuf>,
+    /// The run's name in --results (default: scenario, humans, policies and seed).
+    #[arg(long, requires = "results")]
+    pub name: Option<String>,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -174,6 +181,11 @@ fn run_observed(
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
+    let started = std::time::Instant::now();
+    let started_unix_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     let scenarios = args.scenario.kinds();
     let hv_count = args.hvs as usize;
     if hv_count > 1 && scenarios.iter().any(|s| *s != ScenarioKind::Intersection) {
@@ -231,6 +243,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("progress template: {e}"))?
         .progress_chars("=> "),
     );
+    let run_name = match &args.name {
+        Some(name) => name.clone(),
+        None => default_run_name(&args),
+    };
+    crate::results::check_name(&run_name)?;
+    let mut results_episodes = match &args.results {
+        Some(dir) => Some(create_writer(&crate::results::episodes_path(
+            dir, &run_name,
+        ))?),
+        None => None,
+    };
     let mut out = args.out.as_deref().map(create_writer).transpose()?;
     let mut trajectories = args
         .trajectories
@@ -277,15 +300,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
             records.push(record);
         }
         observer_rows.push((*scenario, policy.as_str(), scores));
-        if let Some(out) = out.as_mut() {
-            for record in &records {
-                serde_json::to_writer(&mut *out, record)?;
-                out.write_all(b"\n")?;
-            }
+        for w in out.iter_mut().chain(results_episodes.iter_mut()) {
+            write_lines(w, &records)?;
         }
         all_records.extend(records);
     }
     let mut agent_reports = Vec::new();
+    let agent_model_tag = agent_setup.as_ref().and_then(|s| s.model_tag());
+    let agent_memory = match (&agent_setup, &args.agent.memory) {
+        (Some(setup), Some(path)) => Some(memory_info(path, setup.memory_blocks())),
+        _ => None,
+    };
     if let Some(mut setup) = agent_setup {
         for scenario in &scenarios {
             for variant in &variants {
@@ -298,11 +323,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
                     &config,
                     &progress,
                 )?;
-                if let Some(out) = out.as_mut() {
-                    for record in &records {
-                        serde_json::to_writer(&mut *out, record)?;
-                        out.write_all(b"\n")?;
-                    }
+                for w in out.iter_mut().chain(results_episodes.iter_mut()) {
+                    write_lines(w, &records)?;
                 }
                 all_records.extend(records);
                 agent_reports.push(report);
@@ -310,8 +332,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
     }
     progress.finish_and_clear();
-    if let Some(mut out) = out {
-        out.flush()?;
+    for mut w in out.into_iter().chain(results_episodes) {
+        w.flush()?;
     }
     if let Some(mut w) = trajectories {
         w.flush()?;
@@ -376,6 +398,48 @@ pub fn run(args: EvalArgs) -> Result<()> {
     if let Some(out) = &args.out {
         println!("\nper-episode JSON lines: {}", out.display());
     }
+    if let Some(dir) = &args.results {
+        let run = crate::results::RunFile {
+            schema: crate::results::RUN_SCHEMA,
+            name: run_name.clone(),
+            command: command_line(),
+            started_unix_s,
+            wall_s: started.elapsed().as_secs_f64(),
+            machine: crate::results::machine(),
+            seed: args.seed,
+            episodes: args.episodes,
+            hvs: hv_count,
+            hv_caution_scale: args.hv_caution_scale,
+            human_rationality: args.human_rationality,
+            phrases: args.phrases.describe(crate::intent_cmd::SplitArg::Heldout),
+            reasoner_latency_ms: args.agent.reasoner_latency_ms,
+            empty_layer: format!("{:?}", args.agent.empty_layer).to_lowercase(),
+            model_tag: agent_model_tag,
+            memory: agent_memory,
+            summaries: summaries.clone(),
+            agent: agent_reports.clone(),
+            observer: observer_rows
+                .iter()
+                .flat_map(|(scenario, policy, scores)| {
+                    scores
+                        .iter()
+                        .enumerate()
+                        .map(|(k, score)| crate::results::ObserverRow {
+                            scenario: *scenario,
+                            policy: policy.to_string(),
+                            true_style: k.checked_sub(1).map(|i| DrivingStyle::ALL[i]),
+                            score: score.clone(),
+                        })
+                })
+                .collect(),
+        };
+        let path = crate::results::write_run(dir, &run)?;
+        println!(
+            "results: {} (for `actor-reasoner report --results {}`)",
+            path.display(),
+            dir.display()
+        );
+    }
     if let Some(dir) = &args.plots {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let written = plots::write_all(
@@ -396,6 +460,68 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn write_lines(w: &mut impl Write, records: &[EpisodeRecord]) -> Result<()> {
+    for record in records {
+        serde_json::to_writer(&mut *w, record)?;
+        w.write_all(b"\n")?;
+    }
+    Ok(())
+}
+
+fn default_run_name(args: &EvalArgs) -> String {
+    let policies: Vec<String> = args
+        .policy
+        .iter()
+        .filter_map(|p| p.to_possible_value().map(|v| v.get_name().to_string()))
+        .collect();
+    let scenario = args
+        .scenario
+        .to_possible_value()
+        .map(|v| v.get_name().to_string())
+        .unwrap_or_default();
+    format!(
+        "{scenario}-{}hv-{}-s{}",
+        args.hvs,
+        policies.join("_"),
+        args.seed
+    )
+}
+
+/// The command as typed, arguments with spaces quoted.
+pub fn command_line() -> String {
+    std::env::args()
+        .enumerate()
+        .map(|(i, a)| {
+            let a = if i == 0 {
+                "actor-reasoner".to_string()
+            } else {
+                a
+            };
+            if a.contains(char::is_whitespace) || a.is_empty() {
+                format!("'{a}'")
+            } else {
+                a
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn memory_info(
+    path: &std::path::Path,
+    blocks: Vec<(ScenarioKind, DrivingStyle, usize)>,
+) -> crate::results::MemoryInfo {
+    let trained = std::fs::read_to_string(agent::train::progress_path(path))
+        .ok()
+        .and_then(|text| serde_json::from_str(&text).ok());
+    crate::results::MemoryInfo {
+        path: path.display().to_string(),
+        records: blocks.iter().map(|(_, _, n)| n).sum(),
+        blocks,
+        trained,
+    }
 }
 
 /// A buffered file for JSON lines, creating its directory.

@@ -239,6 +239,17 @@ pub struct PhraseArgs {
 }
 
 impl PhraseArgs {
+    /// What the humans speak, for a report.
+    pub fn describe(&self, default_split: SplitArg) -> String {
+        match &self.phrases {
+            None => "reference sentences".into(),
+            Some(source) => format!(
+                "{source} corpus, {} split",
+                format!("{:?}", self.phrases_split.unwrap_or(default_split)).to_lowercase()
+            ),
+        }
+    }
+
     /// The phrase book, `default_split` applying when none was given.
     pub fn book(&self, default_split: SplitArg) -> Result<Option<sim::speech::PhraseBook>> {
         let Some(source) = &self.phrases else {

@@ -14,6 +14,8 @@ mod plots;
 mod profile;
 mod reason_cmd;
 mod record_cmd;
+mod report;
+mod results;
 mod router_cmd;
 mod train_cmd;
 
@@ -56,6 +58,8 @@ impl ScenarioArg {
 enum Command {
     /// Evaluate AV policies over seeded episodes and summarise the paper's metrics.
     Eval(eval::EvalArgs),
+    /// The paper's tables and figures as markdown from the runs of `eval --results DIR`.
+    Report(report::ReportArgs),
     /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
     Calibrate(calibrate::CalibrateArgs),
     /// Build the Actor's memory: the Reasoner drives simulated encounters (resumable).
@@ -142,6 +146,7 @@ fn main() -> Result<()> {
         .init();
     match cli.command {
         Command::Eval(args) => eval::run(args),
+        Command::Report(args) => report::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Launch(args) => launch::run(args),
         Command::Profile(args) => profile::run(args),

@@ -45,7 +45,7 @@ pub fn write_all(
             .collect();
         let hv_count = group.first().map_or(1, |s| s.hv_count);
         let path = dir.join(format!("pet_{scenario}_hv{hv_count}.svg"));
-        pet_histogram(&path, scenario, &group)?;
+        pet_histogram(&path, &scenario.to_string(), &group)?;
         written.push(path);
         for summary in &group {
             // Episode drawings re-run the episode: baselines only (an Actor-Reasoner episode
@@ -71,7 +71,7 @@ pub fn write_all(
     Ok(written)
 }
 
-fn pet_histogram(path: &Path, scenario: ScenarioKind, group: &[&Summary]) -> Result<()> {
+pub fn pet_histogram(path: &Path, title: &str, group: &[&Summary]) -> Result<()> {
     let bins = (PET_MAX_S / PET_BIN_S) as usize;
     let shares: Vec<Vec<f64>> = group
         .iter()
@@ -90,7 +90,7 @@ fn pet_histogram(path: &Path, scenario: ScenarioKind, group: &[&Summary]) -> Res
     root.fill(&WHITE).map_err(plot_err)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            format!("PET at AV-human conflicts: {scenario}"),
+            format!("PET at AV-human conflicts: {title}"),
             ("sans-serif", 20),
         )
         .margin(12)

@@ -571,3 +571,141 @@ fn understand_reads_misleading_keywords_and_keeps_its_model_safely() {
         "the kept model is whole again"
     );
 }
+
+/// The whole loop on a small scale: train a memory, evaluate the Actor-Reasoner beside the
+/// baselines into a results directory, and report from it.
+#[test]
+fn train_eval_and_report_on_a_small_scale() {
+    let dir = scratch("report");
+    let memory = dir.join("memory.sqlite");
+    let results = dir.join("results");
+    let memory_arg = memory.to_str().expect("utf-8 path");
+    let results_arg = results.to_str().expect("utf-8 path");
+    let trained = succeeds(cli().args([
+        "train",
+        "--scenario",
+        "intersection",
+        "--episodes",
+        "1",
+        "--reason-every-steps",
+        "20",
+        "--quiet",
+        "--memory",
+        memory_arg,
+    ]));
+    assert!(trained.contains("records kept"), "{trained}");
+    succeeds(cli().args([
+        "eval",
+        "--scenario",
+        "intersection",
+        "--policy",
+        "idm,actor-reasoner",
+        "--episodes",
+        "2",
+        "--seed",
+        "7",
+        "--reasoner-latency-ms",
+        "500",
+        "--memory",
+        memory_arg,
+        "--results",
+        results_arg,
+        "--name",
+        "small",
+        "--quiet",
+    ]));
+    succeeds(cli().args([
+        "eval",
+        "--scenario",
+        "intersection",
+        "--hvs",
+        "3",
+        "--policy",
+        "idm,game",
+        "--episodes",
+        "3",
+        "--results",
+        results_arg,
+        "--quiet",
+    ]));
+    let notes = dir.join("notes.md");
+    std::fs::write(&notes, "The gaps, explained by hand.\n").expect("notes");
+    let out = dir.join("docs/RESULTS.md");
+    let printed = succeeds(cli().args([
+        "report",
+        "--results",
+        results_arg,
+        "--out",
+        out.to_str().expect("utf-8 path"),
+        "--notes",
+        notes.to_str().expect("utf-8 path"),
+    ]));
+    assert!(printed.contains("2 runs"), "{printed}");
+    let report = std::fs::read_to_string(&out).expect("report written");
+    for needle in [
+        "## Targets and where we stand",
+        "| success >= 99 %: intersection",
+        "## Success rate per scenario and variant",
+        "| actor-reasoner | ",
+        "## Intersection with three human drivers",
+        "| idm | 3 | ",
+        "3 % (P-IDM)",
+        "Reasoner verdict (actor-reasoner)",
+        "## Retrieval time against reasoning time",
+        "No `bench-retrieval.json`",
+        "--name small",
+        "memory `",
+        "Reasoner latency fixed at 500 ms",
+        "The gaps, explained by hand.",
+    ] {
+        assert!(report.contains(needle), "{needle:?} missing from\n{report}");
+    }
+    for plot in [
+        "success_by_variant.svg",
+        "pet_intersection_3hv.svg",
+        "style_accuracy_over_time.svg",
+    ] {
+        let path = dir.join("docs/results-plots").join(plot);
+        let svg = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{plot}: {e}"));
+        assert!(svg.contains("<svg"), "{plot} is not an SVG");
+    }
+    // The episodes behind the numbers are kept beside the run file.
+    let episodes = std::fs::read_to_string(results.join("small.episodes.jsonl")).expect("episodes");
+    assert_eq!(
+        episodes.lines().count(),
+        4,
+        "2 idm + 2 actor-reasoner episodes"
+    );
+
+    // A damaged run file is named, not skipped.
+    std::fs::write(results.join("broken.run.json"), "{\"schema\": 1").expect("write");
+    let result = cli()
+        .args(["report", "--results", results_arg])
+        .output()
+        .expect("runs");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert!(!result.status.success());
+    assert!(stderr.contains("broken.run.json"), "{stderr}");
+    fails_with(
+        &[
+            "report",
+            "--results",
+            dir.join("nothing").to_str().expect("utf-8"),
+        ],
+        "cannot read the results directory",
+    );
+    fails_with(
+        &[
+            "eval",
+            "--policy",
+            "idm",
+            "--episodes",
+            "1",
+            "--results",
+            results_arg,
+            "--name",
+            "../x",
+        ],
+        "--name \"../x\"",
+    );
+}
