@@ -78,6 +78,8 @@ pub struct ActorStats {
     pub embed_ns: Vec<u64>,
     /// (time since the episode began, verdict style, verdict intent) per landed verdict.
     pub verdicts: Vec<(f64, u32, DrivingStyle, HvIntent)>,
+    /// Actions the kinematic guard changed: yield, defer braking, go.
+    pub guard_overrides: [u64; 3],
 }
 
 pub struct ActorReasoner<'a> {
@@ -91,10 +93,17 @@ pub struct ActorReasoner<'a> {
     in_flight: Option<(f64, Verdict)>,
     actor: Actor<'a>,
     held_action: MetaAction,
+    guard: Option<crate::GuardConfig>,
     pub stats: ActorStats,
 }
 
 impl<'a> ActorReasoner<'a> {
+    /// Puts the kinematic guard (crate::guard) around the Actor's retrieved actions.
+    pub fn with_guard(mut self, config: crate::GuardConfig) -> Self {
+        self.guard = Some(config);
+        self
+    }
+
     pub fn new(
         memory: &'a Memory,
         reasoner: &'a mut Reasoner,
@@ -110,6 +119,7 @@ impl<'a> ActorReasoner<'a> {
             in_flight: None,
             actor: Actor::new(memory, variant.retrieval_mode()),
             held_action: MetaAction::Idle,
+            guard: None,
             stats: ActorStats::default(),
         }
     }
@@ -321,7 +331,19 @@ impl Policy for ActorReasoner<'_> {
         let action = match (self.variant, opponent) {
             (_, None) => NO_CONFLICT_ACTION,
             (Variant::ReasonerOnly, Some(_)) => self.held_action,
-            (_, Some((index, id))) => self.retrieve(world, &scene, index, id),
+            (_, Some((index, id))) => {
+                let retrieved = self.retrieve(world, &scene, index, id);
+                match &self.guard {
+                    Some(config) => {
+                        let (action, changed) = crate::guard(&scene, retrieved, config);
+                        if let Some(why) = changed {
+                            self.stats.guard_overrides[why as usize] += 1;
+                        }
+                        action
+                    }
+                    None => retrieved,
+                }
+            }
         };
         AvCommand::Meta(action)
     }

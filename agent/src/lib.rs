@@ -11,10 +11,12 @@
 
 pub mod actor;
 pub mod driver;
+pub mod guard;
 pub mod train;
 
 pub use actor::{Actor, ActorReasoner, ActorStats, Belief, Decision, ReasonerLatency, Variant};
 pub use driver::{DriverStats, ReasonerDriver};
+pub use guard::{GuardConfig, GuardOverride, guard};
 pub use train::{TrainError, TrainLock, TrainOptions, TrainProgress, train};
 
 use ipc_schema::{HvIntent, MetaAction};

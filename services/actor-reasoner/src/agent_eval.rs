@@ -29,6 +29,11 @@ pub struct AgentArgs {
     /// reference's rule) or `nearest` (use the nearest records whatever their distance).
     #[arg(long, value_enum, default_value_t = EmptyLayerArg::Slower)]
     pub empty_layer: EmptyLayerArg,
+    /// Put the kinematic guard around the Actor's actions: yield when a human's window of the
+    /// conflict zone overlaps the AV's, defer braking that can wait, drive off when the way is
+    /// clear (agent/src/guard.rs). Counted per run.
+    #[arg(long)]
+    pub guard: bool,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq, Eq)]
@@ -55,6 +60,9 @@ pub struct AgentReport {
     /// Intent accuracy of the same verdicts against who went through first.
     pub intent_correct: [u64; 3],
     pub intent_total: [u64; 3],
+    /// Actions the guard changed (yield, defer braking, go); zero without `--guard`.
+    #[serde(default)]
+    pub guard_overrides: [u64; 3],
 }
 
 pub struct AgentSetup {
@@ -63,6 +71,7 @@ pub struct AgentSetup {
     training: Option<Reasoner>,
     latency: ReasonerLatency,
     hv_count: usize,
+    guard: Option<agent::GuardConfig>,
 }
 
 fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
@@ -129,6 +138,7 @@ impl AgentSetup {
                 .transpose()?,
             latency,
             hv_count,
+            guard: args.guard.then(agent::GuardConfig::default),
         })
     }
 
@@ -172,6 +182,9 @@ impl AgentSetup {
         }
         .context("the Reasoner for this variant was not loaded")?;
         let mut policy = ActorReasoner::new(memory, reasoner, variant, self.latency);
+        if let Some(config) = self.guard {
+            policy = policy.with_guard(config);
+        }
         let mut records = Vec::new();
         let (mut correct, mut total) = ([0u64; 3], [0u64; 3]);
         let (mut intent_correct, mut intent_total) = ([0u64; 3], [0u64; 3]);
@@ -254,6 +267,7 @@ impl AgentSetup {
             style_total: total,
             intent_correct,
             intent_total,
+            guard_overrides: stats.guard_overrides,
         };
         Ok((records, report))
     }

@@ -414,6 +414,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             phrases: args.phrases.describe(crate::intent_cmd::SplitArg::Heldout),
             reasoner_latency_ms: args.agent.reasoner_latency_ms,
             empty_layer: format!("{:?}", args.agent.empty_layer).to_lowercase(),
+            guard: args.agent.guard,
             model_tag: agent_model_tag,
             memory: agent_memory,
             summaries: summaries.clone(),

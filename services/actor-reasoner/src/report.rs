@@ -80,6 +80,9 @@ impl Row<'_> {
         if is_agent(&self.summary.policy) && self.run.empty_layer != "slower" {
             notes.push(format!("empty layer: {}", self.run.empty_layer));
         }
+        if is_agent(&self.summary.policy) && self.run.guard {
+            notes.push("guarded".into());
+        }
         if self.run.phrases != "reference sentences" {
             notes.push(self.run.phrases.clone());
         }
@@ -267,7 +270,7 @@ fn targets(md: &mut String, rows: &[Row]) -> Result<()> {
     for row in &full {
         writeln!(
             md,
-            "| success >= 99 %: {} , {} | {} | {} |",
+            "| success >= 99 %: {}, {} | {} | {} |",
             row.summary.scenario,
             row.label(),
             success_cell(row.summary),
@@ -491,9 +494,6 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
     let mut lines: Vec<(String, [Option<f64>; 3])> = Vec::new();
     for run in runs.iter().filter(|r| r.is_nominal()) {
         for a in &run.agent {
-            if a.policy == "ar-no-instructions" {
-                continue;
-            }
             writeln!(
                 md,
                 "| {} | {} | Reasoner verdict ({}) | {} | {} | {} | {} | {} | {} | `{}` |",
@@ -508,15 +508,17 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
                 accuracy_cell(a.intent_correct[2], a.intent_total[2]),
                 run.name
             )?;
-            if a.policy == "actor-reasoner" && run.hvs == 1 {
+            let label = format!("{} Reasoner verdict", a.scenario);
+            // One line per scenario: the first run (by name) of the full method.
+            if a.policy == "actor-reasoner"
+                && run.hvs == 1
+                && !lines.iter().any(|(l, _)| *l == label)
+            {
                 let share = |k: usize| {
                     (a.style_total[k] > 0)
                         .then(|| a.style_correct[k] as f64 / a.style_total[k] as f64)
                 };
-                lines.push((
-                    format!("{} Reasoner verdict", a.scenario),
-                    [share(0), share(1), share(2)],
-                ));
+                lines.push((label, [share(0), share(1), share(2)]));
             }
         }
         for o in run.observer.iter().filter(|o| o.true_style.is_none()) {
@@ -563,7 +565,7 @@ fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBench>) -> Resu
     )?;
     writeln!(
         md,
-        "| scenario | humans | policy | retrievals | retrieval p50 / p99 (us) | Reasoner calls | Reasoner p50 (ms) | reasoning / retrieval at p50 | memory fallbacks |\n|---|---|---|---|---|---|---|---|---|"
+        "| scenario | humans | policy | retrievals | retrieval p50 / p99 (us) | Reasoner calls | Reasoner p50 (ms) | reasoning / retrieval at p50 | memory fallbacks | guard changed (yield / defer / go) |\n|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for r in rows {
         let Some(a) = agent_report(r.run, r.summary) else {
@@ -576,7 +578,7 @@ fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBench>) -> Resu
         };
         writeln!(
             md,
-            "| {} | {} | {} | {} | {:.1} / {:.1} | {} | {:.1} | {ratio} | {:.1} % |",
+            "| {} | {} | {} | {} | {:.1} / {:.1} | {} | {:.1} | {ratio} | {:.1} % | {} |",
             a.scenario,
             r.summary.hv_count,
             r.label(),
@@ -585,7 +587,14 @@ fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBench>) -> Resu
             a.retrieval_p99_us,
             a.reasoner_calls,
             a.reasoner_p50_ms,
-            100.0 * a.fallbacks as f64 / a.retrievals.max(1) as f64
+            100.0 * a.fallbacks as f64 / a.retrievals.max(1) as f64,
+            if r.run.guard {
+                let [y, d, g] = a.guard_overrides;
+                let share = |n: u64| 100.0 * n as f64 / a.retrievals.max(1) as f64;
+                format!("{:.1} / {:.1} / {:.1} %", share(y), share(d), share(g))
+            } else {
+                "off".to_string()
+            }
         )?;
     }
     writeln!(md, "\n## Retrieval time against memory size\n")?;

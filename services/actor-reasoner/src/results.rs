@@ -53,6 +53,9 @@ pub struct RunFile {
     pub phrases: String,
     pub reasoner_latency_ms: Option<f64>,
     pub empty_layer: String,
+    /// The kinematic guard was on (`--guard`).
+    #[serde(default)]
+    pub guard: bool,
     pub model_tag: Option<String>,
     pub memory: Option<MemoryInfo>,
     pub summaries: Vec<Summary>,
