@@ -41,7 +41,9 @@ impl Default for GuardConfig {
     fn default() -> Self {
         Self {
             comfortable_braking_mps2: 2.0,
-            stop_buffer_m: 2.0,
+            // More than a vehicle length: an AV rolling up within one length of the zone as the
+            // human leaves it counts as dangerous (sim::metrics), so it waits farther back.
+            stop_buffer_m: sim::kinematics::VEHICLE_LENGTH_M + 1.0,
             margin_s: sim::metrics::RISKY_PET_S,
             waiting_speed_mps: 1.0,
             av_speed_limit_mps: 8.0,

@@ -9,7 +9,6 @@ use crate::results::{RETRIEVAL_BENCH_FILE, RetrievalBench, RunFile, read_runs, u
 use anyhow::{Context, Result};
 use clap::Args;
 use ipc_schema::ScenarioKind;
-use plotters::prelude::*;
 use sim::Summary;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -370,7 +369,7 @@ fn ablation(md: &mut String, rows: &[&Row], plot_dir: &Path, plot_link: &str) ->
     }
     if !bars.is_empty() {
         let name = "success_by_variant.svg";
-        success_plot(&plot_dir.join(name), &bars)?;
+        crate::plots::success_by_variant(&plot_dir.join(name), &bars)?;
         writeln!(
             md,
             "\n![success per scenario and variant]({plot_link}/{name})"
@@ -547,7 +546,7 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
     }
     if !lines.is_empty() {
         let name = "style_accuracy_over_time.svg";
-        accuracy_plot(&plot_dir.join(name), &lines)?;
+        crate::plots::accuracy_over_time(&plot_dir.join(name), &lines)?;
         writeln!(md, "\n![style accuracy over time]({plot_link}/{name})")?;
     }
     writeln!(md)?;
@@ -709,125 +708,5 @@ fn provenance(md: &mut String, runs: &[RunFile]) -> Result<()> {
         writeln!(md, "  {}.", facts.join("; "))?;
     }
     writeln!(md)?;
-    Ok(())
-}
-
-fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow::anyhow!("plotting failed: {e:?}")
-}
-
-const SERIES_COLOURS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
-
-/// Grouped bars: one group per scenario, one bar per variant.
-fn success_plot(path: &Path, bars: &[(String, Vec<Option<f64>>)]) -> Result<()> {
-    let root = SVGBackend::new(path, (960, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err)?;
-    let groups = ScenarioKind::ALL.len();
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Success rate per scenario and variant", ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.0..groups as f64, 0.0..115.0)
-        .map_err(plot_err)?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(groups * 2 + 1)
-        .x_label_formatter(&|x| {
-            let k = (*x - 0.5).round();
-            if (*x - 0.5 - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < groups {
-                ScenarioKind::ALL[k as usize].to_string()
-            } else {
-                String::new()
-            }
-        })
-        .y_desc("success (%)")
-        .draw()
-        .map_err(plot_err)?;
-    let width = 0.8 / bars.len().max(1) as f64;
-    for (b, (label, values)) in bars.iter().enumerate() {
-        let colour = SERIES_COLOURS[b % SERIES_COLOURS.len()];
-        let rects = values.iter().enumerate().filter_map(move |(g, v)| {
-            let v = (*v)? * 100.0;
-            let x0 = g as f64 + 0.1 + b as f64 * width;
-            Some(Rectangle::new(
-                [(x0, 0.0), (x0 + width * 0.9, v)],
-                colour.filled(),
-            ))
-        });
-        chart
-            .draw_series(rects)
-            .map_err(plot_err)?
-            .label(label.clone())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], colour.filled()));
-    }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(plot_err)?;
-    root.present().map_err(plot_err)?;
-    Ok(())
-}
-
-fn accuracy_plot(path: &Path, lines: &[(String, [Option<f64>; 3])]) -> Result<()> {
-    let root = SVGBackend::new(path, (800, 440)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Style of the latest landed verdict against the truth",
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(0.5..3.5, 0.0..105.0)
-        .map_err(plot_err)?;
-    chart
-        .configure_mesh()
-        .x_desc("time since the episode began (s)")
-        .y_desc("style accuracy (%)")
-        .draw()
-        .map_err(plot_err)?;
-    for (i, (label, values)) in lines.iter().enumerate() {
-        let colour = SERIES_COLOURS[i % SERIES_COLOURS.len()];
-        let points: Vec<(f64, f64)> = values
-            .iter()
-            .enumerate()
-            .filter_map(|(k, v)| v.map(|v| (k as f64 + 1.0, 100.0 * v)))
-            .collect();
-        chart
-            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))
-            .map_err(plot_err)?
-            .label(label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], colour));
-        chart
-            .draw_series(
-                points
-                    .into_iter()
-                    .map(|p| Circle::new(p, 4, colour.filled())),
-            )
-            .map_err(plot_err)?;
-    }
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(plot_err)?;
-    root.present().map_err(plot_err)?;
     Ok(())
 }
