@@ -128,6 +128,8 @@ pub struct ActorSection {
     /// The trained memory file.
     pub memory: PathBuf,
     pub empty_layer: EmptyLayerSetting,
+    /// The kinematic guard around retrieved actions (agent::guard; `eval --guard`).
+    pub guard: bool,
     /// Scenes older than this are not acted on.
     pub max_scene_age_ms: u64,
     /// Without a verdict for this long the Actor reports the Reasoner lost.
@@ -141,6 +143,7 @@ impl Default for ActorSection {
         Self {
             memory: PathBuf::from("out/memory.sqlite"),
             empty_layer: EmptyLayerSetting::Nearest,
+            guard: false,
             max_scene_age_ms: 200,
             verdict_timeout_ms: 5_000,
             cpu_core: None,

@@ -73,7 +73,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let mut said: HashMap<u32, String> = HashMap::new();
     let mut words_generation = 0u64;
     let mut belief: Option<(BeliefKey, Experience, DrivingStyle, HvIntent)> = None;
-    let (mut acted, mut stale, mut fallbacks) = (0u64, 0u64, 0u64);
+    let (mut acted, mut stale, mut fallbacks, mut guarded) = (0u64, 0u64, 0u64, 0u64);
+    let guard = a.guard.then(agent::GuardConfig::default);
     let mut last_action = NO_CONFLICT_ACTION;
     while !ipc.termination_requested() {
         let woken = scenes.wait(supervision.max_sleep())?;
@@ -149,8 +150,15 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                             },
                             Some(&embedder),
                         );
-                        let mut c =
-                            ActorCommand::new(scene.header.sequence, decision.action, style);
+                        let action = match &guard {
+                            Some(g) => {
+                                let (action, changed) = agent::guard(&scene, decision.action, g);
+                                guarded += u64::from(changed.is_some());
+                                action
+                            }
+                            None => decision.action,
+                        };
+                        let mut c = ActorCommand::new(scene.header.sequence, action, style);
                         c.set_fallback(decision.record_id.is_none());
                         fallbacks += u64::from(decision.record_id.is_none());
                         c.memory_record_id =
@@ -185,7 +193,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 ),
             };
             supervision.status(&format!(
-                "{acted} commands ({fallbacks} fallback, {stale} stale scenes skipped), last {last_action}; {reasoner}"
+                "{acted} commands ({fallbacks} fallback, {guarded} changed by the guard, {stale} stale scenes skipped), last {last_action}; {reasoner}"
             ));
         }
     }
