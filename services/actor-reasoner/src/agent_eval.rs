@@ -49,9 +49,10 @@ pub struct AgentReport {
     pub policy: String,
     pub episodes: u64,
     pub reasoner_calls: u64,
-    pub reasoner_p50_ms: f64,
-    pub retrieval_p50_us: f64,
-    pub retrieval_p99_us: f64,
+    /// None without samples (the Reasoner-only driver retrieves nothing).
+    pub reasoner_p50_ms: Option<f64>,
+    pub retrieval_p50_us: Option<f64>,
+    pub retrieval_p99_us: Option<f64>,
     pub retrievals: u64,
     pub fallbacks: u64,
     /// Style accuracy of the landed verdicts at 1, 2, 3 s after the episode began.
@@ -74,8 +75,13 @@ pub struct AgentSetup {
     guard: Option<agent::GuardConfig>,
 }
 
-fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
-    crate::quantile_of(&mut v, q)
+fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
+    (!v.is_empty()).then(|| crate::quantile_of(&mut v, q))
+}
+
+/// A measured figure with one decimal, or "-" when nothing was measured.
+pub fn figure(x: Option<f64>) -> String {
+    x.map_or_else(|| "-".to_string(), |v| format!("{v:.1}"))
 }
 
 impl AgentSetup {
@@ -290,15 +296,15 @@ pub fn report_table(reports: &[AgentReport]) -> String {
         let style = |k: usize| acc(r.style_correct[k], r.style_total[k]);
         let intent = |k: usize| acc(r.intent_correct[k], r.intent_total[k]);
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {:.1} | {} | {:.1} / {:.1} | {:.1}% | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} |\n",
             r.scenario,
             r.policy,
             r.episodes,
             r.reasoner_calls,
-            r.reasoner_p50_ms,
+            figure(r.reasoner_p50_ms),
             r.retrievals,
-            r.retrieval_p50_us,
-            r.retrieval_p99_us,
+            figure(r.retrieval_p50_us),
+            figure(r.retrieval_p99_us),
             100.0 * r.fallbacks as f64 / r.retrievals.max(1) as f64,
             style(0),
             style(1),

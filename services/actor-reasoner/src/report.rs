@@ -388,8 +388,9 @@ fn three_human_section(
     writeln!(
         md,
         "## Intersection with three human drivers\n\n\
-         Dangerous: an AV-human encounter whose delta-TTCP fell into the reference's danger \
-         level. PET: post-encroachment time at the conflict point (s). Speeds: per-episode \
+         Dangerous (the paper's definition): when the first of the two vehicles leaves the \
+         conflict zone, the second is inside it or less than a vehicle length from it and still \
+         moving. PET: post-encroachment time at the conflict point (s). Speeds: per-episode \
          average, maximum and minimum AV speed, averaged over episodes (m/s).\n"
     )?;
     writeln!(
@@ -570,22 +571,24 @@ fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBench>) -> Resu
         let Some(a) = agent_report(r.run, r.summary) else {
             continue;
         };
-        let ratio = if a.retrieval_p50_us > 0.0 {
-            format!("{:.0}x", a.reasoner_p50_ms * 1e3 / a.retrieval_p50_us)
-        } else {
-            "-".into()
+        let ratio = match (a.reasoner_p50_ms, a.retrieval_p50_us) {
+            (Some(reasoning_ms), Some(retrieval_us)) if retrieval_us > 0.0 => {
+                format!("{:.0}x", reasoning_ms * 1e3 / retrieval_us)
+            }
+            _ => "-".into(),
         };
+        let figure = crate::agent_eval::figure;
         writeln!(
             md,
-            "| {} | {} | {} | {} | {:.1} / {:.1} | {} | {:.1} | {ratio} | {:.1} % | {} |",
+            "| {} | {} | {} | {} | {} / {} | {} | {} | {ratio} | {:.1} % | {} |",
             a.scenario,
             r.summary.hv_count,
             r.label(),
             a.retrievals,
-            a.retrieval_p50_us,
-            a.retrieval_p99_us,
+            figure(a.retrieval_p50_us),
+            figure(a.retrieval_p99_us),
             a.reasoner_calls,
-            a.reasoner_p50_ms,
+            figure(a.reasoner_p50_ms),
             100.0 * a.fallbacks as f64 / a.retrievals.max(1) as f64,
             if r.run.guard {
                 let [y, d, g] = a.guard_overrides;

@@ -200,6 +200,32 @@ pub fn utc_date(unix_s: u64) -> String {
 mod tests {
     use super::*;
 
+    /// A Reasoner-only row has no retrieval: its run file must still read back (a NaN
+    /// quantile was once written as null and refused by `report`).
+    #[test]
+    fn a_row_without_samples_reads_back() {
+        let report = AgentReport {
+            scenario: ScenarioKind::Intersection,
+            policy: "reasoner-only".into(),
+            episodes: 1,
+            reasoner_calls: 2,
+            reasoner_p50_ms: Some(4000.0),
+            retrieval_p50_us: None,
+            retrieval_p99_us: None,
+            retrievals: 0,
+            fallbacks: 0,
+            style_correct: [0; 3],
+            style_total: [0; 3],
+            intent_correct: [0; 3],
+            intent_total: [0; 3],
+            guard_overrides: [0; 3],
+        };
+        let text = serde_json::to_string(&report).expect("serialise");
+        let back: AgentReport = serde_json::from_str(&text).expect("reads back");
+        assert_eq!(back.retrieval_p50_us, None);
+        assert_eq!(back.reasoner_p50_ms, Some(4000.0));
+    }
+
     #[test]
     fn dates_and_names() {
         assert_eq!(utc_date(0), "1970-01-01");
