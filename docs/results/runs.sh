@@ -17,5 +17,5 @@ actor-reasoner eval --scenario intersection --hvs 3 --policy actor-reasoner --ep
 actor-reasoner eval --scenario intersection --policy ar-no-instructions,ar-no-partition,ar-no-two-layer --episodes 50 --seed 101 --quiet --results docs/results --memory out/results/memory.sqlite --reasoner-latency-ms 1000 --empty-layer nearest --guard --name ablations-guard-intersection
 actor-reasoner eval --scenario intersection --policy ar-no-instructions,ar-no-partition,ar-no-two-layer --episodes 30 --seed 101 --quiet --results docs/results --memory out/results/memory.sqlite --reasoner-latency-ms 1000 --empty-layer nearest --name ablations-noguard-intersection
 actor-reasoner eval --scenario intersection --policy actor-reasoner --episodes 30 --seed 101 --quiet --results docs/results --memory out/results/memory.sqlite --reasoner-latency-ms 1000 --empty-layer slower --name ar-reference-rule-intersection
-actor-reasoner eval --scenario intersection --hvs 3 --policy reasoner-only --episodes 15 --seed 101 --quiet --results docs/results --name reasoner-only-3hv
+actor-reasoner eval --scenario intersection --hvs 3 --policy reasoner-only --episodes 100 --seed 101 --quiet --results docs/results --name reasoner-only-3hv-100
 actor-reasoner report --results docs/results --out docs/RESULTS.md --notes docs/results/notes.md
