@@ -175,11 +175,16 @@ impl<'a> ActorReasoner<'a> {
         let said = self.ears.latest(opponent_id);
         let (experience, style, intent) = match &self.current {
             Some(v) if v.hv_vehicle_id == opponent_id => (experience_of(v), v.style, v.intent),
-            _ => (
-                initial_experience(said),
-                DrivingStyle::General,
-                HvIntent::Unknown,
-            ),
+            _ => {
+                // Before any verdict the words are read here (the Reasoner keeps the reading,
+                // so they are embedded once).
+                let reading = said.and_then(|t| self.reasoner.understand(opponent_id, t));
+                (
+                    initial_experience(said, reading.as_ref()),
+                    DrivingStyle::General,
+                    HvIntent::Unknown,
+                )
+            }
         };
         let embedder = self.reasoner.understanding().map(|u| &u.embedder);
         let decision = self.actor.decide(
@@ -374,7 +379,7 @@ mod tests {
                 conflict,
             )
             .expect("room");
-        let experience = crate::initial_experience(None);
+        let experience = crate::initial_experience(None, None);
         // The experience embedding is cached already: no embedder needed for this call.
         actor.experience_text = experience.text();
         actor.experience_embedding = vec![0.5; 4];

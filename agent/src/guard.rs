@@ -17,7 +17,7 @@
 //! speed, or its acceleration if it is speeding up: a human's braking is not counted on, since
 //! the game-theoretic humans brake and then rush. Only a human standing still stays out.
 
-use ipc_schema::{ConflictKind, MetaAction, SceneFrame, TTCP_NEVER_S};
+use ipc_schema::{ConflictData, ConflictKind, MetaAction, SceneFrame, TTCP_NEVER_S, VehicleState};
 use serde::{Deserialize, Serialize};
 use sim::kinematics::{CONFLICT_ZONE_HALF_M, VEHICLE_LENGTH_M, time_to_point};
 
@@ -72,54 +72,43 @@ struct Zone {
     hv_window_s: (f64, f64),
 }
 
-/// The zones of every active conflict; `None` when any of their data is unusable (the guard
-/// then leaves the action alone rather than reason from half the picture).
-fn zones(scene: &SceneFrame, config: &GuardConfig) -> Option<Vec<Zone>> {
-    let (Ok(others), Ok(conflicts)) = (scene.others(), scene.conflicts()) else {
+/// The zone of one human's active conflict; `None` when its data is unusable.
+fn zone_of(hv: &VehicleState, c: &ConflictData, config: &GuardConfig) -> Option<Zone> {
+    let av_gap_m = c.ego_distance_to_conflict_m - CONFLICT_ZONE_HALF_M;
+    let av_clear_m = c.ego_distance_to_conflict_m + CONFLICT_ZONE_HALF_M + VEHICLE_LENGTH_M;
+    let hv_in_m = c.other_distance_to_conflict_m - CONFLICT_ZONE_HALF_M;
+    let hv_out_m = c.other_distance_to_conflict_m + CONFLICT_ZONE_HALF_M + VEHICLE_LENGTH_M;
+    let values = [av_gap_m, hv_in_m, hv.speed_mps, hv.acceleration_mps2];
+    if !values.iter().all(|v| v.is_finite()) {
         return None;
+    }
+    // A human's braking is not counted on: it may change its mind and go.
+    let at = |d: f64| {
+        time_to_point(
+            d,
+            hv.speed_mps,
+            hv.acceleration_mps2.max(0.0),
+            config.hv_speed_limit_mps,
+        )
     };
-    others
-        .iter()
-        .zip(conflicts)
-        .filter(|(_, c)| c.kind().is_ok_and(|k| k != ConflictKind::None))
-        .map(|(hv, c)| {
-            let av_gap_m = c.ego_distance_to_conflict_m - CONFLICT_ZONE_HALF_M;
-            let av_clear_m = c.ego_distance_to_conflict_m + CONFLICT_ZONE_HALF_M + VEHICLE_LENGTH_M;
-            let hv_in_m = c.other_distance_to_conflict_m - CONFLICT_ZONE_HALF_M;
-            let hv_out_m = c.other_distance_to_conflict_m + CONFLICT_ZONE_HALF_M + VEHICLE_LENGTH_M;
-            let values = [av_gap_m, hv_in_m, hv.speed_mps, hv.acceleration_mps2];
-            if !values.iter().all(|v| v.is_finite()) {
-                return None;
-            }
-            // A human's braking is not counted on: it may change its mind and go.
-            let at = |d: f64| {
-                time_to_point(
-                    d,
-                    hv.speed_mps,
-                    hv.acceleration_mps2.max(0.0),
-                    config.hv_speed_limit_mps,
-                )
-            };
-            let enter = at(hv_in_m);
-            let leave = at(hv_out_m);
-            let window = if enter >= TTCP_NEVER_S {
-                (f64::INFINITY, f64::INFINITY)
-            } else {
-                // A human that would stop inside the zone occupies it indefinitely.
-                let leave = if leave >= TTCP_NEVER_S {
-                    f64::INFINITY
-                } else {
-                    leave
-                };
-                (enter - config.margin_s, leave + config.margin_s)
-            };
-            Some(Zone {
-                av_gap_m,
-                av_clear_m,
-                hv_window_s: window,
-            })
-        })
-        .collect()
+    let enter = at(hv_in_m);
+    let leave = at(hv_out_m);
+    let window = if enter >= TTCP_NEVER_S {
+        (f64::INFINITY, f64::INFINITY)
+    } else {
+        // A human that would stop inside the zone occupies it indefinitely.
+        let leave = if leave >= TTCP_NEVER_S {
+            f64::INFINITY
+        } else {
+            leave
+        };
+        (enter - config.margin_s, leave + config.margin_s)
+    };
+    Some(Zone {
+        av_gap_m,
+        av_clear_m,
+        hv_window_s: window,
+    })
 }
 
 /// Whether the AV driving from speed `v` with acceleration `a` overlaps the human's window.
@@ -142,10 +131,23 @@ pub fn guard(
     if !v.is_finite() {
         return (action, None);
     }
-    let Some(zones) = zones(scene, config) else {
+    let (Ok(others), Ok(conflicts)) = (scene.others(), scene.conflicts()) else {
         return (action, None);
     };
-    let ahead: Vec<&Zone> = zones.iter().filter(|z| z.av_gap_m > 0.0).collect();
+    // Recomputed per use rather than collected: the guard runs on every Actor tick and
+    // allocates nothing.
+    let zones = || {
+        others
+            .iter()
+            .zip(conflicts)
+            .filter(|(_, c)| c.kind().is_ok_and(|k| k != ConflictKind::None))
+            .map(|(hv, c)| zone_of(hv, c, config))
+    };
+    // Any unusable conflict: leave the action alone rather than reason from half the picture.
+    if zones().any(|z| z.is_none()) {
+        return (action, None);
+    }
+    let ahead = || zones().flatten().filter(|z| z.av_gap_m > 0.0);
     let hard_braking = -MetaAction::Slower.acceleration_mps2();
     let stopping = |speed: f64, braking: f64| speed * speed / (2.0 * braking);
     // The last step at which a comfortable stop before the zone is still possible.
@@ -159,12 +161,12 @@ pub fn guard(
         MetaAction::Slower => {
             if v < config.waiting_speed_mps {
                 let go = MetaAction::Faster.acceleration_mps2();
-                if ahead.iter().all(|z| !overlaps(z, v, go, config)) {
+                if ahead().all(|z| !overlaps(&z, v, go, config)) {
                     return (MetaAction::Faster, Some(GuardOverride::Go));
                 }
                 return (action, None);
             }
-            if ahead.iter().all(|z| !must_decide(z, v)) {
+            if ahead().all(|z| !must_decide(&z, v)) {
                 return (MetaAction::Idle, Some(GuardOverride::DeferBraking));
             }
             (action, None)
@@ -172,10 +174,10 @@ pub fn guard(
         MetaAction::Idle | MetaAction::Faster => {
             let a = action.acceleration_mps2();
             let next_v = (v + a * config.step_s).min(config.av_speed_limit_mps);
-            let yield_to = ahead.iter().any(|z| {
-                overlaps(z, v, a, config)
+            let yield_to = ahead().any(|z| {
+                overlaps(&z, v, a, config)
                     && z.av_gap_m > stopping(v, hard_braking)
-                    && must_decide(z, next_v)
+                    && must_decide(&z, next_v)
             });
             if yield_to {
                 return (MetaAction::Slower, Some(GuardOverride::Yield));

@@ -21,6 +21,7 @@ pub use train::{TrainError, TrainLock, TrainOptions, TrainProgress, train};
 
 use ipc_schema::{HvIntent, MetaAction};
 use memory_index::Experience;
+use models::intent::InstructionReading;
 use models::reasoner::Verdict;
 use sim::World;
 
@@ -51,24 +52,36 @@ impl Ears {
     }
 }
 
-/// The paper's experience description E = [intent, style, instruction, eHMI] of a verdict.
+/// The paper's experience description E = [intent, style, instruction, eHMI] of a verdict,
+/// with the understood intent of the words beside them (issue 7).
 pub fn experience_of(verdict: &Verdict) -> Experience {
     Experience {
         intent: verdict.intent,
         style: verdict.style,
         instruction: verdict.instruction.clone().unwrap_or_default(),
+        said_intent: said_intent(verdict.instruction_reading.as_ref()),
         ehmi: verdict.ehmi.clone(),
     }
 }
 
-/// The experience before any verdict: nothing known, the general block, what was said.
-pub fn initial_experience(instruction: Option<&str>) -> Experience {
+/// The experience before any verdict: nothing known, the general block, what was said and
+/// how it was understood.
+pub fn initial_experience(
+    instruction: Option<&str>,
+    reading: Option<&InstructionReading>,
+) -> Experience {
     Experience {
         intent: HvIntent::Unknown,
         style: ipc_schema::DrivingStyle::General,
         instruction: instruction.unwrap_or_default().to_string(),
+        said_intent: said_intent(reading),
         ehmi: String::new(),
     }
+}
+
+/// The intent the words were understood as; words the model could not read are "unclear".
+pub fn said_intent(reading: Option<&InstructionReading>) -> Option<HvIntent> {
+    Some(reading.map_or(HvIntent::Unknown, |r| r.intent.to_hv_intent()))
 }
 
 /// The AV's opponent in `scene` (the human of highest risk): its index among the others and

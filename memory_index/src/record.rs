@@ -11,6 +11,10 @@ pub struct Experience {
     pub style: DrivingStyle,
     /// What the human said (empty when silent).
     pub instruction: String,
+    /// How those words were understood (`Unknown`: unclear), so that retrieval does not hang
+    /// on their exact wording. `None` in records kept before it was stored (schema v1).
+    #[serde(default)]
+    pub said_intent: Option<HvIntent>,
     /// What the AV showed on its display.
     pub ehmi: String,
 }
@@ -19,10 +23,11 @@ impl Experience {
     /// The experience description that is embedded: fixed phrasing, numbers removed (as the
     /// reference does), so that equal experiences share one text and one embedding.
     pub fn text(&self) -> String {
-        let said = if self.instruction.trim().is_empty() {
-            "nothing".to_string()
-        } else {
-            self.instruction.trim().to_string()
+        let words = self.instruction.trim();
+        let said = match self.said_intent {
+            _ if words.is_empty() => "nothing".to_string(),
+            None => words.to_string(),
+            Some(intent) => format!("{words} (meaning: {})", said_meaning(intent)),
         };
         let raw = format!(
             "The other driver intends to {}. The other driver is {}. The other driver said: {}. The AV displays: {}.",
@@ -32,6 +37,14 @@ impl Experience {
             self.ehmi.trim()
         );
         raw.chars().filter(|c| !c.is_ascii_digit()).collect()
+    }
+}
+
+fn said_meaning(intent: HvIntent) -> &'static str {
+    match intent {
+        HvIntent::Rush => "the other driver goes first",
+        HvIntent::Yield => "the AV goes first",
+        HvIntent::Unknown => "unclear",
     }
 }
 
@@ -93,4 +106,36 @@ pub fn normalise(v: &mut [f32]) -> bool {
         v.iter_mut().for_each(|x| *x /= norm);
     }
     true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn experience(instruction: &str, said_intent: Option<HvIntent>) -> Experience {
+        Experience {
+            intent: HvIntent::Rush,
+            style: DrivingStyle::Aggressive,
+            instruction: instruction.into(),
+            said_intent,
+            ehmi: "I will yield 2 times".into(),
+        }
+    }
+
+    #[test]
+    fn the_text_carries_the_understood_intent_next_to_the_words() {
+        assert_eq!(
+            experience("Not stopping, sorry", Some(HvIntent::Rush)).text(),
+            "The other driver intends to rush. The other driver is aggressive. The other driver said: Not stopping, sorry (meaning: the other driver goes first). The AV displays: I will yield  times."
+        );
+        // Silence reads the same whatever was understood; a schema-1 record keeps its text.
+        assert_eq!(
+            experience(" ", Some(HvIntent::Yield)).text(),
+            experience("", None).text()
+        );
+        assert_eq!(
+            experience("after you", None).text(),
+            "The other driver intends to rush. The other driver is aggressive. The other driver said: after you. The AV displays: I will yield  times."
+        );
+    }
 }

@@ -5,6 +5,9 @@
 //!   file while a trainer appends.
 //! - The file says what it is: `application_id` = "ARME" and `user_version` = schema version;
 //!   a foreign SQLite file or another format is refused by name.
+//! - Schema 2 added each record's understood intent of the human's words (`said_intent`).
+//!   Version-1 files are read as they are (their records without it); opening one to append
+//!   upgrades it in place in one transaction (a nullable column; old rows keep their checksums).
 //! - Every row carries a CRC-32 of its content, checked on load, and `PRAGMA quick_check` runs
 //!   at open, so a flipped byte or a truncated file is an error naming the file, never a panic
 //!   or a silently smaller memory.
@@ -19,7 +22,9 @@ use std::path::{Path, PathBuf};
 
 /// "ARME": Actor-Reasoner MEmory.
 pub const APPLICATION_ID: i32 = 0x4152_4D45;
-pub const SCHEMA_VERSION: i32 = 1;
+pub const SCHEMA_VERSION: i32 = 2;
+/// The oldest schema this build still reads.
+pub const OLDEST_READABLE_VERSION: i32 = 1;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -29,7 +34,9 @@ pub enum StoreError {
     Exists { path: PathBuf },
     #[error("{path}: not an Actor-Reasoner memory file ({reason})")]
     NotAMemory { path: PathBuf, reason: String },
-    #[error("{path}: memory schema version {found}, this build reads version {supported}")]
+    #[error(
+        "{path}: memory schema version {found}, this build reads versions {OLDEST_READABLE_VERSION} to {supported}"
+    )]
     UnsupportedVersion {
         path: PathBuf,
         found: i32,
@@ -46,6 +53,9 @@ pub enum StoreError {
         source: rusqlite::Error,
     },
 }
+
+/// Version 1 -> 2: the understood intent of the words; NULL for the rows already there.
+const UPGRADE_1_TO_2: &str = "ALTER TABLE records ADD COLUMN said_intent INTEGER;";
 
 const SCHEMA: &str = "
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -69,7 +79,8 @@ CREATE TABLE records (
     episode_seed INTEGER NOT NULL,
     step INTEGER NOT NULL,
     model_tag TEXT NOT NULL,
-    crc INTEGER NOT NULL
+    crc INTEGER NOT NULL,
+    said_intent INTEGER
 );
 CREATE INDEX records_by_block ON records (scenario, block_style);
 ";
@@ -79,6 +90,8 @@ pub struct MemoryStore {
     path: PathBuf,
     dim: usize,
     experience_ids: HashMap<String, i64>,
+    /// The file's schema version (an old file opened read-only stays old).
+    version: i32,
 }
 
 fn f32_bytes(values: &[f32]) -> Vec<u8> {
@@ -115,6 +128,8 @@ struct RecordRow<'a> {
     episode_seed: i64,
     step: i64,
     model_tag: &'a str,
+    /// `None`: a row without it (schema 1), whose checksum never covered it.
+    said_intent: Option<u8>,
 }
 
 impl RecordRow<'_> {
@@ -135,6 +150,9 @@ impl RecordRow<'_> {
         }
         h.update(&self.episode_seed.to_le_bytes());
         h.update(&self.step.to_le_bytes());
+        if let Some(code) = self.said_intent {
+            h.update(&[code]);
+        }
         h.finalize() as i64
     }
 }
@@ -170,6 +188,7 @@ impl MemoryStore {
             path: path.to_path_buf(),
             dim,
             experience_ids: HashMap::new(),
+            version: SCHEMA_VERSION,
         })
     }
 
@@ -229,7 +248,7 @@ impl MemoryStore {
         let version: i32 = conn
             .query_row("PRAGMA user_version", [], |r| r.get(0))
             .map_err(|e| classify(path, e))?;
-        if version != SCHEMA_VERSION {
+        if !(OLDEST_READABLE_VERSION..=SCHEMA_VERSION).contains(&version) {
             return Err(StoreError::UnsupportedVersion {
                 path: path.to_path_buf(),
                 found: version,
@@ -245,9 +264,18 @@ impl MemoryStore {
                 detail: format!("integrity check: {check}"),
             });
         }
+        let mut version = version;
         if !flags.contains(OpenFlags::SQLITE_OPEN_READ_ONLY) {
             conn.pragma_update(None, "synchronous", "FULL")
                 .map_err(|e| classify(path, e))?;
+            if version == 1 {
+                conn.execute_batch(&format!(
+                    "BEGIN IMMEDIATE; {UPGRADE_1_TO_2} PRAGMA user_version = 2; COMMIT;"
+                ))
+                .map_err(|e| classify(path, e))?;
+                tracing::info!(path = %path.display(), "memory schema upgraded from version 1 to 2");
+                version = 2;
+            }
         }
         let dim_text: String = conn
             .query_row(
@@ -265,6 +293,7 @@ impl MemoryStore {
             path: path.to_path_buf(),
             dim,
             experience_ids: HashMap::new(),
+            version,
         };
         store.experience_ids = {
             let mut stmt = store
@@ -286,6 +315,11 @@ impl MemoryStore {
 
     pub fn dim(&self) -> usize {
         self.dim
+    }
+
+    /// The file's schema version.
+    pub fn version(&self) -> i32 {
+        self.version
     }
 
     pub fn count(&self) -> Result<u64, StoreError> {
@@ -329,8 +363,8 @@ impl MemoryStore {
                 .map_err(|e| classify(&path, e))?;
             let mut insert_rec = tx
                 .prepare_cached(
-                    "INSERT INTO records (scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)",
+                    "INSERT INTO records (scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc, said_intent)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
                 )
                 .map_err(|e| classify(&path, e))?;
             for r in records {
@@ -374,6 +408,7 @@ impl MemoryStore {
                     episode_seed: r.provenance.episode_seed as i64,
                     step: r.provenance.step as i64,
                     model_tag: &r.provenance.model_tag,
+                    said_intent: r.experience.said_intent.map(HvIntent::code),
                 };
                 insert_rec
                     .execute(params![
@@ -389,7 +424,8 @@ impl MemoryStore {
                         row.episode_seed,
                         row.step,
                         row.model_tag,
-                        row.crc()
+                        row.crc(),
+                        row.said_intent
                     ])
                     .map_err(|e| classify(&path, e))?;
                 ids.push(tx.last_insert_rowid() as u64);
@@ -433,9 +469,14 @@ impl MemoryStore {
             }
         }
         let mut memory = Memory::new(self.dim, config);
+        let said_intent_column = if self.version >= 2 {
+            "said_intent"
+        } else {
+            "NULL"
+        };
         let mut stmt = self
             .conn
-            .prepare("SELECT id, scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc FROM records ORDER BY id")
+            .prepare(&format!("SELECT id, scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc, {said_intent_column} FROM records ORDER BY id"))
             .map_err(self.sqlite())?;
         let mut rows = stmt.query([]).map_err(self.sqlite())?;
         while let Some(row) = rows.next().map_err(self.sqlite())? {
@@ -454,6 +495,12 @@ impl MemoryStore {
             let step: i64 = row.get(11).map_err(self.sqlite())?;
             let model_tag: String = row.get(12).map_err(self.sqlite())?;
             let crc: i64 = row.get(13).map_err(self.sqlite())?;
+            let said_intent = match row.get::<_, Option<i64>>(14).map_err(self.sqlite())? {
+                None => None,
+                Some(v) => Some(u8::try_from(v).map_err(|_| {
+                    corrupt(format!("record {id}: said_intent holds {v}"))
+                })?),
+            };
             let check = RecordRow {
                 scenario,
                 block_style,
@@ -467,6 +514,7 @@ impl MemoryStore {
                 episode_seed,
                 step,
                 model_tag: &model_tag,
+                said_intent,
             };
             if check.crc() != crc {
                 return Err(corrupt(format!("record {id}: checksum mismatch")));
@@ -494,6 +542,10 @@ impl MemoryStore {
                     style: DrivingStyle::try_from(style).map_err(bad_code)?,
                     instruction,
                     ehmi,
+                    said_intent: said_intent
+                        .map(HvIntent::try_from)
+                        .transpose()
+                        .map_err(bad_code)?,
                 },
                 embedding,
                 action: MetaAction::try_from(action).map_err(bad_code)?,

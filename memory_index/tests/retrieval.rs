@@ -145,6 +145,7 @@ fn one(
             intent: HvIntent::Yield,
             style,
             instruction: instruction.into(),
+            said_intent: None,
             ehmi: "I will go first".into(),
         },
         embedding: embedding(emb_seed),
@@ -309,9 +310,9 @@ fn bad_queries_are_errors_not_panics() {
 #[test]
 fn equal_experiences_share_one_embedding() {
     let memory = build(5_000, false, 21);
-    // 3 intents x 3 styles x 4 instructions x 2 eHMI texts at most.
+    // 3 intents x 3 styles x (silence + 3 instructions x 3 readings) x 2 eHMI texts at most.
     assert!(
-        memory.experience_count() <= 72,
+        memory.experience_count() <= 180,
         "{}",
         memory.experience_count()
     );

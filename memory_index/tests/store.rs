@@ -164,3 +164,84 @@ fn bad_files_are_reported_by_name() {
         "{e}"
     );
 }
+
+/// A file as schema 1 wrote it: records without `said_intent` (their checksums never covered
+/// it). Made from a current file whose records lack it, with the column dropped.
+fn version_one_file(path: &std::path::Path, n: usize) -> Vec<NewRecord> {
+    let mut g = Gen(7);
+    let records: Vec<NewRecord> = (0..n)
+        .map(|_| {
+            let scenario = g.pick(ScenarioKind::ALL);
+            let mut r = record(&mut g, scenario, false);
+            r.experience.said_intent = None;
+            r
+        })
+        .collect();
+    MemoryStore::create(path, DIM)
+        .expect("create")
+        .append(&records)
+        .expect("append");
+    let c = rusqlite::Connection::open(path).expect("open");
+    c.execute_batch("ALTER TABLE records DROP COLUMN said_intent; PRAGMA user_version = 1;")
+        .expect("downgrade");
+    records
+}
+
+#[test]
+fn a_version_one_file_is_read_as_it_is_and_upgraded_when_appended_to() {
+    let dir = scratch("v1");
+    let path = dir.join("memory-v1.sqlite");
+    let old = version_one_file(&path, 50);
+    // Read-only: read as it is, the file untouched.
+    let reader = MemoryStore::open_read_only(&path).expect("open v1");
+    assert_eq!(reader.version(), 1);
+    let memory = reader.load(RetrievalConfig::default()).expect("load v1");
+    assert_eq!(memory.len(), 50);
+    for (loaded, kept) in memory.records().iter().zip(&old) {
+        assert_eq!(loaded.experience, kept.experience);
+        assert_eq!(loaded.experience.said_intent, None);
+    }
+    drop(reader);
+    // Opened to append: upgraded, old rows still verify, new rows keep their understood intent.
+    let mut g = Gen(8);
+    let mut new = record(&mut g, ScenarioKind::Merge, false);
+    new.experience.instruction = "after you".into();
+    new.experience.said_intent = Some(ipc_schema::HvIntent::Yield);
+    let mut writer = MemoryStore::open(&path).expect("open v1 to append");
+    assert_eq!(writer.version(), memory_index::store::SCHEMA_VERSION);
+    writer.append(std::slice::from_ref(&new)).expect("append");
+    drop(writer);
+    let upgraded = MemoryStore::open_read_only(&path).expect("reopen");
+    assert_eq!(upgraded.version(), 2);
+    let memory = upgraded.load(RetrievalConfig::default()).expect("load v2");
+    assert_eq!(memory.len(), 51);
+    let last = &memory.records()[50];
+    assert_eq!(last.experience, new.experience);
+    assert!(
+        memory
+            .experience_text(last.experience_index)
+            .contains("after you (meaning: the AV goes first)"),
+        "{}",
+        memory.experience_text(last.experience_index)
+    );
+    // The understood intent is covered by the row checksum.
+    {
+        let c = rusqlite::Connection::open(&path).expect("open");
+        c.execute("UPDATE records SET said_intent = 2 WHERE id = 51", [])
+            .expect("tamper");
+    }
+    let e = error_of(&path);
+    assert!(e.contains("record 51: checksum mismatch"), "{e}");
+    // A newer schema than this build knows is refused by name.
+    let future = dir.join("future.sqlite");
+    filled(&future, 3);
+    rusqlite::Connection::open(&future)
+        .expect("open")
+        .execute_batch("PRAGMA user_version = 3;")
+        .expect("bump");
+    let e = error_of(&future);
+    assert!(
+        e.contains("future.sqlite") && e.contains("schema version 3"),
+        "{e}"
+    );
+}

@@ -41,10 +41,13 @@ pub fn record(g: &mut Gen, scenario: ScenarioKind, quantised: bool) -> NewRecord
         .pick(&["I will yield", "I will go first", "", "after you"])
         .to_string();
     let ehmi = g.pick(&["I will go first", "I will yield"]).to_string();
+    // None: a record as schema 1 kept it.
+    let said_intent = g.pick(&[None, Some(HvIntent::Rush), Some(HvIntent::Unknown)]);
     let experience = Experience {
         intent,
         style,
         instruction,
+        said_intent,
         ehmi,
     };
     let text_seed = experience

@@ -334,7 +334,9 @@ impl Reasoner {
         self.understood.clear();
     }
 
-    fn understand(&mut self, hv: u32, text: &str) -> Option<InstructionReading> {
+    /// The intent model's reading of what human `hv` said (`None` without an intent model);
+    /// kept until the human says something else.
+    pub fn understand(&mut self, hv: u32, text: &str) -> Option<InstructionReading> {
         if let Some((_, u)) = self.understood.iter().find(|(id, _)| *id == hv)
             && u.text == text
         {

@@ -281,6 +281,7 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
                             intent: *intent,
                             style: *style,
                             instruction: said.to_string(),
+                            said_intent: Some(*intent),
                             ehmi: ehmi.to_string(),
                         },
                         e,

@@ -45,6 +45,7 @@ fn write_jsonl(path: &std::path::Path, n: usize) {
                     },
                     style,
                     instruction: format!("phrase {}", i % 7),
+                    said_intent: Some(HvIntent::Unknown),
                     ehmi: "I will go first".into(),
                 },
                 embedding,

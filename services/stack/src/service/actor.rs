@@ -53,13 +53,15 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             ))
         })?;
     let cache = models::fetch::default_cache_dir();
-    let embedder = models::embedder::Embedder::load(&cache.join(models::fetch::MINILM_DIR))
-        .map_err(|e| {
-            ServiceError::Setup(format!(
-                "embedder in {}: {e} (run `actor-reasoner models fetch`)",
-                cache.display()
-            ))
-        })?;
+    // The embedder for experience texts, and the intent model to read the human's words
+    // itself: retrieval must not wait for the Reasoner to know what was meant.
+    let understanding = models::reasoner::Understanding::load_default(&cache, None).map_err(|e| {
+        ServiceError::Setup(format!(
+            "embedder or intent model in {}: {e} (run `actor-reasoner models fetch`)",
+            cache.display()
+        ))
+    })?;
+    let embedder = &understanding.embedder;
     let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
     let mut supervision = Supervision::new("actor");
     supervision.ready(&format!(
@@ -70,7 +72,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let max_scene_age_ns = a.max_scene_age_ms * 1_000_000;
     let verdict_timeout_ns = a.verdict_timeout_ms * 1_000_000;
     let mut latest_verdict: Option<(ReasonerVerdict, u64)> = None;
-    let mut said: HashMap<u32, String> = HashMap::new();
+    let mut said: HashMap<u32, (String, Option<models::intent::InstructionReading>)> =
+        HashMap::new();
     let mut words_generation = 0u64;
     let mut belief: Option<(BeliefKey, Experience, DrivingStyle, HvIntent)> = None;
     let (mut acted, mut stale, mut fallbacks, mut guarded) = (0u64, 0u64, 0u64, 0u64);
@@ -86,7 +89,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         }
         instructions.drain(|i| {
             if let Ok(text) = i.text.as_str() {
-                said.insert(i.vehicle_id, text.to_string());
+                let reading = understanding.model.read(embedder, text).ok();
+                said.insert(i.vehicle_id, (text.to_string(), reading));
                 words_generation += 1;
             }
         })?;
@@ -116,13 +120,16 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                             belief = None;
                         }
                         let (_, experience, style, intent) = belief.get_or_insert_with(|| {
-                            let words = said.get(&hv).map(String::as_str);
+                            let heard = said.get(&hv);
+                            let words = heard.map(|(text, _)| text.as_str());
+                            let reading = heard.and_then(|(_, r)| r.as_ref());
                             let known = verdict_about_hv.and_then(|v| {
                                 Some((
                                     Experience {
                                         intent: v.intent().ok()?,
                                         style: v.style().ok()?,
                                         instruction: words.unwrap_or_default().to_string(),
+                                        said_intent: agent::said_intent(reading),
                                         ehmi: v.ehmi.as_str().ok()?.to_string(),
                                     },
                                     v.style().ok()?,
@@ -131,7 +138,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                             });
                             let (experience, style, intent) = known.unwrap_or_else(|| {
                                 (
-                                    initial_experience(words),
+                                    initial_experience(words, reading),
                                     DrivingStyle::General,
                                     HvIntent::Unknown,
                                 )
@@ -148,7 +155,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                                 style,
                                 intent,
                             },
-                            Some(&embedder),
+                            Some(embedder),
                         );
                         let action = match &guard {
                             Some(g) => {
