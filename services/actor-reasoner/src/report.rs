@@ -236,6 +236,7 @@ pub fn render(
     if !three_humans.is_empty() {
         three_human_section(&mut md, &three_humans, plot_dir, plot_link)?;
     }
+    generalisation(&mut md, &rows)?;
     every_run(&mut md, &rows)?;
     accuracy(&mut md, runs, plot_dir, plot_link)?;
     timing(&mut md, &rows, bench)?;
@@ -463,6 +464,66 @@ fn every_run(md: &mut String, rows: &[Row]) -> Result<()> {
             s.time_to_exit_mean_s
                 .map_or("-".to_string(), |t| format!("{t:.1}")),
             r.run.name
+        )?;
+    }
+    writeln!(md)?;
+    Ok(())
+}
+
+/// Runs under conditions training never saw (phrasings kept out of training, humans whose
+/// caution is scaled, boundedly rational humans), each beside the same policy's nominal run.
+fn generalisation(md: &mut String, rows: &[Row]) -> Result<()> {
+    let shifted = |r: &Row| !r.run.is_nominal() || r.run.phrases != "reference sentences";
+    let moved: Vec<&Row> = rows.iter().filter(|r| shifted(r)).collect();
+    if moved.is_empty() {
+        return Ok(());
+    }
+    writeln!(
+        md,
+        "## Generalisation
+
+Each run under a shift beside the same policy on the same          scenario, seed and humans' count, unshifted (the largest such run); the change is in          points of success and of dangerous encounters.
+"
+    )?;
+    writeln!(
+        md,
+        "| scenario | humans | policy under the shift | success | collisions | dangerous | unshifted success | unshifted dangerous | change (success / dangerous) |\n|---|---|---|---|---|---|---|---|---|"
+    )?;
+    for r in moved {
+        let s = r.summary;
+        let base = rows
+            .iter()
+            .filter(|b| {
+                !shifted(b)
+                    && b.summary.scenario == s.scenario
+                    && b.summary.hv_count == s.hv_count
+                    && b.summary.policy == s.policy
+                    && b.run.seed == r.run.seed
+                    && b.run.guard == r.run.guard
+                    && b.run.empty_layer == r.run.empty_layer
+            })
+            .max_by_key(|b| b.summary.episodes);
+        let (base_success, base_danger, change) = match base {
+            Some(b) => (
+                success_cell(b.summary),
+                pct(b.summary.dangerous_rate()),
+                format!(
+                    "{:+.1} / {:+.1}",
+                    100.0 * (s.success_rate() - b.summary.success_rate()),
+                    100.0 * (s.dangerous_rate() - b.summary.dangerous_rate())
+                ),
+            ),
+            None => ("-".into(), "-".into(), "no unshifted run".into()),
+        };
+        writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {base_success} | {base_danger} | {change} |",
+            s.scenario,
+            s.hv_count,
+            r.label(),
+            success_cell(s),
+            s.collisions,
+            pct(s.dangerous_rate()),
         )?;
     }
     writeln!(md)?;

@@ -628,6 +628,25 @@ fn train_eval_and_report_on_a_small_scale() {
         results_arg,
         "--quiet",
     ]));
+    // A generalisation run: the same humans made less cautious.
+    succeeds(cli().args([
+        "eval",
+        "--scenario",
+        "intersection",
+        "--policy",
+        "idm",
+        "--episodes",
+        "2",
+        "--seed",
+        "7",
+        "--hv-caution-scale",
+        "0.8",
+        "--results",
+        results_arg,
+        "--name",
+        "bolder",
+        "--quiet",
+    ]));
     let notes = dir.join("notes.md");
     std::fs::write(&notes, "The gaps, explained by hand.\n").expect("notes");
     let out = dir.join("docs/RESULTS.md");
@@ -640,7 +659,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "--notes",
         notes.to_str().expect("utf-8 path"),
     ]));
-    assert!(printed.contains("2 runs"), "{printed}");
+    assert!(printed.contains("3 runs"), "{printed}");
     let report = std::fs::read_to_string(&out).expect("report written");
     for needle in [
         "## Targets and where we stand",
@@ -651,6 +670,8 @@ fn train_eval_and_report_on_a_small_scale() {
         "| idm | 3 | ",
         "3 % (P-IDM)",
         "Reasoner verdict (actor-reasoner)",
+        "## Generalisation",
+        "| intersection | 1 | idm (HV caution x0.8) | ",
         "## Retrieval time against reasoning time",
         "No `bench-retrieval.json`",
         "--name small",
