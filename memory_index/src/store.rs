@@ -497,9 +497,10 @@ impl MemoryStore {
             let crc: i64 = row.get(13).map_err(self.sqlite())?;
             let said_intent = match row.get::<_, Option<i64>>(14).map_err(self.sqlite())? {
                 None => None,
-                Some(v) => Some(u8::try_from(v).map_err(|_| {
-                    corrupt(format!("record {id}: said_intent holds {v}"))
-                })?),
+                Some(v) => Some(
+                    u8::try_from(v)
+                        .map_err(|_| corrupt(format!("record {id}: said_intent holds {v}")))?,
+                ),
             };
             let check = RecordRow {
                 scenario,

@@ -36,7 +36,10 @@ pub fn run(command: ModelsCommand) -> Result<()> {
             let was_kept = kept.exists();
             models::reasoner::Understanding::load_default(&dir, None)
                 .with_context(|| format!("intent model in {}", dir.display()))?;
-            let name = kept.file_name().map(|n| n.to_string_lossy()).unwrap_or_default();
+            let name = kept
+                .file_name()
+                .map(|n| n.to_string_lossy())
+                .unwrap_or_default();
             if was_kept {
                 println!("  {name}: kept from an earlier fetch");
             } else {

@@ -55,12 +55,13 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let cache = models::fetch::default_cache_dir();
     // The embedder for experience texts, and the intent model to read the human's words
     // itself: retrieval must not wait for the Reasoner to know what was meant.
-    let understanding = models::reasoner::Understanding::load_default(&cache, None).map_err(|e| {
-        ServiceError::Setup(format!(
-            "embedder or intent model in {}: {e} (run `actor-reasoner models fetch`)",
-            cache.display()
-        ))
-    })?;
+    let understanding =
+        models::reasoner::Understanding::load_default(&cache, None).map_err(|e| {
+            ServiceError::Setup(format!(
+                "embedder or intent model in {}: {e} (run `actor-reasoner models fetch`)",
+                cache.display()
+            ))
+        })?;
     let embedder = &understanding.embedder;
     let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
     let mut supervision = Supervision::new("actor");
