@@ -480,10 +480,9 @@ fn generalisation(md: &mut String, rows: &[Row]) -> Result<()> {
     }
     writeln!(
         md,
-        "## Generalisation
-
-Each run under a shift beside the same policy on the same          scenario, seed and humans' count, unshifted (the largest such run); the change is in          points of success and of dangerous encounters.
-"
+        "## Generalisation\n\nEach run under a shift beside the same policy on the same \
+         scenario, seed and humans' count, unshifted (the largest such run); the change is in \
+         points of success and of dangerous encounters.\n"
     )?;
     writeln!(
         md,
