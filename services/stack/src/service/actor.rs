@@ -90,7 +90,14 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         }
         instructions.drain(|i| {
             if let Ok(text) = i.text.as_str() {
-                let reading = understanding.model.read(embedder, text).ok();
+                // Words said again (a re-sent V2V message) keep their reading: no second
+                // embedding on the scene loop.
+                let known = said
+                    .get(&i.vehicle_id)
+                    .filter(|(t, _)| t == text)
+                    .map(|(_, r)| *r);
+                let reading =
+                    known.unwrap_or_else(|| understanding.model.read(embedder, text).ok());
                 said.insert(i.vehicle_id, (text.to_string(), reading));
                 words_generation += 1;
             }
