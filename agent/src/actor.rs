@@ -80,6 +80,9 @@ pub struct ActorStats {
     pub verdicts: Vec<(f64, u32, DrivingStyle, HvIntent)>,
     /// Actions the kinematic guard changed: yield, defer braking, go.
     pub guard_overrides: [u64; 3],
+    /// Every instruction heard, as the Reasoner understood it against what the simulated
+    /// human meant: `[meant][read]`, each in rush, yield, unclear order (issue 7).
+    pub words_read: [[u64; 3]; 3],
 }
 
 pub struct ActorReasoner<'a> {
@@ -329,6 +332,21 @@ impl Policy for ActorReasoner<'_> {
     fn act(&mut self, world: &World) -> AvCommand {
         self.stats.steps += 1;
         self.ears.listen(world);
+        if self.variant != Variant::NoInstructions {
+            for event in world.new_instructions() {
+                // The reading is kept by the Reasoner, so the words are embedded once.
+                let read = self
+                    .reasoner
+                    .understand(event.vehicle_id, &event.text)
+                    .map(|r| r.intent.to_hv_intent());
+                let index = |intent: Option<HvIntent>| match intent {
+                    Some(HvIntent::Rush) => 0,
+                    Some(HvIntent::Yield) => 1,
+                    _ => 2,
+                };
+                self.stats.words_read[index(Some(event.intent))][index(read)] += 1;
+            }
+        }
         let scene = world.scene_frame(u64::from(world.step_count()));
         let _ = self.reasoner.observe(&scene);
         let opponent = crate::opponent(&scene);

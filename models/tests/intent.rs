@@ -82,10 +82,10 @@ fn the_model_reads_held_out_paraphrases_far_better_than_the_nearest_reference_se
             model.read(&embedder, &p.text).expect("reads").intent,
         );
     }
-    // Measured 93.4 % on 166 held-out phrases (docs/INSTRUCTIONS.md); the nearest reference
-    // sentence gets 34 %.
+    // Measured 98.0 % on 198 held-out phrases (docs/INSTRUCTIONS.md); the nearest reference
+    // sentence gets 36 %. The issue asks for 95 %.
     assert!(
-        score.accuracy() >= 0.90,
+        score.accuracy() >= 0.95,
         "held-out accuracy {:.3}",
         score.accuracy()
     );

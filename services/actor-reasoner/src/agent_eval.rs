@@ -64,6 +64,10 @@ pub struct AgentReport {
     /// Actions the guard changed (yield, defer braking, go); zero without `--guard`.
     #[serde(default)]
     pub guard_overrides: [u64; 3],
+    /// Instructions heard, `[meant][read]` in rush, yield, unclear order (absent from run
+    /// files written before it was counted).
+    #[serde(default)]
+    pub words_read: [[u64; 3]; 3],
 }
 
 pub struct AgentSetup {
@@ -274,6 +278,7 @@ impl AgentSetup {
             intent_correct,
             intent_total,
             guard_overrides: stats.guard_overrides,
+            words_read: stats.words_read,
         };
         Ok((records, report))
     }
@@ -282,8 +287,8 @@ impl AgentSetup {
 pub fn report_table(reports: &[AgentReport]) -> String {
     let mut out = String::from(
         "Actor-Reasoner runs: Reasoner calls and wall latency, Actor retrieval, accuracy of the latest landed verdict at 1 / 2 / 3 s after the episode began (style against the simulator's, intent against who went through first):\n\n\
-         | scenario | policy | episodes | Reasoner calls | Reasoner p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | scenario | policy | episodes | Reasoner calls | Reasoner p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | words understood (reversed) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         let acc = |correct: u64, total: u64| {
@@ -296,7 +301,7 @@ pub fn report_table(reports: &[AgentReport]) -> String {
         let style = |k: usize| acc(r.style_correct[k], r.style_total[k]);
         let intent = |k: usize| acc(r.intent_correct[k], r.intent_total[k]);
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} | {} |\n",
             r.scenario,
             r.policy,
             r.episodes,
@@ -312,7 +317,22 @@ pub fn report_table(reports: &[AgentReport]) -> String {
             intent(0),
             intent(1),
             intent(2),
+            words_understood(&r.words_read),
         ));
     }
     out
+}
+
+/// "right/heard (reversed)" of a `[meant][read]` confusion, "-" when nothing was heard.
+pub fn words_understood(words_read: &[[u64; 3]; 3]) -> String {
+    let heard: u64 = words_read.iter().flatten().sum();
+    if heard == 0 {
+        return "-".into();
+    }
+    let right: u64 = (0..3).map(|k| words_read[k][k]).sum();
+    let reversed = words_read[0][1] + words_read[1][0];
+    format!(
+        "{:.1}% of {heard} ({reversed})",
+        100.0 * right as f64 / heard as f64
+    )
 }

@@ -33,6 +33,9 @@ pub struct CorpusArgs {
     /// Scale of the word n-gram features (0: the embedding alone).
     #[arg(long)]
     pub ngram_weight: Option<f64>,
+    /// Scale of the role features: whose going or waiting the words name (0: none).
+    #[arg(long)]
+    pub role_weight: Option<f64>,
 }
 
 impl CorpusArgs {
@@ -43,6 +46,7 @@ impl CorpusArgs {
             l2: self.l2.unwrap_or(d.l2),
             epochs: self.epochs.unwrap_or(d.epochs),
             ngram_weight: self.ngram_weight.unwrap_or(d.ngram_weight),
+            role_weight: self.role_weight.unwrap_or(d.role_weight),
             ..d
         }
     }
@@ -54,6 +58,10 @@ pub struct IntentTrainArgs {
     pub corpus: CorpusArgs,
     #[arg(long)]
     pub out: PathBuf,
+    /// Print the training phrases that cross-validation reads wrong (the held-out split is
+    /// never looked at here).
+    #[arg(long)]
+    pub verbose: bool,
 }
 
 #[derive(Args, Debug)]
@@ -93,12 +101,29 @@ pub fn run(command: IntentCommand) -> Result<()> {
             let model = IntentModel::train(&embedder, &phrases, &training)?;
             crate::prepare_output(&args.out)?;
             model.save(&args.out)?;
+            if args.verbose {
+                let train = phrases.iter().filter(|p| !p.held_out);
+                for (phrase, answer) in train.zip(&model.cross_validated_answers) {
+                    if phrase.intent != *answer {
+                        let roles = models::intent::roles(&phrase.text);
+                        println!(
+                            "{:<8} read {:<8} sign {:+.0} {}",
+                            phrase.intent.as_str(),
+                            answer.as_str(),
+                            roles.speaker_first_sign(),
+                            phrase.text
+                        );
+                    }
+                }
+            }
             println!(
-                "trained on {} phrases in {:.1} s (temperature {:.2}, threshold {:.2}); saved {}",
+                "trained on {} phrases in {:.1} s (temperature {:.2}, threshold {:.2}; cross-validated on the training split: {:.1}% right, {} rush<->yield reversed); saved {}",
                 model.trained_on,
                 t.elapsed().as_secs_f64(),
                 model.temperature,
                 model.threshold,
+                100.0 * model.cross_validated_accuracy,
+                model.cross_validated_reversals,
                 args.out.display()
             );
             Ok(())
@@ -185,10 +210,11 @@ fn eval(args: IntentEvalArgs) -> Result<()> {
         .sum::<f64>()
         / held.len().max(1) as f64;
     println!(
-        "held-out phrases: {} (training split {}, cross-validated accuracy there {:.1}%); model trained in {train_s:.1} s, temperature {:.2}, threshold {:.2}",
+        "held-out phrases: {} (training split {}, cross-validated accuracy there {:.1}%, {} reversed); model trained in {train_s:.1} s, temperature {:.2}, threshold {:.2}",
         held.len(),
         phrases.len() - held.len(),
         100.0 * model.cross_validated_accuracy,
+        model.cross_validated_reversals,
         model.temperature,
         model.threshold
     );

@@ -219,6 +219,7 @@ mod tests {
             intent_correct: [0; 3],
             intent_total: [0; 3],
             guard_overrides: [0; 3],
+            words_read: [[0; 3]; 3],
         };
         let text = serde_json::to_string(&report).expect("serialise");
         let back: AgentReport = serde_json::from_str(&text).expect("reads back");

@@ -306,7 +306,7 @@ fn reason_answers_a_scene_file_and_refuses_a_bad_one() {
 #[test]
 fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
     let stdout = succeeds(cli().args(["intent", "eval", "--epochs", "300"]));
-    assert!(stdout.contains("held-out phrases: 166"), "{stdout}");
+    assert!(stdout.contains("held-out phrases: 198"), "{stdout}");
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
 
@@ -548,15 +548,13 @@ fn understand_reads_misleading_keywords_and_keeps_its_model_safely() {
     assert!(out.contains(": yield (confidence"), "{out}");
     let files = kept();
     assert_eq!(files.len(), 1, "the trained model is kept: {files:?}");
-    // Bare "not stopping" comes back unclear today (rush 0.63 under the 0.68 threshold;
-    // docs/INSTRUCTIONS.md): never a yield, and rush ahead of yield.
-    let out = understand("not stopping");
-    assert!(!out.contains(": yield (confidence"), "{out}");
-    let probability = |name: &str| -> f64 {
-        let at = out.find(&format!("{name} ")).expect("probability") + name.len() + 1;
-        out[at..at + 4].parse().expect("number")
-    };
-    assert!(probability("rush") > probability("yield"), "{out}");
+    // Bare "not stopping": rush (0.95 with the role features; it was unclear, rush 0.63, before
+    // them; docs/INSTRUCTIONS.md), and "after me" / "give way to me", where only the pronoun
+    // says who goes.
+    for text in ["not stopping", "after me", "give way to me"] {
+        let out = understand(text);
+        assert!(out.contains(": rush (confidence"), "{out}");
+    }
     let out = understand("I'm not stopping, sorry");
     assert!(out.contains(": rush (confidence"), "{out}");
     let out = understand("nice weather today, isn't it");

@@ -8,12 +8,16 @@
 //! calibrated by temperature scaling on cross-validated predictions of the training split, so
 //! nothing is tuned on the held-out split.
 
+mod roles;
+
+pub use roles::{ROLE_FEATURES, Roles, roles};
+
 use crate::embedder::{Embedder, EmbedderError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// The corpus shipped with the project (`data/instructions/phrases.tsv`).
-pub const DEFAULT_CORPUS: &str = include_str!("../../data/instructions/phrases.tsv");
+pub const DEFAULT_CORPUS: &str = include_str!("../../../data/instructions/phrases.tsv");
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -177,6 +181,22 @@ pub struct IntentTraining {
     /// from "you go first"; the learnt word pairs do.
     pub ngram_buckets: usize,
     pub ngram_weight: f64,
+    /// Scale of the role features ([`roles`]: whose going or waiting the words name; 0: none).
+    /// Absent from model files written before it existed, which had none.
+    #[serde(default)]
+    pub role_weight: f64,
+}
+
+impl IntentTraining {
+    /// Feature dimensions beyond the embedding.
+    pub fn extra_dims(&self) -> usize {
+        self.ngram_buckets
+            + if self.role_weight != 0.0 {
+                ROLE_FEATURES
+            } else {
+                0
+            }
+    }
 }
 
 impl Default for IntentTraining {
@@ -190,6 +210,7 @@ impl Default for IntentTraining {
             seed: 1,
             ngram_buckets: 1024,
             ngram_weight: 1.0,
+            role_weight: 1.0,
         }
     }
 }
@@ -208,10 +229,17 @@ pub struct IntentModel {
     /// Accuracy of the cross-validated, thresholded answers on the training split (what the
     /// settings are chosen by; the held-out split is never looked at).
     pub cross_validated_accuracy: f64,
+    /// Rush read as yield or yield as rush among those cross-validated answers.
+    #[serde(default)]
+    pub cross_validated_reversals: usize,
+    /// Those answers, in the order of the training phrases (kept in memory only: for
+    /// reading the training split's misses, never the held-out split's).
+    #[serde(skip)]
+    pub cross_validated_answers: Vec<InstructionIntent>,
 }
 
 /// Lower-case words with contractions spelt out ("I'm" -> "i am", "won't" -> "will not").
-fn words(text: &str) -> Vec<String> {
+pub(crate) fn words(text: &str) -> Vec<String> {
     let lower = text.to_lowercase().replace(['\u{2019}', '`'], "'");
     let mut out = Vec::new();
     for raw in lower.split(|c: char| !(c.is_alphanumeric() || c == '\'')) {
@@ -258,13 +286,27 @@ fn fnv1a(text: &str) -> u64 {
 }
 
 /// The feature vector as its non-zero entries `(index, value)`: the embedding, then
-/// L2-normalised hashed unigram and bigram counts scaled by `weight` (sparse, hence the form).
-pub fn features(embedding: &[f32], text: &str, buckets: usize, weight: f64) -> Vec<(u32, f32)> {
+/// L2-normalised hashed word unigram, bigram and trigram counts scaled by `ngram_weight`
+/// (sparse, hence the form), then the role features scaled by `role_weight`.
+pub fn features(embedding: &[f32], text: &str, training: &IntentTraining) -> Vec<(u32, f32)> {
     let mut out: Vec<(u32, f32)> = embedding
         .iter()
         .enumerate()
         .map(|(i, v)| (i as u32, *v))
         .collect();
+    let role_base = (embedding.len() + training.ngram_buckets) as u32;
+    if training.role_weight != 0.0 {
+        let weight = training.role_weight as f32;
+        out.extend(
+            roles(text)
+                .values()
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| **v != 0.0)
+                .map(|(k, v)| (role_base + k as u32, v * weight)),
+        );
+    }
+    let (buckets, weight) = (training.ngram_buckets, training.ngram_weight);
     if buckets == 0 || weight == 0.0 {
         return out;
     }
@@ -348,10 +390,10 @@ fn fit(xs: &[&[(u32, f32)]], ys: &[usize], dim: usize, t: &IntentTraining) -> Ve
 }
 
 /// The temperature minimising the negative log-likelihood of held-out logits (golden search).
-fn fit_temperature(held: &[([f64; 3], usize)]) -> f64 {
+fn fit_temperature(held: &[([f64; 3], usize, usize)]) -> f64 {
     let nll = |temperature: f64| -> f64 {
         held.iter()
-            .map(|(l, y)| -softmax(l.map(|v| v / temperature))[*y].max(1e-12).ln())
+            .map(|(l, y, _)| -softmax(l.map(|v| v / temperature))[*y].max(1e-12).ln())
             .sum()
     };
     let (mut lo, mut hi) = (0.05f64.ln(), 20.0f64.ln());
@@ -417,9 +459,9 @@ impl IntentModel {
         let embeddings: Vec<Vec<(u32, f32)>> = embeddings
             .iter()
             .zip(texts)
-            .map(|(e, t)| features(e, t, training.ngram_buckets, training.ngram_weight))
+            .map(|(e, t)| features(e, t, training))
             .collect();
-        let dim = embedding_dim + training.ngram_buckets;
+        let dim = embedding_dim + training.extra_dims();
         // Folds by a seeded shuffle, for the cross-validated temperature.
         let mut order: Vec<usize> = (0..embeddings.len()).collect();
         let mut state = training.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
@@ -443,25 +485,27 @@ impl IntentModel {
                 }
             }
             let w = fit(&xs, &fold_ys, dim, training);
-            held.extend(test.iter().map(|&i| (logits(&w, &embeddings[i]), ys[i])));
+            held.extend(test.iter().map(|&i| (logits(&w, &embeddings[i]), ys[i], i)));
         }
         let temperature = fit_temperature(&held);
         // The threshold below which the answer is unclear, chosen like the temperature: on the
         // cross-validated answers, maximising correct answers minus REVERSAL_COST for each rush
         // read as yield or yield as rush (the error that drives into a conflict; "unclear" only
         // loses information). Ties go to the higher, safer threshold.
+        let answer = |l: &[f64; 3], threshold: f64| -> usize {
+            let p = softmax(l.map(|v| v / temperature));
+            let best = (0..3).fold(2, |b, k| if p[k] > p[b] { k } else { b });
+            if p[best] < threshold { 2 } else { best }
+        };
         let answers = |threshold: f64| -> (usize, usize) {
-            held.iter().fold((0, 0), |(correct, reversed), (l, y)| {
-                let p = softmax(l.map(|v| v / temperature));
-                let best = (0..3).fold(2, |b, k| if p[k] > p[b] { k } else { b });
-                let answer = if p[best] < threshold { 2 } else { best };
+            held.iter().fold((0, 0), |(correct, reversed), (l, y, _)| {
+                let answer = answer(l, threshold);
                 (
                     correct + usize::from(answer == *y),
                     reversed + usize::from(answer != *y && answer != 2 && *y != 2),
                 )
             })
         };
-        let thresholded_correct = |threshold: f64| answers(threshold).0;
         let threshold = match training.threshold {
             t if t > 0.0 => t,
             _ => {
@@ -475,7 +519,11 @@ impl IntentModel {
                     .0
             }
         };
-        let cv_correct = thresholded_correct(threshold);
+        let (cv_correct, cv_reversals) = answers(threshold);
+        let mut cv_answers = vec![InstructionIntent::Unclear; held.len()];
+        for (l, _, i) in &held {
+            cv_answers[*i] = InstructionIntent::ALL[answer(l, threshold)];
+        }
         let xs: Vec<&[(u32, f32)]> = embeddings.iter().map(|e| e.as_slice()).collect();
         Self {
             embedding_dim,
@@ -485,17 +533,14 @@ impl IntentModel {
             training: training.clone(),
             trained_on: embeddings.len(),
             cross_validated_accuracy: cv_correct as f64 / held.len().max(1) as f64,
+            cross_validated_reversals: cv_reversals,
+            cross_validated_answers: cv_answers,
         }
     }
 
     /// Reads the intent of instruction `text` whose embedding is `embedding`.
     pub fn read_embedded(&self, embedding: &[f32], text: &str) -> InstructionReading {
-        let x = features(
-            embedding,
-            text,
-            self.training.ngram_buckets,
-            self.training.ngram_weight,
-        );
+        let x = features(embedding, text, &self.training);
         let probabilities = softmax(logits(&self.weights, &x).map(|l| l / self.temperature));
         let (best, confidence) =
             probabilities
@@ -541,7 +586,7 @@ impl IntentModel {
         };
         let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
         let model: IntentModel = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
-        let dim = expected_dim + model.training.ngram_buckets;
+        let dim = expected_dim + model.training.extra_dims();
         let shaped = model.embedding_dim == expected_dim
             && model.weights.len() == 3
             && model.weights.iter().all(|w| w.len() == dim + 1);
