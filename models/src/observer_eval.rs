@@ -19,6 +19,10 @@ pub struct ObserverRun {
     /// (human id, time since the interaction began, belief after that step)
     pub beliefs: Vec<(u32, f64, StyleBelief)>,
     started_at: Vec<(u32, f64)>,
+    /// Per human, for a perfect observer that knows the simulator's humans (when the world
+    /// keeps counterfactuals): the styles still possible (bit k: [`DrivingStyle::ALL`]`[k]`),
+    /// from the first step on, with the simulation time of each change.
+    possible: Vec<(u32, Vec<(f64, u8)>)>,
 }
 
 impl ObserverRun {
@@ -34,11 +38,63 @@ impl ObserverRun {
             previous: None,
             beliefs: Vec::new(),
             started_at: Vec::new(),
+            possible: Vec::new(),
         }
+    }
+
+    /// Rules out every style that would not have produced what each human just did (its
+    /// realised acceleration, or a speed above that style's limit).
+    fn rule_out(&mut self, world: &World) {
+        let Some(counterfactuals) = world.counterfactual_accels_mps2() else {
+            return;
+        };
+        let time_s = world.time_s();
+        for (index, vehicle) in world.vehicles().iter().enumerate().skip(1) {
+            let (Some(_), Some(accels)) = (vehicle.style, counterfactuals.get(index)) else {
+                continue;
+            };
+            let k = match self.possible.iter().position(|(id, _)| *id == vehicle.id) {
+                Some(k) => k,
+                None => {
+                    self.possible
+                        .push((vehicle.id, vec![(f64::NEG_INFINITY, 0b111)]));
+                    self.possible.len() - 1
+                }
+            };
+            let history = &mut self.possible[k].1;
+            let before = history.last().map_or(0b111, |(_, mask)| *mask);
+            let mut mask = before;
+            for (bit, style) in DrivingStyle::ALL.iter().enumerate() {
+                let limit = world.config().game.style(*style).target_speed_mps;
+                let differs = (accels[bit] - vehicle.accel_mps2).abs() > 1e-6
+                    || vehicle.speed_mps > limit + 1e-6;
+                if differs {
+                    mask &= !(1 << bit);
+                }
+            }
+            if mask != before {
+                history.push((time_s, mask));
+            }
+        }
+    }
+
+    /// The styles a perfect observer of motion would still hold possible for human `id` at
+    /// `at_s` after its interaction began (bit k: [`DrivingStyle::ALL`]`[k]`); `None` when the
+    /// world kept no counterfactuals or the interaction never began.
+    pub fn possible_styles(&self, id: u32, at_s: f64) -> Option<u8> {
+        let start = self.started_at.iter().find(|(hv, _)| *hv == id)?.1;
+        let (_, history) = self.possible.iter().find(|(hv, _)| *hv == id)?;
+        history
+            .iter()
+            .rfind(|(t, _)| *t - start <= at_s + 1e-9)
+            .map(|(_, mask)| *mask)
     }
 
     /// Call at the start of the episode and after every step.
     pub fn on_step(&mut self, world: &World) {
+        if world.step_count() > 0 {
+            self.rule_out(world);
+        }
         let scene = world.scene_frame(world.step_count() as u64);
         let time_s = world.time_s();
         if let Some((previous, to_line, following)) = self.previous.take()
@@ -175,6 +231,7 @@ pub fn run_observed_episode(
         previous: None,
         beliefs: Vec::new(),
         started_at: Vec::new(),
+        possible: Vec::new(),
     });
     Ok((tracker, run))
 }
@@ -187,6 +244,11 @@ pub struct ObserverScore {
     pub intent_correct: Vec<usize>,
     pub style_total: Vec<usize>,
     pub intent_total: Vec<usize>,
+    /// Per time, the humans counted by the set of styles a perfect observer of motion would
+    /// still hold possible (index: bit mask over [`DrivingStyle::ALL`]) and their true style
+    /// (counted only when the world kept counterfactuals; absent from older files).
+    #[serde(default)]
+    pub possible_styles: Vec<[[usize; 3]; 8]>,
 }
 
 impl ObserverScore {
@@ -197,6 +259,7 @@ impl ObserverScore {
             intent_correct: vec![0; at_s.len()],
             style_total: vec![0; at_s.len()],
             intent_total: vec![0; at_s.len()],
+            possible_styles: vec![[[0; 3]; 8]; at_s.len()],
         }
     }
 
@@ -224,6 +287,11 @@ impl ObserverScore {
                 };
                 self.style_total[k] += 1;
                 self.style_correct[k] += usize::from(belief.style == *truth);
+                if let (Some(mask), Some(counts)) =
+                    (run.possible_styles(id, at), self.possible_styles.get_mut(k))
+                {
+                    counts[usize::from(mask & 0b111)][truth.code() as usize] += 1;
+                }
                 let went_first = record
                     .metrics
                     .interactions
@@ -248,6 +316,37 @@ impl ObserverScore {
             self.style_total[k] += other.style_total[k];
             self.intent_total[k] += other.intent_total[k];
         }
+        // Scores read from files written before the ceiling existed have none.
+        if self.possible_styles.len() == other.possible_styles.len() {
+            for (mine, theirs) in self.possible_styles.iter_mut().zip(&other.possible_styles) {
+                for (m, t) in mine.iter_mut().flatten().zip(theirs.iter().flatten()) {
+                    *m += t;
+                }
+            }
+        }
+    }
+
+    /// The ceiling on style accuracy at `at_s[k]` for any observer of motion: the share a
+    /// perfect observer gets by naming, for each set of styles still possible, the style most
+    /// often true in it (optimal for deterministic humans, whose likelihood is 0 or 1). `None`
+    /// without counterfactuals.
+    pub fn best_style_share(&self, k: usize) -> Option<f64> {
+        let counts = self.possible_styles.get(k)?;
+        let total: usize = counts.iter().flatten().sum();
+        let best: usize = counts
+            .iter()
+            .map(|c| c.iter().copied().max().unwrap_or(0))
+            .sum();
+        (total > 0).then(|| best as f64 / total as f64)
+    }
+
+    /// The share of humans whose style motion alone has pinned down by `at_s[k]` (every other
+    /// style ruled out).
+    pub fn identified_share(&self, k: usize) -> Option<f64> {
+        let counts = self.possible_styles.get(k)?;
+        let total: usize = counts.iter().flatten().sum();
+        let pinned: usize = (0..3).map(|s| counts[1 << s][s]).sum();
+        (total > 0).then(|| pinned as f64 / total as f64)
     }
 
     pub fn style_accuracy(&self, k: usize) -> f64 {

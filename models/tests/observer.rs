@@ -167,3 +167,58 @@ fn on_simulated_humans_the_observer_finds_what_behaviour_shows() {
         }
     }
 }
+
+/// The ceiling's replay is faithful: replaying each step under the human's own style gives
+/// what it did, so its own style is never ruled out, while conservative humans (8 m/s) are
+/// told from the others by their motion alone.
+#[test]
+fn the_perfect_observer_never_rules_out_the_true_style() {
+    let config = WorldConfig {
+        keep_counterfactuals: true,
+        ..WorldConfig::default()
+    };
+    let observer = ObserverConfig::default();
+    for scenario in ScenarioKind::ALL {
+        for style in DrivingStyle::ALL {
+            let mut total = ObserverScore::new(&[1.0, 3.0, 20.0]);
+            for episode in 0..15 {
+                let kind = EpisodeKind {
+                    scenario: *scenario,
+                    hv_count: 1,
+                    style: Some(*style),
+                };
+                let (tracker, run) = run_observed_episode(
+                    kind,
+                    BaselineKind::Idm,
+                    78,
+                    episode,
+                    &config,
+                    &observer,
+                    false,
+                )
+                .expect("episode");
+                total.add(&tracker, &run.record);
+            }
+            let own_bit = 1usize << style.code();
+            for (k, counts) in total.possible_styles.iter().enumerate() {
+                let humans: usize = counts.iter().map(|c| c[style.code() as usize]).sum();
+                assert!(humans > 0, "{scenario} {style}: nobody scored at {k}");
+                for (mask, c) in counts.iter().enumerate() {
+                    assert!(
+                        mask & own_bit != 0 || c[style.code() as usize] == 0,
+                        "{scenario} {style}: own style ruled out (mask {mask:03b})"
+                    );
+                }
+            }
+            let best = total.best_style_share(2).expect("counterfactuals kept");
+            assert!((0.0..=1.0).contains(&best));
+            if *style == DrivingStyle::Conservative {
+                assert!(
+                    total.identified_share(2).expect("kept") >= 0.5,
+                    "{scenario}: conservative pinned down {:?}",
+                    total.identified_share(2)
+                );
+            }
+        }
+    }
+}

@@ -60,6 +60,10 @@ pub struct WorldConfig {
     /// (when and what they mean is still the reference's rule; see `speech`).
     #[serde(default)]
     pub phrase_book: Option<crate::speech::PhraseBook>,
+    /// Keep, at every step, what each style would have done (a diagnostic: how soon a style
+    /// can be told from the others at all; triples the humans' decision cost).
+    #[serde(default)]
+    pub keep_counterfactuals: bool,
 }
 
 impl Default for WorldConfig {
@@ -83,6 +87,7 @@ impl Default for WorldConfig {
             deadlock_standstill_s: 5.0,
             human_rationality: None,
             phrase_book: None,
+            keep_counterfactuals: false,
         }
     }
 }
@@ -207,6 +212,9 @@ pub struct World {
     new_instructions: Vec<InstructionEvent>,
     new_collisions: Vec<CollisionEvent>,
     hv_accel_buffer: Vec<f64>,
+    /// Per vehicle, the acceleration each style (in [`DrivingStyle::ALL`] order) would have
+    /// produced in the last step; kept only when the config asks for it.
+    counterfactual_accels_mps2: Option<Vec<[f64; 3]>>,
 }
 
 impl World {
@@ -275,6 +283,7 @@ impl World {
             });
         }
         let n = vehicles.len();
+        let counterfactual_accels_mps2 = config.keep_counterfactuals.then(|| vec![[0.0; 3]; n]);
         Ok(World {
             scenario,
             config,
@@ -287,6 +296,7 @@ impl World {
             new_instructions: Vec::with_capacity(n),
             new_collisions: Vec::with_capacity(n),
             hv_accel_buffer: vec![0.0; n],
+            counterfactual_accels_mps2,
         })
     }
 
@@ -417,6 +427,14 @@ impl World {
         veh.speed_mps < STOPPED_SPEED_MPS && (at_line || well_before_zone)
     }
 
+    /// Per vehicle (the AV's entry is zeros), the acceleration each style in
+    /// [`DrivingStyle::ALL`] order would have produced in the last step from the same state
+    /// and the same draw, speed limit included; `None` unless
+    /// [`WorldConfig::keep_counterfactuals`].
+    pub fn counterfactual_accels_mps2(&self) -> Option<&[[f64; 3]]> {
+        self.counterfactual_accels_mps2.as_deref()
+    }
+
     /// The human driver's acceleration for this step.
     fn human_decision(&self, v: usize, style: &StyleParams, draw: f64) -> f64 {
         let me = &self.vehicles[v];
@@ -492,7 +510,7 @@ impl World {
         };
         if let Some(leader) = self.leader_of(v) {
             let mut idm = self.config.hv_following;
-            idm.desired_speed_mps = me.speed_limit_mps;
+            idm.desired_speed_mps = style.target_speed_mps;
             accel = accel.min(idm.accel(me.speed_mps, Some(leader)));
         }
         accel
@@ -506,6 +524,25 @@ impl World {
         for v in 1..self.vehicles.len() {
             let draw = self.choice_rng.next_f64();
             let veh = &self.vehicles[v];
+            if let (true, Some(_)) = (veh.active, veh.style)
+                && self.counterfactual_accels_mps2.is_some()
+            {
+                let accels: [f64; 3] = std::array::from_fn(|k| {
+                    let style = DrivingStyle::ALL[k];
+                    let params = *self.config.game.style(style);
+                    let (mut s_m, mut speed_mps) = (veh.s_m, veh.speed_mps);
+                    kinematics::advance(
+                        &mut s_m,
+                        &mut speed_mps,
+                        self.human_decision(v, &params, draw),
+                        params.target_speed_mps,
+                        self.config.dt_s,
+                    )
+                });
+                if let Some(kept) = self.counterfactual_accels_mps2.as_mut() {
+                    kept[v] = accels;
+                }
+            }
             self.hv_accel_buffer[v] = match (veh.active, veh.style) {
                 (true, Some(style)) => {
                     let params = *self.config.game.style(style);

@@ -145,8 +145,9 @@ pub fn run_one(
     )?)
 }
 
-/// Times after the interaction began at which the style observer is scored.
-const OBSERVER_AT_S: [f64; 3] = [1.0, 2.0, 3.0];
+/// Times after the interaction began at which the style observer is scored: the issue's
+/// 1, 2 and 3 s, and 20 s (an episode's length: "by the end", for the ceiling).
+const OBSERVER_AT_S: [f64; 4] = [1.0, 2.0, 3.0, 20.0];
 
 /// One episode with style observers watching every human; scores per true style and overall.
 type Observed = (EpisodeRecord, Vec<ObserverScore>, Vec<TrajectoryStep>);
@@ -209,6 +210,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut config = WorldConfig {
         human_rationality: args.human_rationality,
         phrase_book: args.phrases.book(crate::intent_cmd::SplitArg::Heldout)?,
+        // For the style-identifiability ceiling printed beside the observer.
+        keep_counterfactuals: true,
         ..WorldConfig::default()
     };
     for style in &mut config.game.styles {
@@ -370,12 +373,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
         print!("\n{}", crate::agent_eval::report_table(&agent_reports));
     }
     println!(
-        "\nstyle observer alone (motion evidence, baseline runs), accuracy at 1 / 2 / 3 s after the interaction began:\n"
+        "\nstyle observer alone (motion evidence, baseline runs), accuracy at 1 / 2 / 3 s after the interaction began; ceiling: the best accuracy any observer of motion can reach by then (a perfect observer that knows the simulator's humans, replays every step under each style, and names the likeliest of the styles still possible); pinned down: every other style ruled out:\n"
     );
     println!(
-        "| scenario | policy | true style | humans | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s |"
+        "| scenario | policy | true style | humans | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | ceiling 1 s | ceiling 2 s | ceiling 3 s | ceiling by the end | pinned down by 3 s |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for (scenario, policy, scores) in &observer_rows {
         for (k, score) in scores.iter().enumerate() {
             let label = if k == 0 {
@@ -383,8 +386,9 @@ pub fn run(args: EvalArgs) -> Result<()> {
             } else {
                 DrivingStyle::ALL[k - 1].to_string()
             };
+            let ceiling = |k: usize| score.best_style_share(k).map_or("-".into(), pct);
             println!(
-                "| {scenario} | {policy} | {label} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {scenario} | {policy} | {label} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 score.style_total[0],
                 pct(score.style_accuracy(0)),
                 pct(score.style_accuracy(1)),
@@ -392,6 +396,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 pct(score.intent_accuracy(0)),
                 pct(score.intent_accuracy(1)),
                 pct(score.intent_accuracy(2)),
+                ceiling(0),
+                ceiling(1),
+                ceiling(2),
+                ceiling(3),
+                score.identified_share(2).map_or("-".into(), pct),
             );
         }
     }

@@ -545,7 +545,10 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
          The latest verdict that had landed (after the Reasoner's latency) at 1, 2 and 3 s after \
          the episode began, against the human's true style and against who went through the \
          conflict first. Beside it, the motion observer alone (issue 8) on the baseline runs, \
-         timed from the start of the interaction.\n"
+         timed from the start of the interaction, and the ceiling any observer of motion faces: \
+         the accuracy of a perfect observer that knows the simulator's humans, replays each step \
+         under every style, and names the likeliest of the styles whose motion would have been \
+         the same so far.\n"
     )?;
     writeln!(
         md,
@@ -601,6 +604,48 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
                 cell(0, &s.intent_correct, &s.intent_total),
                 cell(1, &s.intent_correct, &s.intent_total),
                 cell(2, &s.intent_correct, &s.intent_total),
+                run.name
+            )?;
+            if s.best_style_share(0).is_some() {
+                let ceiling = |k: usize| {
+                    s.best_style_share(k)
+                        .map_or("-".into(), |x| format!("{:.0} %", 100.0 * x))
+                };
+                writeln!(
+                    md,
+                    "| {} | {} | ceiling: perfect observer of motion ({} runs) | {} | {} | {} | - | - | - | `{}` |",
+                    o.scenario,
+                    run.hvs,
+                    o.policy,
+                    ceiling(0),
+                    ceiling(1),
+                    ceiling(2),
+                    run.name
+                )?;
+            }
+        }
+    }
+    let heard: Vec<(&RunFile, &crate::agent_eval::AgentReport)> = runs
+        .iter()
+        .flat_map(|run| run.agent.iter().map(move |a| (run, a)))
+        .filter(|(_, a)| a.words_read.iter().flatten().sum::<u64>() > 0)
+        .collect();
+    if !heard.is_empty() {
+        writeln!(
+            md,
+            "\nThe words themselves: every instruction the simulated humans spoke, as the Reasoner \
+             understood it (issue 7's intent model) against what the speaking rule meant.\n\n\
+             | scenario | humans | policy | phrasings | understood (rush<->yield reversed) | run |\n|---|---|---|---|---|---|"
+        )?;
+        for (run, a) in heard {
+            writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | `{}` |",
+                a.scenario,
+                run.hvs,
+                a.policy,
+                run.phrases,
+                crate::agent_eval::words_understood(&a.words_read),
                 run.name
             )?;
         }

@@ -668,6 +668,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "| idm | 3 | ",
         "3 % (P-IDM)",
         "Reasoner verdict (actor-reasoner)",
+        "ceiling: perfect observer of motion (idm runs)",
         "## Generalisation",
         "| intersection | 1 | idm (HV caution x0.8) | ",
         "## Retrieval time against reasoning time",
