@@ -592,7 +592,7 @@ fn train_eval_and_report_on_a_small_scale() {
         memory_arg,
     ]));
     assert!(trained.contains("records kept"), "{trained}");
-    succeeds(cli().args([
+    let evaluated = succeeds(cli().args([
         "eval",
         "--scenario",
         "intersection",
@@ -606,12 +606,20 @@ fn train_eval_and_report_on_a_small_scale() {
         "500",
         "--memory",
         memory_arg,
+        "--phrases",
+        "default",
         "--results",
         results_arg,
         "--name",
         "small",
         "--quiet",
     ]));
+    // The humans spoke held-out phrasings; how the Reasoner understood them is counted.
+    assert!(
+        evaluated.contains("words understood (reversed)"),
+        "{evaluated}"
+    );
+    assert!(evaluated.contains("% of "), "{evaluated}");
     succeeds(cli().args([
         "eval",
         "--scenario",
@@ -669,6 +677,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "3 % (P-IDM)",
         "Reasoner verdict (actor-reasoner)",
         "ceiling: perfect observer of motion (idm runs)",
+        "The words themselves",
         "## Generalisation",
         "| intersection | 1 | idm (HV caution x0.8) | ",
         "## Retrieval time against reasoning time",
