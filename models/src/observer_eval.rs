@@ -183,6 +183,14 @@ impl ObserverRun {
 }
 
 impl ObserverRun {
+    /// When human `id`'s interaction with the AV began (simulation seconds), if it has.
+    pub fn interaction_started_at(&self, id: u32) -> Option<f64> {
+        self.started_at
+            .iter()
+            .find(|(hv, _)| *hv == id)
+            .map(|(_, t)| *t)
+    }
+
     /// The belief about human `id` after the last step at or before `at_s`.
     pub fn belief_at(&self, id: u32, at_s: f64) -> Option<&StyleBelief> {
         self.beliefs
@@ -204,15 +212,40 @@ pub fn run_observed_episode(
     observer: &ObserverConfig,
     record: bool,
 ) -> Result<(ObserverRun, sim::EpisodeRun), sim::EpisodeError> {
+    run_observed_episode_with(
+        kind,
+        policy,
+        run_seed,
+        episode,
+        world_config,
+        observer,
+        record,
+        &mut |_, _| {},
+    )
+}
+
+/// [`run_observed_episode`] that also calls `also` after the observers at every step (to put
+/// another reader of the scene, e.g. the Reasoner, beside them).
+#[allow(clippy::too_many_arguments)]
+pub fn run_observed_episode_with(
+    kind: sim::EpisodeKind,
+    policy: sim::BaselineKind,
+    run_seed: u64,
+    episode: u64,
+    world_config: &sim::WorldConfig,
+    observer: &ObserverConfig,
+    record: bool,
+    also: &mut dyn FnMut(&World, &ObserverRun),
+) -> Result<(ObserverRun, sim::EpisodeRun), sim::EpisodeError> {
     let mut tracker: Option<ObserverRun> = None;
     let mut hook = |world: &World| {
-        tracker
-            .get_or_insert_with(|| {
-                let mut run = ObserverRun::new(observer, world);
-                run.recorded = record.then(Vec::new);
-                run
-            })
-            .on_step(world);
+        let run = tracker.get_or_insert_with(|| {
+            let mut run = ObserverRun::new(observer, world);
+            run.recorded = record.then(Vec::new);
+            run
+        });
+        run.on_step(world);
+        also(world, run);
     };
     let run = sim::run_baseline_episode_observed(
         kind,

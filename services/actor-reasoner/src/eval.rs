@@ -1,5 +1,6 @@
 //! `actor-reasoner eval`: seeded episodes under each policy, a summary table, JSON lines, plots.
 
+use crate::reasoner_styles::{Asker, ReasonerStyleRow, ReasonerStyleScore};
 use crate::{ScenarioArg, plots, prepare_output};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
@@ -8,7 +9,7 @@ use ipc_schema::DrivingStyle;
 use ipc_schema::ScenarioKind;
 use models::ObserverConfig;
 use models::calibration::TrajectoryStep;
-use models::observer_eval::{ObserverScore, run_observed_episode};
+use models::observer_eval::{ObserverScore, run_observed_episode_with};
 use rayon::prelude::*;
 use sim::{BaselineKind, EpisodeKind, EpisodeRecord, Summary, WorldConfig};
 use std::io::Write;
@@ -122,6 +123,11 @@ pub struct EvalArgs {
     /// `actor-reasoner calibrate`).
     #[arg(long)]
     pub trajectories: Option<PathBuf>,
+    /// On the baseline runs, also ask the Reasoner (deployment mode, its LLM's answers scored
+    /// but given no weight) at 1, 2 and 3 s into each encounter, and score the LLM's own style
+    /// and the verdict's beside the motion observer (about a second a call on 2 cores).
+    #[arg(long)]
+    pub reasoner_styles: bool,
 }
 
 /// Runs one episode of a baseline; shared with the benchmark.
@@ -149,8 +155,14 @@ pub fn run_one(
 /// 1, 2 and 3 s, and 20 s (an episode's length: "by the end", for the ceiling).
 const OBSERVER_AT_S: [f64; 4] = [1.0, 2.0, 3.0, 20.0];
 
-/// One episode with style observers watching every human; scores per true style and overall.
-type Observed = (EpisodeRecord, Vec<ObserverScore>, Vec<TrajectoryStep>);
+/// One episode with style observers watching every human: scores per true style and
+/// overall, and the Reasoner's beside them when it was asked.
+type Observed = (
+    EpisodeRecord,
+    Vec<ObserverScore>,
+    Vec<TrajectoryStep>,
+    ReasonerStyleScore,
+);
 
 fn run_observed(
     kind: EpisodeKind,
@@ -159,8 +171,10 @@ fn run_observed(
     episode: u64,
     config: &WorldConfig,
     record: bool,
+    reasoner: Option<&mut models::reasoner::Reasoner>,
 ) -> Result<Observed> {
-    let (mut tracker, run) = run_observed_episode(
+    let mut asker = reasoner.map(Asker::new);
+    let (mut tracker, run) = run_observed_episode_with(
         kind,
         policy,
         run_seed,
@@ -168,7 +182,16 @@ fn run_observed(
         config,
         &ObserverConfig::default(),
         record,
+        &mut |world, observers| {
+            if let Some(asker) = asker.as_mut() {
+                asker.on_step(world, observers);
+            }
+        },
     )?;
+    let mut reasoner_score = ReasonerStyleScore::new();
+    if let Some(asker) = &asker {
+        reasoner_score.add(&asker.answers, &run.record.spec.hvs);
+    }
     let steps = tracker.recorded.take().unwrap_or_default();
     let scores = std::iter::once(None)
         .chain(DrivingStyle::ALL.iter().map(|s| Some(*s)))
@@ -178,7 +201,24 @@ fn run_observed(
             score
         })
         .collect();
-    Ok((run.record, scores, steps))
+    Ok((run.record, scores, steps, reasoner_score))
+}
+
+/// The Reasoner that `--reasoner-styles` asks (one per worker thread).
+fn styles_reasoner(args: &EvalArgs) -> Result<models::reasoner::Reasoner> {
+    let mut reasoner = crate::reason_cmd::load_reasoner(
+        &crate::reason_cmd::ReasonerArgs {
+            model: args.agent.model.clone(),
+            mode: crate::reason_cmd::ModeArg::Deployment,
+            llm_weight: Some(crate::reasoner_styles::SCORED_LLM_WEIGHT),
+            intent_model: None,
+            weights: args.agent.weights,
+        },
+        args.agent.weights.format(),
+        true,
+    )?;
+    reasoner.reset();
+    Ok(reasoner)
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -265,6 +305,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
         .transpose()?;
     let mut all_records: Vec<EpisodeRecord> = Vec::new();
     let mut observer_rows: Vec<(ScenarioKind, &str, Vec<ObserverScore>)> = Vec::new();
+    let mut reasoner_rows: Vec<ReasonerStyleRow> = Vec::new();
+    // Loaded once up front so that a missing model fails before any episode runs.
+    let styles_model_tag = if args.reasoner_styles && !baselines.is_empty() {
+        styles_reasoner(&args)?.model_tag()
+    } else {
+        String::new()
+    };
     for (scenario, policy) in &jobs {
         progress.set_message(format!("{scenario}/{}", policy.as_str()));
         let kind = EpisodeKind {
@@ -272,25 +319,60 @@ pub fn run(args: EvalArgs) -> Result<()> {
             hv_count,
             style: None,
         };
-        let observed: Vec<Observed> = (0..args.episodes)
-            .into_par_iter()
-            .map(|episode| {
-                let run = run_observed(
-                    kind,
-                    *policy,
-                    args.seed,
-                    episode,
-                    &config,
-                    trajectories.is_some(),
-                );
-                progress.inc(1);
-                run
-            })
-            .collect::<Result<_>>()?;
+        let observed: Vec<Observed> = if args.reasoner_styles {
+            // One Reasoner per worker, each taking every n-th episode.
+            let workers = (rayon::current_num_threads() as u64).clamp(1, args.episodes);
+            let mut numbered: Vec<(u64, Observed)> = (0..workers)
+                .into_par_iter()
+                .map(|worker| -> Result<Vec<(u64, Observed)>> {
+                    let mut reasoner = styles_reasoner(&args)?;
+                    (worker..args.episodes)
+                        .step_by(workers as usize)
+                        .map(|episode| {
+                            let run = run_observed(
+                                kind,
+                                *policy,
+                                args.seed,
+                                episode,
+                                &config,
+                                trajectories.is_some(),
+                                Some(&mut reasoner),
+                            );
+                            progress.inc(1);
+                            run.map(|r| (episode, r))
+                        })
+                        .collect()
+                })
+                .collect::<Result<Vec<_>>>()?
+                .into_iter()
+                .flatten()
+                .collect();
+            numbered.sort_by_key(|(episode, _)| *episode);
+            numbered.into_iter().map(|(_, o)| o).collect()
+        } else {
+            (0..args.episodes)
+                .into_par_iter()
+                .map(|episode| {
+                    let run = run_observed(
+                        kind,
+                        *policy,
+                        args.seed,
+                        episode,
+                        &config,
+                        trajectories.is_some(),
+                        None,
+                    );
+                    progress.inc(1);
+                    run
+                })
+                .collect::<Result<_>>()?
+        };
         let mut scores: Vec<ObserverScore> =
             (0..4).map(|_| ObserverScore::new(&OBSERVER_AT_S)).collect();
         let mut records = Vec::with_capacity(observed.len());
-        for (record, episode_scores, steps) in observed {
+        let mut reasoner_score = ReasonerStyleScore::new();
+        for (record, episode_scores, steps, episode_reasoner) in observed {
+            reasoner_score.merge(&episode_reasoner);
             if let Some(w) = trajectories.as_mut() {
                 for step in &steps {
                     serde_json::to_writer(&mut *w, step)?;
@@ -303,6 +385,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
             records.push(record);
         }
         observer_rows.push((*scenario, policy.as_str(), scores));
+        if args.reasoner_styles {
+            reasoner_rows.push(ReasonerStyleRow {
+                scenario: *scenario,
+                policy: policy.as_str().to_string(),
+                model_tag: styles_model_tag.clone(),
+                score: reasoner_score,
+            });
+        }
         for w in out.iter_mut().chain(results_episodes.iter_mut()) {
             write_lines(w, &records)?;
         }
@@ -404,6 +494,26 @@ pub fn run(args: EvalArgs) -> Result<()> {
             );
         }
     }
+    if !reasoner_rows.is_empty() {
+        println!(
+            "\nthe Reasoner beside the observer on the same encounters (asked at 1 / 2 / 3 s after the interaction began; the LLM's own style answer, and the verdict's, which fuses it with the observer):\n"
+        );
+        println!(
+            "| scenario | policy | model | verdict 1 s | verdict 2 s | verdict 3 s | LLM alone 1 s | LLM alone 2 s | LLM alone 3 s |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|");
+        for row in &reasoner_rows {
+            let (verdict, llm) = crate::reasoner_styles::cells(&row.score);
+            println!(
+                "| {} | {} | {} | {} | {} |",
+                row.scenario,
+                row.policy,
+                row.model_tag,
+                verdict.join(" | "),
+                llm.join(" | ")
+            );
+        }
+    }
     if let Some(out) = &args.out {
         println!("\nper-episode JSON lines: {}", out.display());
     }
@@ -428,6 +538,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             memory: agent_memory,
             summaries: summaries.clone(),
             agent: agent_reports.clone(),
+            reasoner_styles: reasoner_rows.clone(),
             observer: observer_rows
                 .iter()
                 .flat_map(|(scenario, policy, scores)| {

@@ -13,6 +13,7 @@ mod monitor_cmd;
 mod plots;
 mod profile;
 mod reason_cmd;
+mod reasoner_styles;
 mod record_cmd;
 mod report;
 mod results;

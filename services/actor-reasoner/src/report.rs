@@ -625,6 +625,26 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
             }
         }
     }
+    for run in runs.iter().filter(|r| r.is_nominal()) {
+        for row in &run.reasoner_styles {
+            let (verdict, llm) = crate::reasoner_styles::cells(&row.score);
+            for (source, cells) in [
+                ("Reasoner verdict beside the observer", verdict),
+                ("LLM alone (its own style answer)", llm),
+            ] {
+                writeln!(
+                    md,
+                    "| {} | {} | {source} ({} runs, {}) | {} | - | - | - | `{}` |",
+                    row.scenario,
+                    run.hvs,
+                    row.policy,
+                    row.model_tag,
+                    cells.join(" | "),
+                    run.name
+                )?;
+            }
+        }
+    }
     let heard: Vec<(&RunFile, &crate::agent_eval::AgentReport)> = runs
         .iter()
         .flat_map(|run| run.agent.iter().map(move |a| (run, a)))

@@ -61,6 +61,10 @@ pub struct RunFile {
     pub summaries: Vec<Summary>,
     pub agent: Vec<AgentReport>,
     pub observer: Vec<ObserverRow>,
+    /// `eval --reasoner-styles`: the Reasoner's verdict and its LLM's own style beside the
+    /// observer (absent from older files).
+    #[serde(default)]
+    pub reasoner_styles: Vec<crate::reasoner_styles::ReasonerStyleRow>,
 }
 
 impl RunFile {

@@ -653,6 +653,23 @@ fn train_eval_and_report_on_a_small_scale() {
         "bolder",
         "--quiet",
     ]));
+    // The Reasoner asked beside the observer (issue 8's LLM-alone and fused rows).
+    let asked = succeeds(cli().args([
+        "eval",
+        "--scenario",
+        "merge",
+        "--policy",
+        "idm",
+        "--episodes",
+        "1",
+        "--reasoner-styles",
+        "--results",
+        results_arg,
+        "--name",
+        "asked",
+        "--quiet",
+    ]));
+    assert!(asked.contains("| merge | idm | "), "{asked}");
     let notes = dir.join("notes.md");
     std::fs::write(&notes, "The gaps, explained by hand.\n").expect("notes");
     let out = dir.join("docs/RESULTS.md");
@@ -665,7 +682,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "--notes",
         notes.to_str().expect("utf-8 path"),
     ]));
-    assert!(printed.contains("3 runs"), "{printed}");
+    assert!(printed.contains("4 runs"), "{printed}");
     let report = std::fs::read_to_string(&out).expect("report written");
     for needle in [
         "## Targets and where we stand",
@@ -678,6 +695,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "Reasoner verdict (actor-reasoner)",
         "ceiling: perfect observer of motion (idm runs)",
         "The words themselves",
+        "LLM alone (its own style answer) (idm runs",
         "## Generalisation",
         "| intersection | 1 | idm (HV caution x0.8) | ",
         "## Retrieval time against reasoning time",
