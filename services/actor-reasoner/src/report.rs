@@ -627,7 +627,14 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
     }
     for run in runs.iter().filter(|r| r.is_nominal()) {
         for row in &run.reasoner_styles {
-            let (verdict, llm) = crate::reasoner_styles::cells(&row.score);
+            let score = &row.score;
+            let n = score.total.len();
+            let verdict: Vec<String> = (0..n)
+                .map(|k| accuracy_cell(score.verdict_correct[k], score.total[k]))
+                .collect();
+            let llm: Vec<String> = (0..n)
+                .map(|k| accuracy_cell(score.llm_correct[k], score.llm_answered[k]))
+                .collect();
             for (source, cells) in [
                 ("Reasoner verdict beside the observer", verdict),
                 ("LLM alone (its own style answer)", llm),
