@@ -201,7 +201,10 @@ fn a_run_recorded_straight_from_shared_memory_loses_no_message() {
     for topic in ["scene", "command", "actuation", "verdict"] {
         let key = format!("av/testcar/{topic}");
         let seen = sequences.get(&key).cloned().unwrap_or_default();
-        assert!(seen.len() > 10, "{key}: {} messages", seen.len());
+        // The Reasoner's verdicts come as fast as the CPU lets the model run (a busy machine
+        // gives a handful per episode); the 10 Hz topics give one per step.
+        let enough = if topic == "verdict" { 2 } else { 10 };
+        assert!(seen.len() > enough, "{key}: {} messages", seen.len());
         assert_eq!(recorded.get(&key).copied(), Some(seen.len() as u64));
         // Every message its publisher numbered, from the first one recorded on: none lost.
         for pair in seen.windows(2) {
