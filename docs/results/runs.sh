@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every run behind docs/RESULTS.md, in the order they ran (from the run files' command
 # lines). Needs the memory they name: train it with the command in docs/results/notes.md.
-# The runs wrote to out/results (session 5) or out/results-v2/runs (session 6); their run
+# The runs wrote to out/results (session 5), out/results-v2/runs (session 6) or out/results-v3/runs
+# (session 7); their run
 # files were copied here.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -27,4 +28,9 @@ actor-reasoner eval --scenario intersection --policy actor-reasoner --episodes 1
 actor-reasoner eval --scenario intersection --policy actor-reasoner --episodes 100 --guard --hv-caution-scale 1.25 --empty-layer nearest --memory out/results-v2/memory.sqlite --reasoner-latency-ms 1000 --seed 101 --quiet --results out/results-v2/runs --name ar-guard-intersection-caution1.25
 actor-reasoner eval --scenario intersection --policy actor-reasoner --episodes 100 --guard --hv-caution-scale 0.8 --memory out/results-v2/memory.sqlite --reasoner-latency-ms 1000 --empty-layer nearest --seed 101 --quiet --results out/results-v2/runs --name ar-guard-intersection-caution0.8
 actor-reasoner eval --scenario intersection --policy actor-reasoner --episodes 100 --empty-layer slower --memory out/results-v2/memory.sqlite --reasoner-latency-ms 1000 --seed 101 --quiet --results out/results-v2/runs --name ar-reference-rule-intersection
+# Session 7 (issue 8): the observer's ceiling and the Reasoner beside the observer, 300 baseline
+# encounters per scenario (about 15 min each on 2 cores: three Reasoner calls per encounter).
+for sc in intersection roundabout merge; do
+  actor-reasoner eval --scenario $sc --policy idm --episodes 300 --seed 101 --reasoner-styles --quiet --results out/results-v3/runs --name styles-$sc
+done
 actor-reasoner report --results docs/results --out docs/RESULTS.md --notes docs/results/notes.md
