@@ -250,13 +250,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let mut config = WorldConfig {
         human_rationality: args.human_rationality,
         phrase_book: args.phrases.book(crate::intent_cmd::SplitArg::Heldout)?,
-        // For the style-identifiability ceiling printed beside the observer.
-        keep_counterfactuals: true,
         ..WorldConfig::default()
     };
     for style in &mut config.game.styles {
         style.weights.ttc *= args.hv_caution_scale;
     }
+    // The observed baseline runs also replay every step under each style, for the ceiling
+    // printed beside the observer; the Actor-Reasoner runs have no use for it.
+    let observed_config = WorldConfig {
+        keep_counterfactuals: true,
+        ..config.clone()
+    };
     let baselines: Vec<BaselineKind> = policies.iter().filter_map(|p| p.baseline()).collect();
     let variants: Vec<agent::Variant> = policies.iter().filter_map(|p| p.variant()).collect();
     let jobs: Vec<(ScenarioKind, BaselineKind)> = scenarios
@@ -319,6 +323,20 @@ pub fn run(args: EvalArgs) -> Result<()> {
             hv_count,
             style: None,
         };
+        let record_trajectories = trajectories.is_some();
+        let one = |episode: u64, reasoner: Option<&mut models::reasoner::Reasoner>| {
+            let run = run_observed(
+                kind,
+                *policy,
+                args.seed,
+                episode,
+                &observed_config,
+                record_trajectories,
+                reasoner,
+            );
+            progress.inc(1);
+            run
+        };
         let observed: Vec<Observed> = if args.reasoner_styles {
             // One Reasoner per worker, each taking every n-th episode.
             let workers = (rayon::current_num_threads() as u64).clamp(1, args.episodes);
@@ -328,19 +346,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
                     let mut reasoner = styles_reasoner(&args)?;
                     (worker..args.episodes)
                         .step_by(workers as usize)
-                        .map(|episode| {
-                            let run = run_observed(
-                                kind,
-                                *policy,
-                                args.seed,
-                                episode,
-                                &config,
-                                trajectories.is_some(),
-                                Some(&mut reasoner),
-                            );
-                            progress.inc(1);
-                            run.map(|r| (episode, r))
-                        })
+                        .map(|episode| one(episode, Some(&mut reasoner)).map(|r| (episode, r)))
                         .collect()
                 })
                 .collect::<Result<Vec<_>>>()?
@@ -352,19 +358,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         } else {
             (0..args.episodes)
                 .into_par_iter()
-                .map(|episode| {
-                    let run = run_observed(
-                        kind,
-                        *policy,
-                        args.seed,
-                        episode,
-                        &config,
-                        trajectories.is_some(),
-                        None,
-                    );
-                    progress.inc(1);
-                    run
-                })
+                .map(|episode| one(episode, None))
                 .collect::<Result<_>>()?
         };
         let mut scores: Vec<ObserverScore> =
