@@ -102,9 +102,27 @@ fn a_human_who_changes_its_mind_is_followed() {
 }
 
 fn score(scenario: ScenarioKind, style: DrivingStyle, episodes: u64) -> ObserverScore {
-    let config = WorldConfig::default();
+    score_with(
+        scenario,
+        style,
+        episodes,
+        77,
+        &WorldConfig::default(),
+        &[1.0, 2.0, 3.0, 20.0],
+    )
+}
+
+/// The observer's score over `episodes` IDM episodes of humans of one style.
+fn score_with(
+    scenario: ScenarioKind,
+    style: DrivingStyle,
+    episodes: u64,
+    seed: u64,
+    config: &WorldConfig,
+    at_s: &[f64],
+) -> ObserverScore {
     let observer = ObserverConfig::default();
-    let mut total = ObserverScore::new(&[1.0, 2.0, 3.0, 20.0]);
+    let mut total = ObserverScore::new(at_s);
     for episode in 0..episodes {
         let kind = EpisodeKind {
             scenario,
@@ -114,9 +132,9 @@ fn score(scenario: ScenarioKind, style: DrivingStyle, episodes: u64) -> Observer
         let (tracker, run) = run_observed_episode(
             kind,
             BaselineKind::Idm,
-            77,
+            seed,
             episode,
-            &config,
+            config,
             &observer,
             false,
         )
@@ -177,28 +195,9 @@ fn the_perfect_observer_never_rules_out_the_true_style() {
         keep_counterfactuals: true,
         ..WorldConfig::default()
     };
-    let observer = ObserverConfig::default();
     for scenario in ScenarioKind::ALL {
         for style in DrivingStyle::ALL {
-            let mut total = ObserverScore::new(&[1.0, 3.0, 20.0]);
-            for episode in 0..15 {
-                let kind = EpisodeKind {
-                    scenario: *scenario,
-                    hv_count: 1,
-                    style: Some(*style),
-                };
-                let (tracker, run) = run_observed_episode(
-                    kind,
-                    BaselineKind::Idm,
-                    78,
-                    episode,
-                    &config,
-                    &observer,
-                    false,
-                )
-                .expect("episode");
-                total.add(&tracker, &run.record);
-            }
+            let total = score_with(*scenario, *style, 15, 78, &config, &[1.0, 3.0, 20.0]);
             let own_bit = 1usize << style.code();
             for (k, counts) in total.possible_styles.iter().enumerate() {
                 let humans: usize = counts.iter().map(|c| c[style.code() as usize]).sum();
