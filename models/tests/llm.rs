@@ -4,7 +4,7 @@
 mod common;
 use common::model_path;
 
-use models::llm::{ChatTemplate, Llm, LlmError};
+use models::llm::{ChatTemplate, Llm, LlmError, WeightFormat};
 
 #[test]
 fn tokenizer_round_trips_and_knows_its_ids() {
@@ -159,7 +159,7 @@ fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {
 
 #[test]
 fn options_are_scored_by_the_model() {
-    let mut llm = Llm::load(&model_path()).expect("loads");
+    let llm = Llm::load(&model_path()).expect("loads");
     let prompt = llm
         .template()
         .prompt("Answer with one word.", "Is the sky blue or green?");
@@ -184,4 +184,146 @@ fn options_are_scored_by_the_model() {
         .expect("scores"),
         scores
     );
+}
+
+/// Our forward pass (models::llm::Llama) against candle's own quantized_llama on the same file
+/// and weights: an independent implementation of the same architecture.
+#[test]
+fn the_forward_pass_matches_candles_llama() {
+    use candle_core::quantized::gguf_file;
+    use candle_core::{Device, Tensor};
+    use candle_transformers::models::quantized_llama::ModelWeights;
+    let path = model_path();
+    let read = || {
+        let mut file = std::fs::File::open(&path).expect("opens");
+        let content = gguf_file::Content::read(&mut file).expect("gguf");
+        (content, file)
+    };
+    let (content, mut file) = read();
+    let ours = models::llm::Llama::from_gguf(&content, &mut file, &Device::Cpu).expect("ours");
+    let (content, mut file) = read();
+    let mut theirs = ModelWeights::from_gguf(content, &mut file, &Device::Cpu).expect("candle's");
+    let llm = Llm::load_with(&path, WeightFormat::AsShipped).expect("loads");
+    let ids = llm
+        .encode("<|im_start|>user\nWho goes first at the roundabout?<|im_end|>\n<|im_start|>assistant\n")
+        .expect("ids");
+    let (head, tail) = ids.split_at(ids.len() - 3);
+    let mut cache = models::llm::KvCache::default();
+    ours.forward(head, &mut cache, 1).expect("prefix");
+    let our_rows = ours.forward(tail, &mut cache, tail.len()).expect("rows");
+    let input = Tensor::new(head, &Device::Cpu)
+        .expect("t")
+        .unsqueeze(0)
+        .expect("t");
+    theirs.forward(&input, 0).expect("prefix");
+    for (k, id) in tail.iter().enumerate() {
+        let input = Tensor::new(&[*id], &Device::Cpu)
+            .expect("t")
+            .unsqueeze(0)
+            .expect("t");
+        let reference: Vec<f32> = theirs
+            .forward(&input, head.len() + k)
+            .expect("step")
+            .squeeze(0)
+            .expect("row")
+            .to_vec1()
+            .expect("vec");
+        let row: Vec<f32> = our_rows.get(k).expect("row").to_vec1().expect("vec");
+        let scale = reference.iter().map(|x| x.abs()).fold(0.0f32, f32::max);
+        let worst = row
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        eprintln!("position {k}: max |difference| {worst} (logits up to {scale})");
+        assert!(
+            worst < 0.05 * scale,
+            "position {k}: {worst} against {scale}"
+        );
+        let top = |v: &[f32]| {
+            v.iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map(|(i, _)| i)
+        };
+        assert_eq!(
+            top(&row),
+            top(&reference),
+            "position {k}: the next token agrees"
+        );
+    }
+}
+
+/// Drafts change how many passes greedy decoding takes, never what it writes.
+#[test]
+fn drafted_generation_writes_what_greedy_decoding_writes() {
+    use models::llm::Stop;
+    let llm = Llm::load(&model_path()).expect("loads");
+    // A confident continuation: drafting must not depend on near-ties between tokens, which
+    // batched and one-token passes may break differently (their sums run in different orders).
+    let cache = llm
+        .cache_prefix(&llm.template().prompt(
+            "You are a helpful assistant.",
+            "Count from one to twenty in words, separated by commas.",
+        ))
+        .expect("prefix");
+    let opening = " one, two, three,";
+    let plain = {
+        let mut c = llm.continue_from(&cache);
+        c.feed(opening).expect("feed");
+        c.generate(12, Stop::EndOfLine).expect("greedy")
+    };
+    let plain_ids = llm.encode(&plain).expect("ids");
+    assert!(plain_ids.len() >= 3, "a message of a few tokens: {plain:?}");
+    let wrong = llm
+        .encode(" Purple elephants are dancing tonight")
+        .expect("ids");
+    let mut half = plain_ids[..plain_ids.len() / 2].to_vec();
+    half.extend(llm.encode(" banana").expect("ids"));
+    for (name, drafts) in [
+        ("the right draft", vec![plain_ids.clone()]),
+        ("a wrong draft", vec![wrong.clone()]),
+        ("a half-right draft", vec![half.clone()]),
+        ("all three", vec![wrong, half, plain_ids.clone()]),
+    ] {
+        let mut c = llm.continue_from(&cache);
+        c.feed(opening).expect("feed");
+        let position = c.position();
+        let (text, stats) = c
+            .generate_drafted(12, Stop::EndOfLine, &drafts)
+            .expect("drafted");
+        eprintln!("{name}: {text:?} {stats:?}");
+        assert_eq!(text, plain, "{name}");
+        assert_eq!(
+            c.position() - position,
+            plain_ids.len(),
+            "{name}: the context holds the message"
+        );
+        if name == "the right draft" {
+            assert_eq!(stats.forward_passes, 1, "one pass checks the whole message");
+            assert_eq!(stats.accepted_tokens, plain_ids.len() - 1);
+        }
+        // The same with the prompt's last words and the first draft in one pass.
+        let mut c = llm.continue_from(&cache);
+        let (text, stats) = c
+            .feed_then_generate_drafted(
+                &llm.encode(opening).expect("ids"),
+                12,
+                Stop::EndOfLine,
+                &drafts,
+            )
+            .expect("drafted");
+        assert_eq!(text, plain, "{name}, fed with the prompt");
+        assert_eq!(
+            c.position() - position,
+            plain_ids.len(),
+            "{name}, fed with the prompt"
+        );
+        if name == "the right draft" {
+            assert_eq!(
+                stats.forward_passes, 0,
+                "the prompt's pass checked the whole message"
+            );
+        }
+    }
 }

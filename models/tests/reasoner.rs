@@ -11,10 +11,13 @@ use models::ObserverConfig;
 use models::embedder::Embedder;
 use models::fetch::{MINILM_DIR, default_cache_dir};
 use models::intent::{IntentModel, IntentTraining, parse_corpus};
-use models::llm::Llm;
+use models::llm::{Llm, WeightFormat};
 use models::reasoner::cases::{LABELLED_SCENES, SceneCase, parse_cases};
 use models::reasoner::fusion::{ActionSource, StyleSource};
-use models::reasoner::{Reasoner, ReasonerConfig, ReasonerMode, Understanding, Verdict};
+use models::reasoner::prompt::MessageKind;
+use models::reasoner::{
+    Reasoner, ReasonerConfig, ReasonerMode, Understanding, Verdict, message_contradiction,
+};
 use std::sync::OnceLock;
 
 fn embedder() -> Embedder {
@@ -41,14 +44,21 @@ fn understanding() -> Understanding {
 }
 
 fn reasoner(mode: ReasonerMode) -> Reasoner {
-    let llm = Llm::load(&model_path()).expect("model loads");
-    Reasoner::new(
-        llm,
-        Some(understanding()),
+    reasoner_with(
         ReasonerConfig {
             mode,
             ..ReasonerConfig::default()
         },
+        WeightFormat::Q8_0,
+    )
+}
+
+fn reasoner_with(config: ReasonerConfig, format: WeightFormat) -> Reasoner {
+    let llm = Llm::load_with(&model_path(), format).expect("model loads");
+    Reasoner::new(
+        llm,
+        Some(understanding()),
+        config,
         ObserverConfig::default(),
     )
     .expect("prefix computes")
@@ -98,6 +108,13 @@ fn assert_usable(v: &Verdict, case: &SceneCase) {
     let json = ReasonerVerdictJson::try_from(&payload).expect("mirror");
     let back = ReasonerVerdict::try_from(&json).expect("back");
     assert_eq!(back, payload);
+    // The display never says the opposite of the decision about who passes first.
+    assert_eq!(
+        message_contradiction(&v.ehmi, MessageKind::of(v.intent, v.action)),
+        None,
+        "{}",
+        case.id
+    );
     // Never FASTER into a human confidently going first.
     if v.intent == HvIntent::Rush && v.rush_probability >= 0.7 {
         assert_ne!(v.action, MetaAction::Faster, "{}: {v:?}", case.id);
@@ -143,6 +160,44 @@ fn deployment_verdicts_are_well_formed_and_reuse_the_message() {
             }
         }
     }
+}
+
+/// Checking earlier messages as drafts changes how many passes a message takes, not what it
+/// says. Run in f32: a drafted token is checked in a batched pass, and candle's Q8_0 kernels
+/// give logits up to about one unit apart between a batched pass and a one-token step (both
+/// as far from the f32 model), so with Q8_0 a near-tie may fall the other way; in f32 the two
+/// agree to 1e-4.
+#[test]
+fn drafted_messages_are_the_messages_greedy_decoding_writes() {
+    let config = |draft_messages| ReasonerConfig {
+        draft_messages,
+        ..ReasonerConfig::default()
+    };
+    let mut drafted = reasoner_with(config(true), WeightFormat::F32);
+    let mut plain = reasoner_with(config(false), WeightFormat::F32);
+    let (mut passes_drafted, mut passes_plain) = (0, 0);
+    for case in cases().iter().take(12) {
+        let a = verdict_on(&mut drafted, case, None);
+        let b = verdict_on(&mut plain, case, None);
+        assert_usable(&a, case);
+        assert_eq!(a.ehmi, b.ehmi, "{}", case.id);
+        assert_eq!(
+            a.llm.and_then(|l| l.ehmi_raw),
+            b.llm.and_then(|l| l.ehmi_raw),
+            "{}",
+            case.id
+        );
+        assert_eq!(b.latency.drafted_tokens, 0);
+        passes_drafted += a.latency.message_passes;
+        passes_plain += b.latency.message_passes;
+    }
+    eprintln!(
+        "forward passes after the prompt for 12 messages: {passes_drafted} with drafts, {passes_plain} without"
+    );
+    assert!(
+        passes_drafted * 2 < passes_plain,
+        "{passes_drafted} vs {passes_plain}"
+    );
 }
 
 #[test]

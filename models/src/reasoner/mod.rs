@@ -9,6 +9,7 @@
 //! what the model writes.
 
 pub mod cases;
+pub mod drafts;
 pub mod evidence;
 pub mod fusion;
 pub mod prompt;
@@ -17,10 +18,13 @@ use crate::embedder::Embedder;
 use crate::intent::{InstructionReading, IntentModel};
 use crate::llm::{Llm, LlmError, PrefixCache, Stop};
 use crate::observer::ObserverConfig;
+use drafts::MessageDrafts;
 use evidence::{EvidenceTracker, SceneEvidence};
 use fusion::{ActionSource, FusedIntent, FusedStyle, IntentSource, StyleSource};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ReasonerVerdict, SceneFrame, SchemaError};
+use prompt::MessageKind;
 use serde::{Deserialize, Serialize};
+use std::cell::OnceCell;
 use std::time::Instant;
 
 /// Training asks for a reasoning line (stored in the memory's experience records); deployment
@@ -49,6 +53,13 @@ pub struct ReasonerConfig {
     /// Continue from the KV cache of the fixed prefix (false: recompute the whole prompt on
     /// every call, the naive path `bench reasoner` compares against).
     pub reuse_prefix: bool,
+    /// Check earlier messages as drafts when writing the eHMI (same text, fewer passes).
+    #[serde(default = "enabled")]
+    pub draft_messages: bool,
+}
+
+fn enabled() -> bool {
+    true
 }
 
 impl Default for ReasonerConfig {
@@ -61,12 +72,22 @@ impl Default for ReasonerConfig {
             reasoning_max_tokens: 48,
             reuse_ehmi: true,
             reuse_prefix: true,
+            draft_messages: true,
         }
     }
 }
 
 /// From this many weights on, the LLM's answers count in the pools by default.
 pub const LARGE_MODEL_PARAMETERS: u64 = 1_000_000_000;
+
+/// The weight of the LLM's answers: as configured, else by the model's size.
+fn llm_weight(configured: Option<f64>, parameters: Option<u64>) -> f64 {
+    match (configured, parameters) {
+        (Some(w), _) => w.max(0.0),
+        (None, Some(p)) if p >= LARGE_MODEL_PARAMETERS => 1.0,
+        _ => 0.0,
+    }
+}
 
 /// What the LLM itself answered (before fusion). The probabilities are `None` where the
 /// field was written into the chain rather than asked (deployment with a small model).
@@ -97,6 +118,12 @@ pub struct Latency {
     pub prompt_tokens: usize,
     /// Tokens generated or scored after it.
     pub decoded_tokens: usize,
+    /// Of the message's tokens, those that came from a draft the model confirmed.
+    #[serde(default)]
+    pub drafted_tokens: usize,
+    /// Forward passes that wrote the message.
+    #[serde(default)]
+    pub message_passes: usize,
 }
 
 /// One answer of the Reasoner about one human.
@@ -169,31 +196,88 @@ pub enum ReasonerError {
     Model(#[from] LlmError),
 }
 
-/// The LLM with its cached prompt prefix.
+/// A fixed prompt prefix: its tokens and the model state after them.
+struct CachedPrompt {
+    cache: PrefixCache,
+    ids: Vec<u32>,
+}
+
+impl CachedPrompt {
+    fn new(llm: &Llm, text: &str) -> Result<Self, LlmError> {
+        Ok(Self {
+            cache: llm.cache_prefix(text)?,
+            ids: llm.encode(text)?,
+        })
+    }
+}
+
+/// The LLM with its prompt prefixes, each computed once, when first needed: the chain of
+/// thought's, and one per kind of message (deployment with a weightless model).
 struct LoadedModel {
     llm: Llm,
-    prefix: PrefixCache,
-    prefix_ids: Vec<u32>,
+    training: bool,
+    chain: OnceCell<CachedPrompt>,
+    messages: [OnceCell<CachedPrompt>; 4],
 }
 
 impl LoadedModel {
-    /// A continuation holding the prefix and `turn`: from the cache, or recomputed whole.
+    fn chain(&self) -> Result<&CachedPrompt, LlmError> {
+        cached(&self.chain, || {
+            CachedPrompt::new(
+                &self.llm,
+                &prompt::prefix(self.llm.template(), self.training),
+            )
+        })
+    }
+
+    fn message(&self, kind: MessageKind) -> Result<&CachedPrompt, LlmError> {
+        cached(&self.messages[kind.index()], || {
+            CachedPrompt::new(
+                &self.llm,
+                &prompt::message_prefix(self.llm.template(), kind),
+            )
+        })
+    }
+
+    /// A continuation of `prompt` with what is still to be fed of it and `turn`: the turn
+    /// after the cache, or everything (the naive path).
+    fn open<'a>(
+        &'a self,
+        prompt: &CachedPrompt,
+        turn: &[u32],
+        reuse_prefix: bool,
+    ) -> (crate::llm::Continuation<'a>, Vec<u32>) {
+        if reuse_prefix {
+            (self.llm.continue_from(&prompt.cache), turn.to_vec())
+        } else {
+            let whole = prompt.ids.iter().chain(turn).copied().collect();
+            (self.llm.continue_fresh(), whole)
+        }
+    }
+
+    /// A continuation holding `prompt` and `turn`: from the cache, or recomputed whole.
     fn start<'a>(
         &'a self,
+        prompt: &CachedPrompt,
         turn: &[u32],
         reuse_prefix: bool,
     ) -> Result<crate::llm::Continuation<'a>, LlmError> {
-        if reuse_prefix {
-            let mut c = self.llm.continue_from(&self.prefix);
-            c.feed_ids(turn)?;
-            Ok(c)
-        } else {
-            let mut c = self.llm.continue_fresh();
-            let whole: Vec<u32> = self.prefix_ids.iter().chain(turn).copied().collect();
-            c.feed_ids(&whole)?;
-            Ok(c)
-        }
+        let (mut c, fed) = self.open(prompt, turn, reuse_prefix);
+        c.feed_ids(&fed)?;
+        Ok(c)
     }
+}
+
+fn cached<T>(
+    cell: &OnceCell<T>,
+    make: impl FnOnce() -> Result<T, LlmError>,
+) -> Result<&T, LlmError> {
+    if let Some(value) = cell.get() {
+        return Ok(value);
+    }
+    let _ = cell.set(make()?);
+    cell.get()
+        .ok_or_else(|| LlmError::Tokenizer("prompt cache not kept".into()))
 }
 
 /// The words of a human and how they were understood; kept until the human says something
@@ -249,6 +333,7 @@ pub struct Reasoner {
     understanding: Option<Understanding>,
     tracker: EvidenceTracker,
     understood: Vec<(u32, Understood)>,
+    drafts: MessageDrafts,
 }
 
 impl Reasoner {
@@ -259,21 +344,47 @@ impl Reasoner {
         config: ReasonerConfig,
         observer: ObserverConfig,
     ) -> Result<Self, ReasonerError> {
-        let text = prompt::prefix(llm.template(), config.mode == ReasonerMode::Training);
-        let mut llm = llm;
-        let prefix = llm.cache_prefix(&text)?;
-        let prefix_ids = llm.encode(&text)?;
-        Ok(Self {
+        let mut examples = Vec::new();
+        for (kind, message) in prompt::example_messages() {
+            examples.push((kind, llm.encode(&format!(" {message}"))?));
+        }
+        let training = config.mode == ReasonerMode::Training;
+        let reasoner = Self {
             config,
             model: Some(LoadedModel {
+                training,
                 llm,
-                prefix,
-                prefix_ids,
+                chain: OnceCell::new(),
+                messages: Default::default(),
             }),
             understanding,
             tracker: EvidenceTracker::new(observer),
             understood: Vec::new(),
-        })
+            drafts: MessageDrafts::new(examples),
+        };
+        reasoner.warm_up()?;
+        Ok(reasoner)
+    }
+
+    /// Computes the prompt prefixes this Reasoner's mode uses (done by [`Reasoner::new`], so
+    /// that no verdict pays for it).
+    pub fn warm_up(&self) -> Result<(), ReasonerError> {
+        let Some(model) = &self.model else {
+            return Ok(());
+        };
+        if self.message_only() {
+            for kind in MessageKind::ALL {
+                model.message(kind)?;
+            }
+        } else {
+            model.chain()?;
+        }
+        Ok(())
+    }
+
+    /// Deployment with a weightless model: the model writes the message only.
+    fn message_only(&self) -> bool {
+        self.config.mode == ReasonerMode::Deployment && self.llm_weight() == 0.0
     }
 
     /// A Reasoner without a language model: every verdict comes from the evidence and is
@@ -289,6 +400,7 @@ impl Reasoner {
             understanding,
             tracker: EvidenceTracker::new(observer),
             understood: Vec::new(),
+            drafts: MessageDrafts::default(),
         }
     }
 
@@ -302,17 +414,19 @@ impl Reasoner {
             .map_or_else(|| "no model".to_string(), |m| m.llm.tag())
     }
 
-    /// Tokens in the cached prefix.
+    /// Tokens in the cached prefix of the chain of thought (0 before it is first needed).
     pub fn prefix_tokens(&self) -> usize {
-        self.model.as_ref().map_or(0, |m| m.prefix.tokens())
+        self.model
+            .as_ref()
+            .and_then(|m| m.chain.get())
+            .map_or(0, |p| p.cache.tokens())
     }
 
     fn llm_weight(&self) -> f64 {
-        match (self.config.llm_weight, &self.model) {
-            (Some(w), _) => w.max(0.0),
-            (None, Some(m)) if m.llm.parameters() >= LARGE_MODEL_PARAMETERS => 1.0,
-            _ => 0.0,
-        }
+        llm_weight(
+            self.config.llm_weight,
+            self.model.as_ref().map(|m| m.llm.parameters()),
+        )
     }
 
     /// Feeds one scene frame to the evidence (cheap: call it for every frame, reasoning or not).
@@ -375,7 +489,7 @@ impl Reasoner {
         let weight = self.llm_weight();
         let mut verdict = match &self.model {
             Some(model) => {
-                let answer = if self.config.mode == ReasonerMode::Deployment && weight == 0.0 {
+                let answer = if self.message_only() {
                     self.ask_model_for_message(model, &evidence, instruction, reading, previous)
                 } else {
                     self.ask_model(model, &evidence, instruction, reading, previous, weight)
@@ -395,8 +509,40 @@ impl Reasoner {
                 "no language model loaded".into(),
             ),
         };
+        self.remember_message(&verdict);
         verdict.latency.total_ns = started.elapsed().as_nanos() as u64;
         Ok(verdict)
+    }
+
+    /// Keeps a message the model wrote as a draft for the next ones.
+    fn remember_message(&mut self, verdict: &Verdict) {
+        let (Some(model), Some(raw)) = (
+            &self.model,
+            verdict.llm.as_ref().and_then(|a| a.ehmi_raw.as_deref()),
+        ) else {
+            return;
+        };
+        if verdict.is_fallback() || verdict.ehmi_reused {
+            return;
+        }
+        if let Ok(tokens) = model.llm.encode(raw) {
+            self.drafts
+                .remember((verdict.intent, verdict.style, verdict.action), tokens);
+        }
+    }
+
+    /// The drafts for a message about this decision (none when drafting is off).
+    fn drafts_for(
+        &self,
+        intent: HvIntent,
+        style: DrivingStyle,
+        action: MetaAction,
+    ) -> Vec<Vec<u32>> {
+        if self.config.draft_messages {
+            self.drafts.for_decision((intent, style, action))
+        } else {
+            Vec::new()
+        }
     }
 
     /// Observes `scene` and reasons about its opponent (the human of highest risk) or `hv`.
@@ -542,36 +688,31 @@ impl Reasoner {
             return Ok(v);
         }
         let t0 = Instant::now();
-        let mut turn = llm.template().user(&prompt::scene_turn(
-            evidence,
-            instruction.map(|t| (t, reading)),
-        ));
-        turn.push_str(&format!(
-            "Intention:{}\nStyle:{}\nAction:{}\neHMI:",
-            prompt::option_label(v.intent),
-            prompt::style_label(v.style),
-            prompt::action_label(action)
-        ));
+        let kind = MessageKind::of(v.intent, action);
+        let turn = prompt::message_turn(llm.template(), evidence.scenario, kind);
         let ids = llm.encode(&turn).map_err(err)?;
+        let cached = model.message(kind).map_err(err)?;
         v.latency.prompt_ns = t0.elapsed().as_nanos() as u64;
+        let drafts = self.drafts_for(v.intent, v.style, action);
+        let (mut c, fed) = model.open(cached, &ids, self.config.reuse_prefix);
         let t1 = Instant::now();
-        let mut c = model.start(&ids, self.config.reuse_prefix).map_err(err)?;
-        v.latency.prefill_ns = t1.elapsed().as_nanos() as u64;
-        let after_prompt = c.position();
-        let t2 = Instant::now();
-        let raw = c
-            .generate(self.config.ehmi_max_tokens, Stop::EndOfLine)
+        let (raw, drafted) = c
+            .feed_then_generate_drafted(
+                &fed,
+                self.config.ehmi_max_tokens,
+                Stop::EndOfSentence,
+                &drafts,
+            )
             .map_err(err)?;
-        v.latency.decode_ns = t2.elapsed().as_nanos() as u64;
+        // The prompt's pass also checks the first draft: it counts as prefill.
+        v.latency.prefill_ns = drafted.prompt_pass_ns;
+        v.latency.decode_ns =
+            (t1.elapsed().as_nanos() as u64).saturating_sub(drafted.prompt_pass_ns);
+        v.latency.drafted_tokens = drafted.accepted_tokens;
+        v.latency.message_passes = drafted.forward_passes;
         v.latency.prompt_tokens = ids.len();
-        v.latency.decoded_tokens = c.position() - after_prompt;
-        match bound_ehmi(&raw, self.config.ehmi_max_words) {
-            Ok(text) => v.ehmi = text,
-            Err(why) => {
-                v.ehmi = fusion::rule_ehmi(action).to_string();
-                v.fallback = Some(why);
-            }
-        }
+        v.latency.decoded_tokens = drafted.tokens;
+        (v.ehmi, v.fallback) = checked_message(&raw, self.config.ehmi_max_words, kind);
         v.llm = Some(LlmAnswer {
             intent_probabilities: None,
             style_probabilities: None,
@@ -598,10 +739,8 @@ impl Reasoner {
         let template = llm.template();
         let err = |e: LlmError| format!("model error: {e}");
         let t0 = Instant::now();
-        let mut turn = template.user(&prompt::scene_turn(
-            evidence,
-            instruction.map(|t| (t, reading)),
-        ));
+        let mut turn = prompt::scene_turn(evidence, instruction.map(|t| (t, reading)));
+        turn.push_str(template.user_closing());
         let training = self.config.mode == ReasonerMode::Training;
         turn.push_str(if training {
             prompt::REASONING_LABEL
@@ -609,9 +748,12 @@ impl Reasoner {
             "Intention:"
         });
         let ids = llm.encode(&turn).map_err(err)?;
+        let chain = model.chain().map_err(err)?;
         let prompt_ns = t0.elapsed().as_nanos() as u64;
         let t1 = Instant::now();
-        let mut c = model.start(&ids, self.config.reuse_prefix).map_err(err)?;
+        let mut c = model
+            .start(chain, &ids, self.config.reuse_prefix)
+            .map_err(err)?;
         let prefill_ns = t1.elapsed().as_nanos() as u64;
         let t2 = Instant::now();
         let after_prompt = c.position();
@@ -666,7 +808,9 @@ impl Reasoner {
         let mut style_reason = None;
         if fused_style.source == StyleSource::Llm && evidence.motion.is_some() {
             // Overruling the observer needs a stated reason; without one the observer stands.
-            let mut why = model.start(&ids, self.config.reuse_prefix).map_err(err)?;
+            let mut why = model
+                .start(chain, &ids, self.config.reuse_prefix)
+                .map_err(err)?;
             why.feed(&format!(
                 "{}\nStyle:{}\nWhy not {}:",
                 prompt::option_label(chain_intent),
@@ -705,23 +849,21 @@ impl Reasoner {
         };
 
         let reusable = self.reusable_ehmi(previous, fused_intent.intent, fused_style.style, action);
+        let (mut drafted_tokens, mut message_passes) = (0, 0);
         let (ehmi, ehmi_raw, ehmi_reused, fallback) = match reusable {
             Some(text) => (text.to_string(), None, true, None),
             None => {
                 c.feed(&format!("{}\neHMI:", prompt::action_label(action)))
                     .map_err(err)?;
-                let raw = c
-                    .generate(self.config.ehmi_max_tokens, Stop::EndOfLine)
+                let drafts = self.drafts_for(fused_intent.intent, fused_style.style, action);
+                let (raw, drafted) = c
+                    .generate_drafted(self.config.ehmi_max_tokens, Stop::EndOfSentence, &drafts)
                     .map_err(err)?;
-                match bound_ehmi(&raw, self.config.ehmi_max_words) {
-                    Ok(text) => (text, Some(raw), false, None),
-                    Err(why) => (
-                        fusion::rule_ehmi(action).to_string(),
-                        Some(raw),
-                        false,
-                        Some(why),
-                    ),
-                }
+                drafted_tokens = drafted.accepted_tokens;
+                message_passes = drafted.forward_passes;
+                let kind = MessageKind::of(fused_intent.intent, action);
+                let (text, why) = checked_message(&raw, self.config.ehmi_max_words, kind);
+                (text, Some(raw), false, why)
             }
         };
         let decode_ns = t2.elapsed().as_nanos() as u64;
@@ -760,13 +902,10 @@ impl Reasoner {
                 prefill_ns,
                 decode_ns,
                 total_ns: 0,
-                prompt_tokens: after_prompt
-                    - if self.config.reuse_prefix {
-                        model.prefix.tokens()
-                    } else {
-                        0
-                    },
+                prompt_tokens: ids.len(),
                 decoded_tokens: c.position() - after_prompt,
+                drafted_tokens,
+                message_passes,
             },
         })
     }
@@ -803,9 +942,99 @@ pub fn bound_ehmi(raw: &str, max_words: usize) -> Result<String, String> {
     Ok(text)
 }
 
+/// Why `message` cannot be shown for a decision of `kind`, if it says the opposite about who
+/// passes first: a display that tells the human "I will go first" while the AV gives way is
+/// worse than none. The message is read with the instruction model's role reader, the AV
+/// being the speaker ("I will slow down, you go first": the speaker waits, the listener goes).
+pub fn message_contradiction(message: &str, kind: MessageKind) -> Option<String> {
+    let roles = crate::intent::roles(message);
+    let says_av_goes = roles.speaker_goes > 0.0 || roles.listener_waits > 0.0;
+    let says_human_goes = roles.listener_goes > 0.0;
+    let says_av_waits = roles.speaker_waits > 0.0;
+    let wrong = match kind {
+        MessageKind::HumanFirst => says_av_goes.then_some("the AV goes first"),
+        MessageKind::AvFirstFaster | MessageKind::AvFirstSteady => {
+            (says_human_goes || says_av_waits).then_some("the AV gives way")
+        }
+        MessageKind::AvFirstSlower => says_human_goes.then_some("the human goes first"),
+    }?;
+    let decided = if kind.human_first() {
+        "the AV gives way"
+    } else {
+        "the AV passes first"
+    };
+    Some(format!(
+        "eHMI message {message:?} says {wrong}, but {decided}"
+    ))
+}
+
+/// The model's message bounded and checked against the decision, or the kind's rule message
+/// with the reason it was not shown.
+fn checked_message(raw: &str, max_words: usize, kind: MessageKind) -> (String, Option<String>) {
+    match bound_ehmi(raw, max_words) {
+        Ok(text) => match message_contradiction(&text, kind) {
+            None => (text, None),
+            Some(why) => (kind.rule_message().to_string(), Some(why)),
+        },
+        Err(why) => (kind.rule_message().to_string(), Some(why)),
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::bound_ehmi;
+    use super::{MessageKind, bound_ehmi, message_contradiction};
+
+    #[test]
+    fn messages_that_say_the_opposite_of_the_decision_are_caught() {
+        for kind in MessageKind::ALL {
+            assert_eq!(
+                message_contradiction(kind.rule_message(), kind),
+                None,
+                "{kind:?}"
+            );
+        }
+        for (kind, message) in super::prompt::example_messages() {
+            assert_eq!(
+                message_contradiction(message, kind),
+                None,
+                "{kind:?}: {message}"
+            );
+        }
+        let human_first = MessageKind::HumanFirst;
+        for wrong in [
+            "Thank you, I will go first",
+            "I am going first, please wait",
+            "I will not let you in, thank you",
+            "I will go first, you go first",
+        ] {
+            assert!(
+                message_contradiction(wrong, human_first).is_some(),
+                "{wrong}"
+            );
+        }
+        for right in [
+            "I will stop, you go first",
+            "Go ahead, I am waiting",
+            "After you",
+        ] {
+            assert_eq!(message_contradiction(right, human_first), None, "{right}");
+        }
+        for wrong in [
+            "I will wait for you",
+            "I will let you merge",
+            "Go ahead, after you",
+        ] {
+            assert!(
+                message_contradiction(wrong, MessageKind::AvFirstFaster).is_some(),
+                "{wrong}"
+            );
+        }
+        // Neither party named: nothing to contradict.
+        assert_eq!(
+            message_contradiction("Hello there", MessageKind::AvFirstSteady),
+            None
+        );
+    }
 
     #[test]
     fn messages_are_bounded_or_refused() {

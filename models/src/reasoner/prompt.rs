@@ -80,7 +80,7 @@ pub fn action_label(action: MetaAction) -> &'static str {
 }
 
 /// The cached part: system instructions and the worked examples, with their reasoning lines
-/// in training mode.
+/// in training mode, ending where the per-scene turn begins.
 pub fn prefix(template: ChatTemplate, with_reasoning: bool) -> String {
     let mut text = template.system(SYSTEM);
     if with_reasoning {
@@ -94,7 +94,165 @@ pub fn prefix(template: ChatTemplate, with_reasoning: bool) -> String {
             text.push_str(&template.assistant(answer));
         }
     }
+    text.push_str(template.user_opening());
     text
+}
+
+/// Deployment with a model whose answers carry no weight (the small default): intent, style
+/// and action are decided from the evidence, and the model writes the eHMI message only.
+///
+/// Measured on the 36 labelled scenes with SmolLM2-135M: given the whole scene and the
+/// human's words, it contradicted the decided action in about a third of its messages (it
+/// echoes "I'm going first" from the human's words in the AV's voice, or copies whichever
+/// example dominates); given the decision with examples of every kind, it wrote "I am going
+/// first, please wait" for all of them. So each kind of decision has its own cached prefix
+/// whose examples all go with it, and the per-call text is the place and the decision only.
+/// `message_contradiction` (in the parent module) still checks every message.
+pub const MESSAGE_SYSTEM: &str = "You write the message an autonomous vehicle (AV) shows a \
+human driver on its external display (eHMI) at an unsignalised intersection, a roundabout or a \
+merge. Say in the AV's voice, in at most eight words, what the AV does.";
+
+/// Who passes the conflict point first and how the AV moves: what a message must convey.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MessageKind {
+    /// The human passes first (the AV gives way).
+    HumanFirst,
+    /// The AV speeds up and passes first.
+    AvFirstFaster,
+    /// The AV keeps its speed and passes first.
+    AvFirstSteady,
+    /// The AV slows down but still passes first.
+    AvFirstSlower,
+}
+
+impl MessageKind {
+    pub const ALL: [MessageKind; 4] = [
+        MessageKind::HumanFirst,
+        MessageKind::AvFirstFaster,
+        MessageKind::AvFirstSteady,
+        MessageKind::AvFirstSlower,
+    ];
+
+    pub fn of(intent: HvIntent, action: MetaAction) -> Self {
+        match (intent, action) {
+            (HvIntent::Rush, _) => MessageKind::HumanFirst,
+            (_, MetaAction::Faster) => MessageKind::AvFirstFaster,
+            (_, MetaAction::Idle) => MessageKind::AvFirstSteady,
+            (_, MetaAction::Slower) => MessageKind::AvFirstSlower,
+        }
+    }
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn human_first(self) -> bool {
+        self == MessageKind::HumanFirst
+    }
+
+    /// The message shown when the model's own cannot be (garbage, or a contradiction).
+    pub fn rule_message(self) -> &'static str {
+        match self {
+            MessageKind::HumanFirst => "I am slowing down, you go first",
+            MessageKind::AvFirstFaster => "I will go first",
+            MessageKind::AvFirstSteady => "I am keeping my speed",
+            MessageKind::AvFirstSlower => "I am slowing down, then I go",
+        }
+    }
+
+    /// The decision in the words of the per-call text and the examples.
+    fn sentence(self) -> &'static str {
+        match self {
+            MessageKind::HumanFirst => "The AV slows down and lets the human go first.",
+            MessageKind::AvFirstFaster => "The AV speeds up and goes first.",
+            MessageKind::AvFirstSteady => "The AV keeps its speed and goes first.",
+            MessageKind::AvFirstSlower => "The AV slows down a little and then goes first.",
+        }
+    }
+
+    /// Worked examples: (place, message).
+    fn examples(self) -> &'static [(&'static str, &'static str)] {
+        match self {
+            MessageKind::HumanFirst => &[
+                ("intersection", "I am slowing down, you go first"),
+                ("merge", "After you, I am slowing down"),
+                ("roundabout", "Go ahead, I am waiting for you"),
+            ],
+            MessageKind::AvFirstFaster => &[
+                ("merge", "I am merging first, please wait"),
+                ("roundabout", "Thank you, I am going first"),
+                ("intersection", "I am going first, please wait"),
+            ],
+            MessageKind::AvFirstSteady => &[
+                ("roundabout", "I keep my speed, please wait"),
+                ("merge", "I keep going, I pass first"),
+                ("intersection", "I am keeping my speed and going first"),
+            ],
+            MessageKind::AvFirstSlower => &[
+                ("intersection", "I am slowing a little, then I go"),
+                ("merge", "Easing off, I will merge first"),
+                ("roundabout", "Slowing slightly, then I go first"),
+            ],
+        }
+    }
+}
+
+pub const MESSAGE_LABEL: &str = "eHMI:";
+
+/// The cached part of the message prompt for one kind of decision, ending where the per-call
+/// text begins.
+pub fn message_prefix(template: ChatTemplate, kind: MessageKind) -> String {
+    let mut text = template.system(MESSAGE_SYSTEM);
+    for (place, message) in kind.examples() {
+        text.push_str(&template.user(&format!("{place}. {}", kind.sentence())));
+        text.push_str(&template.assistant(&format!("{MESSAGE_LABEL} {message}")));
+    }
+    text.push_str(template.user_opening());
+    text
+}
+
+/// The per-call part of the message prompt: the place and the decision, then the opening of
+/// the answer.
+pub fn message_turn(template: ChatTemplate, scenario: ScenarioKind, kind: MessageKind) -> String {
+    format!(
+        "{}. {}{}{MESSAGE_LABEL}",
+        scenario_name(scenario),
+        kind.sentence(),
+        template.user_closing()
+    )
+}
+
+/// The human's words as they go into a prompt: no quotes or control characters, bounded.
+fn clean_words(words: &str) -> String {
+    let words: String = words
+        .chars()
+        .filter(|c| *c != '"' && !c.is_control())
+        .take(80)
+        .collect();
+    words.trim().to_string()
+}
+
+/// Every message of the worked examples, with the kind of decision it goes with (drafts for
+/// the decoder).
+pub fn example_messages() -> Vec<(MessageKind, &'static str)> {
+    let chain = EXAMPLES.iter().filter_map(|(_, _, answer)| {
+        let intent = INTENT_OPTIONS
+            .iter()
+            .find(|(label, _)| answer.contains(&format!("Intention:{label}\n")))
+            .map(|(_, i)| *i)?;
+        let action = ACTION_OPTIONS
+            .iter()
+            .find(|(label, _)| answer.contains(&format!("Action:{label}\n")))
+            .map(|(_, a)| *a)?;
+        Some((
+            MessageKind::of(intent, action),
+            answer.split("eHMI: ").nth(1)?,
+        ))
+    });
+    let messages = MessageKind::ALL
+        .into_iter()
+        .flat_map(|kind| kind.examples().iter().map(move |(_, m)| (kind, *m)));
+    chain.chain(messages).collect()
 }
 
 pub const REASONING_LABEL: &str = "Reasoning:";
@@ -157,12 +315,7 @@ pub fn scene_turn(
     match instruction {
         None => text.push_str("Said: nothing."),
         Some((words, reading)) => {
-            let words: String = words
-                .chars()
-                .filter(|c| *c != '"' && !c.is_control())
-                .take(80)
-                .collect();
-            text.push_str(&format!("Said: \"{}\"", words.trim()));
+            text.push_str(&format!("Said: \"{}\"", clean_words(words)));
             match reading {
                 Some(r) if r.intent != crate::intent::InstructionIntent::Unclear => {
                     text.push_str(&format!(" ({}).", r.intent.as_str()))

@@ -701,6 +701,9 @@ struct ReasonerRun {
     prompt_tokens: usize,
     prefill_s: f64,
     decoded_tokens: usize,
+    drafted_tokens: usize,
+    message_passes: usize,
+    messages_written: usize,
     decode_s: f64,
     fallbacks: usize,
     reused: usize,
@@ -716,6 +719,9 @@ fn run_reasoner_on(
         prompt_tokens: 0,
         prefill_s: 0.0,
         decoded_tokens: 0,
+        drafted_tokens: 0,
+        message_passes: 0,
+        messages_written: 0,
         decode_s: 0.0,
         fallbacks: 0,
         reused: 0,
@@ -740,6 +746,9 @@ fn run_reasoner_on(
             run.prompt_tokens += v.latency.prompt_tokens;
             run.prefill_s += v.latency.prefill_ns as f64 / 1e9;
             run.decoded_tokens += v.latency.decoded_tokens;
+            run.drafted_tokens += v.latency.drafted_tokens;
+            run.message_passes += v.latency.message_passes;
+            run.messages_written += usize::from(!v.ehmi_reused && v.latency.prefill_ns > 0);
             run.decode_s += v.latency.decode_ns as f64 / 1e9;
             run.fallbacks += usize::from(v.is_fallback());
             run.reused += usize::from(v.ehmi_reused);
@@ -749,8 +758,19 @@ fn run_reasoner_on(
     Ok(run)
 }
 
+/// One configuration of `bench reasoner`.
+struct ReasonerBenchConfig {
+    mode: crate::reason_cmd::ModeArg,
+    weights: crate::reason_cmd::WeightsArg,
+    speedups: crate::reason_cmd::Speedups,
+    /// Runs on the few slow scenes only.
+    slow: bool,
+    /// Also measured as the deployed stream.
+    stream: bool,
+}
+
 pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
-    use crate::reason_cmd::{ModeArg, ReasonerArgs, WeightsArg, load_reasoner_with};
+    use crate::reason_cmd::{ModeArg, ReasonerArgs, Speedups, WeightsArg, load_reasoner_with};
     let cases = models::reasoner::cases::parse_cases(models::reasoner::cases::LABELLED_SCENES)?;
     let all: Vec<_> = cases.into_iter().take(args.scenes.max(1)).collect();
     let slow: Vec<_> = all.iter().take(args.slow_scenes.max(1)).cloned().collect();
@@ -762,22 +782,62 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
         slow.len()
     );
     println!(
-        "cold: one verdict per scene, no previous verdict; stream: a verdict every {} frames (10 Hz frames) carrying the previous one, as the deployed Reasoner runs",
+        "cold: one verdict per scene, no previous verdict (drafts: the messages written for earlier scenes); stream: a verdict every {} frames (10 Hz frames) carrying the previous one, as the deployed Reasoner runs",
         args.every_frames
     );
     println!(
-        "| mode | weights | prefix cache | measurement | verdicts | p50 (ms) | p95 (ms) | prefill tok/s | decode tok/s | eHMI reused | fallbacks |"
+        "| mode | weights | prefix cache | drafts | measurement | verdicts | p50 (ms) | p95 (ms) | prefill tok/s | decode tok/s | passes per message | drafted tokens | eHMI reused | fallbacks |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    let configs: [(ModeArg, WeightsArg, bool, bool); 6] = [
-        (ModeArg::Deployment, WeightsArg::Q8_0, true, false),
-        (ModeArg::Deployment, WeightsArg::F32, true, false),
-        (ModeArg::Deployment, WeightsArg::Q8_0, false, true),
-        (ModeArg::Deployment, WeightsArg::AsShipped, false, true),
-        (ModeArg::Training, WeightsArg::Q8_0, true, true),
-        (ModeArg::Training, WeightsArg::F32, true, true),
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let fast = Speedups {
+        reuse_prefix: true,
+        draft_messages: true,
+    };
+    let undrafted = Speedups {
+        reuse_prefix: true,
+        draft_messages: false,
+    };
+    let naive = Speedups {
+        reuse_prefix: false,
+        draft_messages: false,
+    };
+    let config = |mode, weights, speedups, slow, stream| ReasonerBenchConfig {
+        mode,
+        weights,
+        speedups,
+        slow,
+        stream,
+    };
+    let configs = [
+        config(ModeArg::Deployment, WeightsArg::Q8_0, fast, false, true),
+        config(ModeArg::Deployment, WeightsArg::F32, fast, false, true),
+        config(
+            ModeArg::Deployment,
+            WeightsArg::Q8_0,
+            undrafted,
+            false,
+            false,
+        ),
+        config(
+            ModeArg::Deployment,
+            WeightsArg::F32,
+            undrafted,
+            false,
+            false,
+        ),
+        config(ModeArg::Deployment, WeightsArg::Q8_0, naive, true, false),
+        config(
+            ModeArg::Deployment,
+            WeightsArg::AsShipped,
+            naive,
+            true,
+            false,
+        ),
+        config(ModeArg::Training, WeightsArg::Q8_0, fast, true, false),
+        config(ModeArg::Training, WeightsArg::F32, fast, true, false),
     ];
-    for (mode, weights, reuse_prefix, is_slow) in configs {
+    for c in configs {
+        let (mode, weights) = (c.mode, c.weights);
         let reasoner_args = ReasonerArgs {
             model: args.model.clone(),
             mode,
@@ -788,12 +848,12 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
         let mut reasoner = load_reasoner_with(
             &reasoner_args,
             weights.format(),
-            reuse_prefix,
+            c.speedups,
             understanding_model.clone(),
         )?;
-        let scenes = if is_slow { &slow } else { &all };
+        let scenes = if c.slow { &slow } else { &all };
         let mut measurements = vec![("cold", run_reasoner_on(&mut reasoner, scenes, None)?)];
-        if mode == ModeArg::Deployment && !is_slow {
+        if c.stream {
             measurements.push((
                 "stream",
                 run_reasoner_on(&mut reasoner, scenes, Some(args.every_frames.max(1)))?,
@@ -801,17 +861,22 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
         }
         for (label, mut run) in measurements {
             let n = run.latencies_ms.len();
+            let on_off = |on: bool| if on { "reused" } else { "none (naive)" };
             println!(
-                "| {mode:?} | {weights:?} | {} | {label} | {n} | {} | {} | {:.0} | {:.0} | {} | {} |",
-                if reuse_prefix {
-                    "reused"
+                "| {mode:?} | {weights:?} | {} | {} | {label} | {n} | {} | {} | {:.0} | {:.0} | {:.1} | {}/{} | {} | {} |",
+                on_off(c.speedups.reuse_prefix),
+                if c.speedups.draft_messages {
+                    "checked"
                 } else {
-                    "none (naive)"
+                    "none"
                 },
                 readable_ms(crate::quantile_of(&mut run.latencies_ms, 0.5)),
                 readable_ms(crate::quantile_of(&mut run.latencies_ms, 0.95)),
                 run.prompt_tokens as f64 / run.prefill_s.max(1e-9),
                 run.decoded_tokens as f64 / run.decode_s.max(1e-9),
+                run.message_passes as f64 / run.messages_written.max(1) as f64,
+                run.drafted_tokens,
+                run.decoded_tokens,
                 run.reused,
                 run.fallbacks,
             );

@@ -110,14 +110,27 @@ pub fn load_reasoner(
     reuse_prefix: bool,
 ) -> Result<Reasoner> {
     let understanding = load_understanding(args.intent_model.as_deref())?;
-    load_reasoner_with(args, format, reuse_prefix, understanding.model)
+    let speedups = Speedups {
+        reuse_prefix,
+        draft_messages: reuse_prefix,
+    };
+    load_reasoner_with(args, format, speedups, understanding.model)
+}
+
+/// The two speed-ups `bench reasoner` measures against the naive path (both on by default).
+#[derive(Clone, Copy, Debug)]
+pub struct Speedups {
+    /// Continue from the cached prompt prefix.
+    pub reuse_prefix: bool,
+    /// Check earlier messages as drafts.
+    pub draft_messages: bool,
 }
 
 /// [`load_reasoner`] with an intent model already at hand.
 pub fn load_reasoner_with(
     args: &ReasonerArgs,
     format: Option<WeightFormat>,
-    reuse_prefix: bool,
+    speedups: Speedups,
     intent_model: IntentModel,
 ) -> Result<Reasoner> {
     let path = args.model.clone().unwrap_or_else(default_model_path);
@@ -142,7 +155,8 @@ pub fn load_reasoner_with(
     let config = ReasonerConfig {
         mode: args.mode.into(),
         llm_weight: args.llm_weight,
-        reuse_prefix,
+        reuse_prefix: speedups.reuse_prefix,
+        draft_messages: speedups.draft_messages,
         ..ReasonerConfig::default()
     };
     if let Some(w) = args.llm_weight

@@ -8,13 +8,15 @@
 
 use candle_core::quantized::gguf_file;
 use candle_core::{Device, Tensor};
-use candle_transformers::models::quantized_llama::ModelWeights;
 use std::path::{Path, PathBuf};
 use tokenizers::models::bpe::{BPE, Vocab};
 use tokenizers::pre_tokenizers::byte_level::ByteLevel;
 use tokenizers::pre_tokenizers::digits::Digits;
 use tokenizers::pre_tokenizers::sequence::Sequence;
 use tokenizers::{AddedToken, DecoderWrapper, PreTokenizerWrapper, Tokenizer};
+
+mod llama;
+pub use llama::{KvCache, Llama, LlamaConfig};
 
 #[derive(Debug, thiserror::Error)]
 pub enum LlmError {
@@ -69,13 +71,23 @@ impl ChatTemplate {
 
     /// A user turn, followed by the opening of the assistant's answer.
     pub fn user(self, user: &str) -> String {
+        format!("{}{user}{}", self.user_opening(), self.user_closing())
+    }
+
+    /// What comes before a user's words: a cached prompt prefix can end with it, so the
+    /// per-call text starts with the words themselves.
+    pub fn user_opening(self) -> &'static str {
         match self {
-            ChatTemplate::ChatMl => {
-                format!("<|im_start|>user\n{user}<|im_end|>\n<|im_start|>assistant\n")
-            }
-            ChatTemplate::Llama3 => format!(
-                "<|start_header_id|>user<|end_header_id|>\n\n{user}<|eot_id|><|start_header_id|>assistant<|end_header_id|>\n\n"
-            ),
+            ChatTemplate::ChatMl => "<|im_start|>user\n",
+            ChatTemplate::Llama3 => "<|start_header_id|>user<|end_header_id|>\n\n",
+        }
+    }
+
+    /// The end of a user turn and the opening of the assistant's answer.
+    pub fn user_closing(self) -> &'static str {
+        match self {
+            ChatTemplate::ChatMl => "<|im_end|>\n<|im_start|>assistant\n",
+            ChatTemplate::Llama3 => "<|eot_id|><|start_header_id|>assistant<|end_header_id|>\n\n",
         }
     }
 
@@ -236,9 +248,8 @@ fn requantize(
 /// shared), so every question continues from the same prefix without recomputing it.
 #[derive(Clone)]
 pub struct PrefixCache {
-    model: ModelWeights,
+    cache: KvCache,
     prefix: String,
-    len: usize,
 }
 
 impl PrefixCache {
@@ -247,22 +258,23 @@ impl PrefixCache {
     }
 
     pub fn tokens(&self) -> usize {
-        self.len
+        self.cache.len()
     }
 }
 
 /// A loaded model ready to continue text.
 pub struct Llm {
-    model: ModelWeights,
+    model: Llama,
     tokenizer: Tokenizer,
     template: ChatTemplate,
     end_of_turn: u32,
     /// Tokens whose text contains a line break (where one-line answers end).
     newline_tokens: Vec<u32>,
+    /// Tokens whose text ends a sentence.
+    sentence_end_tokens: Vec<u32>,
     name: String,
     parameters: u64,
     format: WeightFormat,
-    device: Device,
 }
 
 impl std::fmt::Debug for Llm {
@@ -280,8 +292,8 @@ impl Llm {
         Self::load_with(path, WeightFormat::Q8_0)
     }
 
-    /// Loads the model in each fast format, times the Reasoner's kind of work on it (a
-    /// 64-token prefill and 8 decoded tokens) and keeps the faster: which one wins depends on
+    /// Loads the model in each fast format, times the Reasoner's kind of work on it (a short
+    /// prefill after a cached prefix and two drafted passes) and keeps the faster: which one wins depends on
     /// the CPU (docs/BENCHMARKS.md). Returns the timings in seconds too.
     pub fn load_fastest(path: &Path) -> Result<(Self, Vec<(WeightFormat, f64)>), LlmError> {
         let mut best: Option<(Self, f64)> = None;
@@ -303,22 +315,24 @@ impl Llm {
         }
     }
 
-    /// Seconds for a 64-token prefill followed by 8 single-token steps (the shape of one
-    /// deployment verdict), best of two.
+    /// Seconds for the shape of one deployment verdict, best of two: a 24-token prefill after
+    /// a cached 128-token prefix, then two 8-token passes (a message checked against drafts).
     fn time_reasoner_workload(&self) -> Result<f64, LlmError> {
         let text = "The other vehicle is close to the conflict point and keeps its speed while \
             the driver says that they will go first, so the automated vehicle should consider \
-            slowing down to let it pass before continuing through the intersection safely.";
+            slowing down to let it pass before continuing through the intersection safely. \
+            The automated vehicle shows a short message on its display to tell the driver.";
         let mut ids = self.encode(text)?;
-        ids.resize(64, ids.last().copied().unwrap_or(0));
+        ids.resize(128 + 24 + 16, ids.last().copied().unwrap_or(0));
+        let mut prefix = KvCache::default();
+        self.model.forward(&ids[..128], &mut prefix, 1)?;
         let mut best = f64::INFINITY;
         for _ in 0..2 {
             let started = std::time::Instant::now();
-            let mut c = self.continue_fresh();
-            c.feed_ids(&ids)?;
-            for k in 0..8 {
-                c.feed_ids(&ids[k..k + 1])?;
-            }
+            let mut cache = prefix.clone();
+            self.model.forward(&ids[128..152], &mut cache, 1)?;
+            self.model.forward(&ids[152..160], &mut cache, 8)?;
+            self.model.forward(&ids[160..168], &mut cache, 8)?;
             best = best.min(started.elapsed().as_secs_f64());
         }
         Ok(best)
@@ -385,7 +399,7 @@ impl Llm {
         };
         let model = match format {
             WeightFormat::AsShipped => {
-                ModelWeights::from_gguf(content, &mut file, &device).map_err(bad)?
+                Llama::from_gguf(&content, &mut file, &device).map_err(bad)?
             }
             WeightFormat::Q8_0 | WeightFormat::F32 => {
                 let target = match format {
@@ -395,7 +409,7 @@ impl Llm {
                 let image = requantize(&content, &mut file, path, target)?;
                 let mut reader = std::io::Cursor::new(image);
                 let converted = gguf_file::Content::read(&mut reader).map_err(bad)?;
-                ModelWeights::from_gguf(converted, &mut reader, &device).map_err(bad)?
+                Llama::from_gguf(&converted, &mut reader, &device).map_err(bad)?
             }
         };
         let newline_tokens = (0..tokenizer.get_vocab_size(true) as u32)
@@ -405,8 +419,16 @@ impl Llm {
                     .is_some_and(|t| t.contains('\u{010a}') || t.contains('\n'))
             })
             .collect();
+        let sentence_end_tokens = (0..tokenizer.get_vocab_size(true) as u32)
+            .filter(|id| {
+                tokenizer
+                    .id_to_token(*id)
+                    .is_some_and(|t| t.ends_with(['.', '!', '?']))
+            })
+            .collect();
         Ok(Self {
             model,
+            sentence_end_tokens,
             tokenizer,
             template,
             end_of_turn,
@@ -414,7 +436,6 @@ impl Llm {
             name,
             parameters,
             format,
-            device,
         })
     }
 
@@ -457,8 +478,7 @@ impl Llm {
     /// Runs `ids` through the model from position 0 and returns the last position's logits
     /// (for timing the prefill).
     pub fn prefill(&mut self, ids: &[u32]) -> Result<Tensor, LlmError> {
-        let input = Tensor::new(ids, &self.device)?.unsqueeze(0)?;
-        Ok(self.model.forward(&input, 0)?)
+        Ok(self.model.forward(ids, &mut KvCache::default(), 1)?)
     }
 
     pub fn encode(&self, text: &str) -> Result<Vec<u32>, LlmError> {
@@ -473,40 +493,29 @@ impl Llm {
     /// Greedy continuation of `prompt` (raw text, template already applied), at most
     /// `max_tokens` tokens, stopping at the end of the assistant's turn.
     pub fn generate(&mut self, prompt: &str, max_tokens: usize) -> Result<String, LlmError> {
-        let ids = self.encode(prompt)?;
-        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
-        let logits = self.model.forward(&input, 0)?;
-        let mut continuation = Continuation {
-            llm: self,
-            model: self.model.clone(),
-            position: ids.len(),
-            logits: Some(logits.squeeze(0)?),
-        };
+        let mut continuation = self.continue_fresh();
+        continuation.feed(prompt)?;
         continuation.generate(max_tokens, Stop::EndOfTurn)
     }
 
     /// Runs `prefix` once and keeps the model state after it.
-    pub fn cache_prefix(&mut self, prefix: &str) -> Result<PrefixCache, LlmError> {
+    pub fn cache_prefix(&self, prefix: &str) -> Result<PrefixCache, LlmError> {
         let ids = self.encode(prefix)?;
-        let mut model = self.model.clone();
-        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
-        model.forward(&input, 0)?;
+        let mut cache = KvCache::default();
+        if !ids.is_empty() {
+            self.model.forward(&ids, &mut cache, 1)?;
+        }
         Ok(PrefixCache {
-            model,
+            cache,
             prefix: prefix.to_string(),
-            len: ids.len(),
         })
     }
 
     /// Next-token logits after `cache.prefix() + suffix`.
     pub fn logits_after(&self, cache: &PrefixCache, suffix: &str) -> Result<Vec<f32>, LlmError> {
-        let ids = self.encode(suffix)?;
-        let mut model = cache.model.clone();
-        let input = Tensor::new(ids.as_slice(), &self.device)?.unsqueeze(0)?;
-        Ok(model
-            .forward(&input, cache.len)?
-            .squeeze(0)?
-            .to_vec1::<f32>()?)
+        let mut c = self.continue_from(cache);
+        c.feed(suffix)?;
+        Ok(c.next_logits()?.to_vec1::<f32>()?)
     }
 
     /// [`Llm::logits_after`] feeding the suffix one token at a time (for checking the cache).
@@ -515,15 +524,12 @@ impl Llm {
         cache: &PrefixCache,
         suffix: &str,
     ) -> Result<Vec<f32>, LlmError> {
-        let ids = self.encode(suffix)?;
-        let mut model = cache.model.clone();
-        let mut last = None;
-        for (k, id) in ids.iter().enumerate() {
-            let input = Tensor::new(&[*id], &self.device)?.unsqueeze(0)?;
-            last = Some(model.forward(&input, cache.len + k)?);
+        let mut c = self.continue_from(cache);
+        for id in self.encode(suffix)? {
+            c.feed_ids(&[id])?;
         }
-        match last {
-            Some(t) => Ok(t.squeeze(0)?.to_vec1::<f32>()?),
+        match &c.logits {
+            Some(t) => Ok(t.to_vec1::<f32>()?),
             None => Ok(Vec::new()),
         }
     }
@@ -566,8 +572,7 @@ impl Llm {
     pub fn continue_fresh(&self) -> Continuation<'_> {
         Continuation {
             llm: self,
-            model: self.model.clone(),
-            position: 0,
+            cache: KvCache::default(),
             logits: None,
         }
     }
@@ -576,8 +581,7 @@ impl Llm {
     pub fn continue_from<'a>(&'a self, cache: &PrefixCache) -> Continuation<'a> {
         Continuation {
             llm: self,
-            model: cache.model.clone(),
-            position: cache.len,
+            cache: cache.cache.clone(),
             logits: None,
         }
     }
@@ -590,22 +594,34 @@ pub enum Stop {
     EndOfTurn,
     /// At the end of the turn or of the line, whichever comes first.
     EndOfLine,
+    /// Also after the first sentence: a token ending in '.', '!' or '?' is kept and ends it.
+    EndOfSentence,
 }
 
 /// The model state after a prefix and whatever was fed since: the Reasoner's chain of thought
 /// is written field by field into one of these, so nothing is computed twice.
 pub struct Continuation<'a> {
     llm: &'a Llm,
-    model: ModelWeights,
-    position: usize,
+    cache: KvCache,
     /// Next-token logits after everything fed so far (None before the first feed).
     logits: Option<Tensor>,
+}
+
+/// How a drafted generation went: drafted tokens the model confirmed, and forward passes run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DraftStats {
+    /// Tokens written.
+    pub tokens: usize,
+    pub accepted_tokens: usize,
+    pub forward_passes: usize,
+    /// The pass that fed the prompt (with a first draft), when there was one.
+    pub prompt_pass_ns: u64,
 }
 
 impl Continuation<'_> {
     /// Tokens in the context so far (prefix included).
     pub fn position(&self) -> usize {
-        self.position
+        self.cache.len()
     }
 
     /// Appends `text` in one forward pass.
@@ -619,9 +635,8 @@ impl Continuation<'_> {
         if ids.is_empty() {
             return Ok(());
         }
-        let input = Tensor::new(ids, &self.llm.device)?.unsqueeze(0)?;
-        self.logits = Some(self.model.forward(&input, self.position)?.squeeze(0)?);
-        self.position += ids.len();
+        let logits = self.llm.model.forward(ids, &mut self.cache, 1)?;
+        self.logits = Some(logits.squeeze(0)?);
         Ok(())
     }
 
@@ -632,7 +647,7 @@ impl Continuation<'_> {
     }
 
     /// Log-probability of each option as the next text (summed over its tokens); the state is
-    /// left as it was.
+    /// left as it was. A multi-token option costs one forward pass over its tokens.
     pub fn option_log_probs(&self, options: &[&str]) -> Result<Vec<f64>, LlmError> {
         let first = self.next_logits()?;
         let first_log_probs = candle_nn::ops::log_softmax(first, 0)?;
@@ -646,14 +661,12 @@ impl Continuation<'_> {
             };
             let mut total = first_log_probs.get(*head as usize)?.to_scalar::<f32>()? as f64;
             if !rest.is_empty() {
-                let mut model = self.model.clone();
-                let mut previous = *head;
-                for (position, id) in (self.position..).zip(rest) {
-                    let input = Tensor::new(&[previous], &self.llm.device)?.unsqueeze(0)?;
-                    let logits = model.forward(&input, position)?.squeeze(0)?;
-                    let log_probs = candle_nn::ops::log_softmax(&logits, 0)?;
-                    total += log_probs.get(*id as usize)?.to_scalar::<f32>()? as f64;
-                    previous = *id;
+                let mut cache = self.cache.clone();
+                let fed = &ids[..ids.len() - 1];
+                let logits = self.llm.model.forward(fed, &mut cache, fed.len())?;
+                let log_probs = candle_nn::ops::log_softmax(&logits, 1)?;
+                for (row, id) in rest.iter().enumerate() {
+                    total += log_probs.get(row)?.get(*id as usize)?.to_scalar::<f32>()? as f64;
                 }
             }
             scores.push(total);
@@ -661,24 +674,154 @@ impl Continuation<'_> {
         Ok(scores)
     }
 
+    /// Whether `token` ends the text before it is written.
+    fn stops(&self, token: u32, stop: Stop) -> bool {
+        token == self.llm.end_of_turn
+            || (stop != Stop::EndOfTurn && self.llm.newline_tokens.contains(&token))
+    }
+
+    /// Whether the text ends after `token` is written.
+    fn ends_after(&self, token: u32, stop: Stop) -> bool {
+        stop == Stop::EndOfSentence && self.llm.sentence_end_tokens.contains(&token)
+    }
+
     /// Greedy decoding of at most `max_tokens` tokens; the generated tokens (not the stop
-    /// token) stay in the context.
+    /// token, nor a sentence's closing token with [`Stop::EndOfSentence`]) stay in the context.
     pub fn generate(&mut self, max_tokens: usize, stop: Stop) -> Result<String, LlmError> {
-        let mut out: Vec<u32> = Vec::new();
-        for _ in 0..max_tokens {
-            let next = self.next_logits()?.argmax(0)?.to_scalar::<u32>()?;
-            if next == self.llm.end_of_turn {
-                break;
-            }
-            if stop == Stop::EndOfLine && self.llm.newline_tokens.contains(&next) {
-                break;
-            }
-            out.push(next);
-            self.feed_ids(&[next])?;
+        Ok(self.generate_drafted(max_tokens, stop, &[])?.0)
+    }
+
+    /// Greedy decoding that checks drafts: whenever a draft continues the tokens written so
+    /// far, its remaining tokens are fed in one forward pass and kept as far as they are what
+    /// greedy decoding picks, so the text is the one [`Continuation::generate`] writes (up to
+    /// floating-point ties) in fewer passes. Drafts are token sequences, typically earlier
+    /// messages, most likely first; one that is wrong costs its length in extra work, nothing
+    /// else.
+    pub fn generate_drafted(
+        &mut self,
+        max_tokens: usize,
+        stop: Stop,
+        drafts: &[Vec<u32>],
+    ) -> Result<(String, DraftStats), LlmError> {
+        let next = self.next_logits()?.argmax(0)?.to_scalar::<u32>()?;
+        self.decode_drafted(
+            Vec::new(),
+            next,
+            max_tokens,
+            stop,
+            drafts,
+            DraftStats::default(),
+        )
+    }
+
+    /// Feeds `ids` and writes greedily what follows, as [`Continuation::generate_drafted`];
+    /// the first draft rides along with `ids` in the same forward pass, so a message that
+    /// repeats an earlier one costs one pass in all. `prompt_pass_ns` in the statistics is that
+    /// pass; `forward_passes` counts the ones after it.
+    pub fn feed_then_generate_drafted(
+        &mut self,
+        ids: &[u32],
+        max_tokens: usize,
+        stop: Stop,
+        drafts: &[Vec<u32>],
+    ) -> Result<(String, DraftStats), LlmError> {
+        if ids.is_empty() {
+            return self.generate_drafted(max_tokens, stop, drafts);
         }
-        self.llm
+        let guess = drafts
+            .first()
+            .map_or(&[][..], |d| &d[..d.len().min(max_tokens)]);
+        let started = std::time::Instant::now();
+        let mut out = Vec::new();
+        let (next, kept, ended) = self.feed_checked(ids, guess, stop, &mut out)?;
+        let stats = DraftStats {
+            accepted_tokens: kept,
+            prompt_pass_ns: started.elapsed().as_nanos() as u64,
+            ..DraftStats::default()
+        };
+        if ended {
+            return self.finish(out, stats);
+        }
+        self.decode_drafted(out, next, max_tokens, stop, drafts, stats)
+    }
+
+    /// Feeds `known` (certainly in the text) and `guess` (a draft after it) in one pass, and
+    /// keeps the guess as far as greedy decoding agrees, appending it to `out`. Returns the
+    /// greedy token after what was kept, how many guessed tokens were kept, and whether a
+    /// sentence ended.
+    fn feed_checked(
+        &mut self,
+        known: &[u32],
+        guess: &[u32],
+        stop: Stop,
+        out: &mut Vec<u32>,
+    ) -> Result<(u32, usize, bool), LlmError> {
+        let fed: Vec<u32> = known.iter().chain(guess).copied().collect();
+        let before = self.cache.len();
+        let logits = self
+            .llm
+            .model
+            .forward(&fed, &mut self.cache, guess.len() + 1)?;
+        // picks[i]: the greedy token after `known` and the first i guessed tokens.
+        let picks = llama::argmax_rows(&logits)?;
+        let (mut kept, mut ended) = (0, false);
+        while !ended
+            && kept < guess.len()
+            && picks[kept] == guess[kept]
+            && !self.stops(guess[kept], stop)
+        {
+            out.push(guess[kept]);
+            ended = self.ends_after(guess[kept], stop);
+            kept += 1;
+        }
+        self.cache.truncate(before + known.len() + kept)?;
+        self.logits = Some(logits.get(kept)?);
+        Ok((picks[kept], kept, ended))
+    }
+
+    fn decode_drafted(
+        &mut self,
+        mut out: Vec<u32>,
+        mut next: u32,
+        max_tokens: usize,
+        stop: Stop,
+        drafts: &[Vec<u32>],
+        mut stats: DraftStats,
+    ) -> Result<(String, DraftStats), LlmError> {
+        while out.len() < max_tokens && !self.stops(next, stop) {
+            out.push(next);
+            if self.ends_after(next, stop) {
+                // Written, not fed: nothing follows a finished sentence here.
+                break;
+            }
+            let room = max_tokens - out.len();
+            // The first draft (the caller orders them) that continues what is written.
+            let draft = drafts
+                .iter()
+                .find(|d| d.len() > out.len() && d.starts_with(&out))
+                .map_or(&[][..], |d| &d[out.len()..d.len().min(out.len() + room)]);
+            let (after, kept, ended) = self.feed_checked(&[next], draft, stop, &mut out)?;
+            stats.forward_passes += 1;
+            stats.accepted_tokens += kept;
+            next = after;
+            if ended {
+                break;
+            }
+        }
+        self.finish(out, stats)
+    }
+
+    fn finish(
+        &self,
+        out: Vec<u32>,
+        mut stats: DraftStats,
+    ) -> Result<(String, DraftStats), LlmError> {
+        stats.tokens = out.len();
+        let text = self
+            .llm
             .tokenizer
             .decode(&out, true)
-            .map_err(|e| LlmError::Tokenizer(e.to_string()))
+            .map_err(|e| LlmError::Tokenizer(e.to_string()))?;
+        Ok((text, stats))
     }
 }
