@@ -217,7 +217,7 @@ struct LoadedModel {
     llm: Llm,
     training: bool,
     chain: OnceCell<CachedPrompt>,
-    messages: [OnceCell<CachedPrompt>; 4],
+    messages: [OnceCell<CachedPrompt>; MessageKind::ALL.len()],
 }
 
 impl LoadedModel {

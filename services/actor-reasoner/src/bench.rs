@@ -786,7 +786,7 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
         args.every_frames
     );
     println!(
-        "| mode | weights | prefix cache | drafts | measurement | verdicts | p50 (ms) | p95 (ms) | prefill tok/s | decode tok/s | passes per message | drafted tokens | eHMI reused | fallbacks |"
+        "| mode | weights | prefix cache | drafts | measurement | verdicts | p50 (ms) | p95 (ms) | prefill tok/s | decode ms per model call | passes per message | drafted tokens | eHMI reused | fallbacks |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let fast = Speedups {
@@ -873,7 +873,7 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
                 readable_ms(crate::quantile_of(&mut run.latencies_ms, 0.5)),
                 readable_ms(crate::quantile_of(&mut run.latencies_ms, 0.95)),
                 run.prompt_tokens as f64 / run.prefill_s.max(1e-9),
-                run.decoded_tokens as f64 / run.decode_s.max(1e-9),
+                run.decode_s * 1e3 / run.messages_written.max(1) as f64,
                 run.message_passes as f64 / run.messages_written.max(1) as f64,
                 run.drafted_tokens,
                 run.decoded_tokens,
