@@ -153,9 +153,9 @@ impl MessageKind {
     /// The message shown when the model's own cannot be (garbage, or a contradiction).
     pub fn rule_message(self) -> &'static str {
         match self {
-            MessageKind::HumanFirst => "I am slowing down, you go first",
-            MessageKind::AvFirstFaster => "I will go first",
-            MessageKind::AvFirstSteady => "I am keeping my speed",
+            MessageKind::HumanFirst => super::fusion::rule_ehmi(MetaAction::Slower),
+            MessageKind::AvFirstFaster => super::fusion::rule_ehmi(MetaAction::Faster),
+            MessageKind::AvFirstSteady => super::fusion::rule_ehmi(MetaAction::Idle),
             MessageKind::AvFirstSlower => "I am slowing down, then I go",
         }
     }
