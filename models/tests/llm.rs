@@ -40,7 +40,7 @@ fn tokenizer_round_trips_and_knows_its_ids() {
 
 #[test]
 fn greedy_decoding_is_deterministic_and_stops_at_end_of_turn() {
-    let mut llm = Llm::load(&model_path()).expect("loads");
+    let llm = Llm::load(&model_path()).expect("loads");
     let prompt = llm.template().prompt(
         "You are a careful driver.",
         "A car on your right says: I will go first. Answer in one short sentence: what do you do?",
@@ -104,7 +104,7 @@ fn bad_files_are_clear_errors() {
 /// test bounds that noise and checks that the cache is reusable.
 #[test]
 fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {
-    let mut llm = Llm::load(&model_path()).expect("loads");
+    let llm = Llm::load(&model_path()).expect("loads");
     let template = llm.template();
     let full = template.prompt(
         "You are the reasoning module of an autonomous vehicle at an intersection.",

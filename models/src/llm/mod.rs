@@ -477,7 +477,7 @@ impl Llm {
 
     /// Runs `ids` through the model from position 0 and returns the last position's logits
     /// (for timing the prefill).
-    pub fn prefill(&mut self, ids: &[u32]) -> Result<Tensor, LlmError> {
+    pub fn prefill(&self, ids: &[u32]) -> Result<Tensor, LlmError> {
         Ok(self.model.forward(ids, &mut KvCache::default(), 1)?)
     }
 
@@ -492,7 +492,7 @@ impl Llm {
 
     /// Greedy continuation of `prompt` (raw text, template already applied), at most
     /// `max_tokens` tokens, stopping at the end of the assistant's turn.
-    pub fn generate(&mut self, prompt: &str, max_tokens: usize) -> Result<String, LlmError> {
+    pub fn generate(&self, prompt: &str, max_tokens: usize) -> Result<String, LlmError> {
         let mut continuation = self.continue_fresh();
         continuation.feed(prompt)?;
         continuation.generate(max_tokens, Stop::EndOfTurn)
@@ -535,7 +535,7 @@ impl Llm {
     }
 
     /// Next-token logits after the whole of `prompt`.
-    pub fn logits(&mut self, prompt: &str) -> Result<Vec<f32>, LlmError> {
+    pub fn logits(&self, prompt: &str) -> Result<Vec<f32>, LlmError> {
         let ids = self.encode(prompt)?;
         Ok(self.prefill(&ids)?.squeeze(0)?.to_vec1::<f32>()?)
     }

@@ -601,7 +601,7 @@ pub fn run_llm(args: BenchLlmArgs) -> Result<()> {
         ("re-quantized to Q8_0 at load", WeightFormat::Q8_0),
     ] {
         let t = Instant::now();
-        let mut llm = Llm::load_with(&path, format)?;
+        let llm = Llm::load_with(&path, format)?;
         let load_s = t.elapsed().as_secs_f64();
         let prompt = llm.template().prompt(
             "You are the reasoning module of an autonomous vehicle.",
@@ -638,7 +638,7 @@ pub fn run_llm(args: BenchLlmArgs) -> Result<()> {
         );
     }
     // The Reasoner's fixed instructions are a prefix: computed once, reused per question.
-    let mut llm = Llm::load_with(&path, WeightFormat::Q8_0)?;
+    let llm = Llm::load_with(&path, WeightFormat::Q8_0)?;
     let system = format!(
         "You are the reasoning module of an autonomous vehicle. {scene} {scene} {scene} {scene} {scene}"
     );
