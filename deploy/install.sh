@@ -29,7 +29,7 @@ while [ $# -gt 0 ]; do
 done
 
 if [ "$build" = 1 ]; then
-  (cd "$repo" && cargo build --release --locked -p stack -p actor-reasoner --bins)
+  (cd "$repo" && cargo build --release --locked -p ar-perception -p ar-reasoner -p ar-actor -p ar-actuation -p ar-bridge -p ar-world -p actor-reasoner --bins)
 fi
 
 services="perception reasoner actor actuation bridge world"

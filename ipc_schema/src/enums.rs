@@ -9,6 +9,7 @@ macro_rules! wire_enum {
     ($(#[$meta:meta])* $name:ident, $field:literal { $($(#[$vmeta:meta])* $variant:ident = $code:literal => $text:literal),+ $(,)? }) => {
         $(#[$meta])*
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+        #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
         #[serde(rename_all = "snake_case")]
         #[repr(u8)]
         pub enum $name {
@@ -98,6 +99,16 @@ impl MetaAction {
             MetaAction::Idle => 0.0,
             MetaAction::Faster => 2.0,
             MetaAction::Slower => -4.0,
+        }
+    }
+
+    /// The eHMI message a rule shows for this action: what actuation displays when the
+    /// Reasoner's message does not match the executed action, and the Reasoner's fallback.
+    pub const fn rule_message(self) -> &'static str {
+        match self {
+            MetaAction::Slower => "I am slowing down, you go first",
+            MetaAction::Faster => "I will go first",
+            MetaAction::Idle => "I am keeping my speed",
         }
     }
 }

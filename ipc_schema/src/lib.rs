@@ -2,7 +2,8 @@
 //!
 //! Each payload is `#[repr(C)]`, fixed size, pointer-free and implements iceoryx2's
 //! `ZeroCopySend`, so it can be loaned from shared memory and sent without copies. The
-//! [`mirror`] module holds serde twins of each payload for JSON logs and remote monitors.
+//! [`mirror`] module holds serde twins of each payload for JSON logs and remote monitors;
+//! [`topics`] lists the topics that carry them, once.
 //!
 //! Data read from shared memory is not trusted: enum codes, counts and text are validated by
 //! the accessors, which return [`SchemaError`] rather than panicking.
@@ -10,12 +11,16 @@
 mod enums;
 pub mod mirror;
 mod payloads;
+pub mod settings;
 mod text;
+pub mod topics;
 mod trace;
 
 pub use enums::*;
 pub use payloads::*;
+pub use settings::{EmptyLayerRule, WeightChoice};
 pub use text::BoundedText;
+pub use topics::{TopicId, TopicPayload};
 pub use trace::{Hop, HopTrace, MAX_HOPS, monotonic_ns};
 
 /// Everything that can be wrong with a payload.

@@ -16,6 +16,7 @@ pub const JSON_SCHEMA_VERSION: u32 = 1;
 
 /// Text as it travels in JSON: the string plus whether it was cut to fit.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct TextJson {
     pub text: String,
     #[serde(default)]
@@ -40,6 +41,7 @@ impl TextJson {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct HeaderJson {
     pub sequence: u64,
     pub stamp_ns: u64,
@@ -78,6 +80,7 @@ impl From<&HeaderJson> for MessageHeader {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct VehicleStateJson {
     pub vehicle_id: u32,
     pub role: VehicleRole,
@@ -131,6 +134,7 @@ impl From<&VehicleStateJson> for VehicleState {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ConflictDataJson {
     pub other_vehicle_id: u32,
     pub kind: ConflictKind,
@@ -176,12 +180,14 @@ impl From<&ConflictDataJson> for ConflictData {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct OtherVehicleJson {
     pub vehicle: VehicleStateJson,
     pub conflict: ConflictDataJson,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct SceneFrameJson {
     pub schema_version: u32,
     pub header: HeaderJson,
@@ -248,6 +254,7 @@ fn check_version(found: u32) -> Result<(), SchemaError> {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct HvInstructionJson {
     pub schema_version: u32,
     pub header: HeaderJson,
@@ -281,6 +288,7 @@ impl TryFrom<&HvInstructionJson> for HvInstruction {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct LatencySplitJson {
     pub prompt_ns: u64,
     pub prefill_ns: u64,
@@ -289,6 +297,7 @@ pub struct LatencySplitJson {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ReasonerVerdictJson {
     pub schema_version: u32,
     pub header: HeaderJson,
@@ -354,6 +363,7 @@ impl TryFrom<&ReasonerVerdictJson> for ReasonerVerdict {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ActorCommandJson {
     pub schema_version: u32,
     pub header: HeaderJson,
@@ -400,6 +410,7 @@ impl TryFrom<&ActorCommandJson> for ActorCommand {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct ActuationStateJson {
     pub schema_version: u32,
     pub header: HeaderJson,
@@ -443,6 +454,7 @@ impl TryFrom<&ActuationStateJson> for ActuationState {
 
 /// What the bridge saw of one local topic.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct TopicHealthJson {
     pub topic: String,
     /// Messages read from shared memory since the bridge started.
@@ -457,6 +469,7 @@ pub struct TopicHealthJson {
 /// of each local topic, so a monitor can tell a quiet vehicle from a silent service and a
 /// rate-limited link from a dead one. It exists only on zenoh (no shared-memory payload).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
 pub struct BridgeHealthJson {
     pub schema_version: u32,
     /// The vehicle's CLOCK_MONOTONIC when this was sent: lets a monitor age messages by the

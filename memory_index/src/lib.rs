@@ -19,10 +19,8 @@ pub mod memory;
 pub mod record;
 pub mod store;
 
-pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures, select_opponent};
+pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 pub use insertion::{InsertionDecision, InsertionPolicy};
-pub use memory::{
-    EmptyLayerRule, Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode,
-};
+pub use memory::{Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode};
 pub use record::{Experience, MemoryRecord, NewRecord, Provenance, RecordJson};
 pub use store::{MemoryStore, StoreError};

@@ -3,7 +3,7 @@
 use crate::features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 use crate::kdtree::{Candidates, KdTree, MAX_CANDIDATES, Point};
 use crate::record::{MemoryRecord, NewRecord, normalise};
-use ipc_schema::{DrivingStyle, MetaAction, ScenarioKind};
+use ipc_schema::{DrivingStyle, EmptyLayerRule, MetaAction, ScenarioKind};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -18,16 +18,6 @@ pub enum RetrievalMode {
     /// "Without two-layer retrieval": scenario and experience concatenated, one cosine search
     /// in the style's block.
     Concatenated,
-}
-
-/// What to do when layer 1 finds nothing within the radius.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EmptyLayerRule {
-    /// Take SLOWER and say it was a fallback (the reference's behaviour, and the safe one).
-    Slower,
-    /// Use the nearest records whatever their distance.
-    NearestAnyway,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -320,7 +310,7 @@ impl Memory {
         if candidates.as_slice().is_empty() {
             match self.config.empty_rule {
                 EmptyLayerRule::Slower => return Ok(fallback),
-                EmptyLayerRule::NearestAnyway => search(f32::INFINITY, &mut candidates),
+                EmptyLayerRule::Nearest => search(f32::INFINITY, &mut candidates),
             }
         }
         // Layer 2: highest cosine; ties to the nearer scenario (earlier in the list).

@@ -3,7 +3,7 @@
 mod common;
 
 use common::*;
-use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
+use ipc_schema::{DrivingStyle, EmptyLayerRule, HvIntent, MetaAction, ScenarioKind};
 use memory_index::*;
 
 /// The paper's definition, written as plainly as possible: layer 1 = the k nearest records of
@@ -253,7 +253,7 @@ fn ablation_modes_behave_as_defined() {
     let mut anyway = Memory::new(
         DIM,
         RetrievalConfig {
-            empty_rule: EmptyLayerRule::NearestAnyway,
+            empty_rule: EmptyLayerRule::Nearest,
             ..RetrievalConfig::default()
         },
     );

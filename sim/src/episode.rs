@@ -3,11 +3,11 @@
 use crate::metrics::{EpisodeMonitor, EpisodeRecord};
 use crate::policy::Policy;
 use crate::rng::{Rng, derive_seed};
-use crate::scenario::Scenario;
 use crate::speech::InstructionSource;
 use crate::world::{EpisodeSpec, SimError, VehicleSpec, World, WorldConfig};
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use serde::{Deserialize, Serialize};
+use world_model::scenario::Scenario;
 
 /// Initial speeds are drawn from [6, 9) m/s, as in the reference.
 pub const START_SPEED_RANGE_MPS: (f64, f64) = (6.0, 9.0);

@@ -1,9 +1,7 @@
-//! The world the Actor-Reasoner is trained and evaluated in.
+//! The simulator the Actor-Reasoner is trained and evaluated in, on the map, kinematics and
+//! human decision model of the `world_model` crate.
 //!
-//! Three scenarios (intersection, roundabout, merge) with routes as arc-length paths and
-//! conflict points computed from the geometry ([`scenario`]); 10 Hz longitudinal kinematics
-//! and oriented-rectangle collisions ([`kinematics`], [`geometry`]); human drivers of three
-//! styles deciding by a Bayesian non-cooperative game ([`driver`]) and speaking their
+//! Human drivers of three styles playing the game of `world_model::game` and speaking their
 //! intention ([`speech`]); the world that steps them ([`world`]); the paper's metrics
 //! ([`metrics`]); baseline AV policies ([`policy`]); seeded episodes ([`episode`]).
 //!
@@ -11,14 +9,10 @@
 
 #![forbid(unsafe_code)]
 
-pub mod driver;
 pub mod episode;
-pub mod geometry;
-pub mod kinematics;
 pub mod metrics;
 pub mod policy;
 pub mod rng;
-pub mod scenario;
 pub mod speech;
 pub mod world;
 

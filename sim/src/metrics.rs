@@ -18,13 +18,12 @@
 //!   both vehicles would be in the conflict zone together at constant speeds (and for a
 //!   vehicle followed in the same lane, gap over closing speed); the minimum over the episode.
 
-use crate::kinematics::{CONFLICT_ZONE_HALF_M, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M};
 use crate::world::{CollisionEvent, InstructionEvent, World};
 use ipc_schema::{ConflictKind, DrivingStyle, ScenarioKind};
 use serde::{Deserialize, Serialize};
+use world_model::kinematics::{CONFLICT_ZONE_HALF_M, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M};
 
-/// PETs below this count as risky (reported next to the paper's dangerous rate).
-pub const RISKY_PET_S: f64 = 1.5;
+use world_model::kinematics::RISKY_PET_S;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -1,10 +1,12 @@
 //! AV driving policies behind one trait: the baselines here, the Actor-Reasoner elsewhere.
 
-use crate::driver::{self, StyleParams};
-use crate::kinematics::{CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M};
 use crate::world::{AvCommand, World, committed_to_conflict};
 use ipc_schema::DrivingStyle;
 use serde::{Deserialize, Serialize};
+use world_model::game::{self, StyleParams};
+use world_model::kinematics::{
+    CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M,
+};
 
 /// Something that drives the AV, one step at a time.
 pub trait Policy: Send {
@@ -150,7 +152,7 @@ impl Policy for PriorityIdm {
             let av_in_zone = av.s_m >= cp.s_first - CONFLICT_ZONE_HALF_M;
             // The AV's arrival if it went now (its current braking is its own choice, not a
             // reason to keep yielding).
-            let av_arrival = crate::kinematics::time_to_point(
+            let av_arrival = world_model::kinematics::time_to_point(
                 cp.s_first - av.s_m,
                 av.speed_mps,
                 go_accel,
@@ -230,14 +232,14 @@ impl Policy for GamePolicy {
             Some((hv, _)) => {
                 let mut own = world.game_player(0);
                 own.speed_limit_mps = av.speed_limit_mps;
-                let decision = driver::play(
+                let decision = game::play(
                     &own,
                     &self.own_style,
                     &world.game_player(hv),
                     &world.config().game,
                 );
                 let front_to_line = route.stop_line_s - (av.s_m + 0.5 * VEHICLE_LENGTH_M);
-                driver::approach_rule(
+                game::approach_rule(
                     decision.accel_mps2,
                     av.speed_mps,
                     front_to_line,

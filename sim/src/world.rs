@@ -1,27 +1,18 @@
 //! The simulated world: one AV and its human-driven neighbours moving along their routes.
 
-use crate::driver::{self, GameParams, Player, StyleParams};
-use crate::geometry::{OrientedRect, Pose};
-use crate::kinematics::{
-    self, CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M, VEHICLE_WIDTH_M,
-};
 use crate::rng::Rng;
-use crate::scenario::{ConflictPoint, Scenario};
 use crate::speech::{InstructionSource, SpeechSituation};
-use ipc_schema::{
-    ConflictData, DrivingStyle, HvIntent, MetaAction, ScenarioKind, SceneFrame, VehicleRole,
-    VehicleState,
-};
+use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind, SceneFrame, VehicleRole};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-
-/// How far ahead the humans' game evaluates rewards. The reference evaluates one step ahead;
-/// at 10 Hz that is 0.1 s, which puts the braking distances of general and conservative
-/// humans at 83 m and 152 m: both then yield to every approaching AV and the two styles cannot
-/// be told apart. Three steps keep the reference's weights and the ratio of the styles'
-/// braking distances (1 : 4.7 : 8.6) and place them where interactions are decided
-/// (6 m, 28 m, 51 m). See docs/SIMULATION.md.
-pub const DEFAULT_GAME_HORIZON_S: f64 = 0.3;
+use world_model::game::{self, DEFAULT_GAME_HORIZON_S, GameParams, Player, StyleParams};
+use world_model::kinematics::{
+    self, CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M,
+};
+use world_model::scenario::Scenario;
+use world_model::scene::{
+    ActiveConflict, Vehicle, active_conflict_between, scene_of, time_to_reach,
+};
 
 /// A vehicle whose front is within this distance past its stop line still counts as at it.
 pub const STOP_LINE_SLACK_M: f64 = 0.5;
@@ -136,43 +127,6 @@ pub enum SimError {
     TooManyVehicles { count: usize, max: usize },
     #[error("world config: {0}")]
     BadConfig(String),
-}
-
-/// One vehicle of the world. Index 0 of [`World::vehicles`] is the AV.
-#[derive(Clone, Debug)]
-pub struct Vehicle {
-    pub id: u32,
-    pub role: VehicleRole,
-    /// Ground truth for human drivers; `None` for the AV.
-    pub style: Option<DrivingStyle>,
-    pub route: usize,
-    pub s_m: f64,
-    pub speed_mps: f64,
-    /// Acceleration realised in the last step.
-    pub accel_mps2: f64,
-    pub speed_limit_mps: f64,
-    pub pose: Pose,
-    /// False once the vehicle has left the map or was towed after a collision.
-    pub active: bool,
-}
-
-impl Vehicle {
-    pub fn footprint(&self) -> OrientedRect {
-        OrientedRect {
-            center: self.pose.position,
-            heading_rad: self.pose.heading_rad,
-            length_m: VEHICLE_LENGTH_M,
-            width_m: VEHICLE_WIDTH_M,
-        }
-    }
-}
-
-/// A conflict between two vehicles that neither has cleared yet.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ActiveConflict {
-    /// Seen from the first vehicle of the query (`s_first` is on its route).
-    pub point: ConflictPoint,
-    pub index_in_pair: usize,
 }
 
 /// Something a human driver said.
@@ -334,7 +288,7 @@ impl World {
         &self.new_collisions
     }
 
-    pub fn route_of(&self, vehicle: usize) -> &crate::scenario::Route {
+    pub fn route_of(&self, vehicle: usize) -> &world_model::scenario::Route {
         &self.scenario.routes[self.vehicles[vehicle].route]
     }
 
@@ -376,7 +330,7 @@ impl World {
         let veh = &self.vehicles[v];
         let path = &self.scenario.routes[veh.route].path;
         Player {
-            track: driver::Track::Route { path, s_m: veh.s_m },
+            track: game::Track::Route { path, s_m: veh.s_m },
             speed_mps: veh.speed_mps,
             speed_limit_mps: veh.speed_limit_mps,
             distance_to_destination_m: path.length_m() - veh.s_m,
@@ -458,7 +412,7 @@ impl World {
             Some((opponent, _)) => {
                 let mut game_accel = match self.config.human_rationality {
                     None => {
-                        driver::play(
+                        game::play(
                             &self.player(v),
                             style,
                             &self.player(opponent),
@@ -467,7 +421,7 @@ impl World {
                         .accel_mps2
                     }
                     Some(beta) => {
-                        let (rewards, _) = driver::expected_rewards(
+                        let (rewards, _) = game::expected_rewards(
                             &self.player(v),
                             style,
                             &self.player(opponent),
@@ -485,7 +439,7 @@ impl World {
                             }
                             pick -= w;
                         }
-                        driver::GAME_ACTIONS_MPS2[chosen]
+                        game::GAME_ACTIONS_MPS2[chosen]
                     }
                 };
                 let other = &self.vehicles[opponent];
@@ -500,7 +454,7 @@ impl World {
                     game_accel = 2.0;
                 }
                 let front_to_line = route.stop_line_s - (me.s_m + 0.5 * VEHICLE_LENGTH_M);
-                driver::approach_rule(
+                game::approach_rule(
                     game_accel,
                     me.speed_mps,
                     front_to_line,
@@ -645,89 +599,4 @@ impl World {
     pub fn scene_frame(&self, sequence: u64) -> SceneFrame {
         scene_of(&self.scenario, &self.vehicles, sequence, self.time_s())
     }
-}
-
-/// The first conflict between `va` and `vb` that neither has cleared, seen from `va`.
-pub fn active_conflict_between(
-    scenario: &Scenario,
-    va: &Vehicle,
-    vb: &Vehicle,
-) -> Option<ActiveConflict> {
-    if !va.active || !vb.active {
-        return None;
-    }
-    scenario
-        .pair(va.route, vb.route)
-        .conflicts
-        .iter()
-        .enumerate()
-        .find(|(_, c)| {
-            va.s_m <= c.s_first + CONFLICT_ZONE_HALF_M
-                && vb.s_m <= c.s_second + CONFLICT_ZONE_HALF_M
-        })
-        .map(|(index_in_pair, c)| ActiveConflict {
-            point: *c,
-            index_in_pair,
-        })
-}
-
-/// Time for `veh` to reach arc length `s_target` at its current speed and acceleration.
-pub fn time_to_reach(veh: &Vehicle, s_target: f64) -> f64 {
-    kinematics::time_to_point(
-        s_target - veh.s_m,
-        veh.speed_mps,
-        veh.accel_mps2,
-        veh.speed_limit_mps,
-    )
-}
-
-fn vehicle_state(scenario: &Scenario, veh: &Vehicle) -> VehicleState {
-    let route = &scenario.routes[veh.route];
-    let mut state = VehicleState::new(veh.id, veh.role, &route.name);
-    state.arc_length_m = veh.s_m;
-    state.distance_to_destination_m = route.path.length_m() - veh.s_m;
-    state.position_x_m = veh.pose.position.x;
-    state.position_y_m = veh.pose.position.y;
-    state.heading_rad = veh.pose.heading_rad;
-    state.speed_mps = veh.speed_mps;
-    state.acceleration_mps2 = veh.accel_mps2;
-    state.length_m = VEHICLE_LENGTH_M;
-    state.width_m = VEHICLE_WIDTH_M;
-    state
-}
-
-/// The scene frame of `vehicles` (the AV first) with the conflict data of each active human:
-/// what the simulator publishes and what the perception service computes from its tracks.
-pub fn scene_of(
-    scenario: &Scenario,
-    vehicles: &[Vehicle],
-    sequence: u64,
-    time_s: f64,
-) -> SceneFrame {
-    let Some((av, others)) = vehicles.split_first() else {
-        return SceneFrame::new(scenario.kind, VehicleState::new(0, VehicleRole::Av, ""));
-    };
-    let mut scene = SceneFrame::new(scenario.kind, vehicle_state(scenario, av));
-    scene.header.sequence = sequence;
-    scene.header.stamp_ns = (time_s * 1e9).round() as u64;
-    for other in others.iter().filter(|v| v.active) {
-        let state = vehicle_state(scenario, other);
-        let mut conflict = ConflictData::none(state.vehicle_id);
-        if let Some(active) = active_conflict_between(scenario, av, other) {
-            let cp = active.point;
-            conflict.set_kind(cp.kind);
-            conflict.conflict_x_m = cp.point.x;
-            conflict.conflict_y_m = cp.point.y;
-            conflict.ego_distance_to_conflict_m = cp.s_first - av.s_m;
-            conflict.other_distance_to_conflict_m = cp.s_second - other.s_m;
-            conflict.ego_ttcp_s = time_to_reach(av, cp.s_first);
-            conflict.other_ttcp_s = time_to_reach(other, cp.s_second);
-            conflict.delta_ttcp_s = conflict.other_ttcp_s - conflict.ego_ttcp_s;
-        }
-        // A full frame keeps the first MAX_OTHER_VEHICLES humans.
-        if scene.push_other(state, conflict).is_err() {
-            break;
-        }
-    }
-    scene
 }

@@ -1,14 +1,16 @@
 //! The Actor-Reasoner and its variants inside `eval`: episodes run one after another (the
 //! Reasoner is one model on this machine's cores), each with the Actor acting every step.
 
-use crate::reason_cmd::{ModeArg, ReasonerArgs, WeightsArg, load_reasoner};
-use agent::{ActorReasoner, ReasonerLatency, Variant};
+use reasoner::loader::ReasonerSpec;
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use evaluation::{ActorReasoner, ReasonerLatency, Variant};
 use indicatif::ProgressBar;
 use ipc_schema::ScenarioKind;
+use ipc_schema::{EmptyLayerRule, WeightChoice};
 use memory_index::{Memory, MemoryStore, RetrievalConfig};
-use models::reasoner::Reasoner;
+use reasoner::Reasoner;
+use reasoner::ReasonerMode;
 use sim::{EpisodeKind, EpisodeRecord, EpisodeSpec, RunOptions, WorldConfig, episode_seed};
 use std::path::PathBuf;
 
@@ -23,23 +25,18 @@ pub struct AgentArgs {
     /// A llama-family GGUF for the Reasoner (default: the fetched SmolLM2-135M-Instruct).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = WeightsArg::Auto)]
-    pub weights: WeightsArg,
+    /// The format the Reasoner's weights run in: auto, as-shipped, q8_0 or f32.
+    #[arg(long, default_value_t = WeightChoice::default())]
+    pub weights: WeightChoice,
     /// What the Actor does when layer 1 finds no memory within its radius: `slower` (the
     /// reference's rule) or `nearest` (use the nearest records whatever their distance).
-    #[arg(long, value_enum, default_value_t = EmptyLayerArg::Slower)]
-    pub empty_layer: EmptyLayerArg,
+    #[arg(long, default_value_t = EmptyLayerRule::default())]
+    pub empty_layer: EmptyLayerRule,
     /// Put the kinematic guard around the Actor's actions: yield when a human's window of the
     /// conflict zone overlaps the AV's, defer braking that can wait, drive off when the way is
     /// clear (agent/src/guard.rs). Counted per run.
     #[arg(long)]
     pub guard: bool,
-}
-
-#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq, Eq)]
-pub enum EmptyLayerArg {
-    Slower,
-    Nearest,
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
@@ -76,7 +73,7 @@ pub struct AgentSetup {
     training: Option<Reasoner>,
     latency: ReasonerLatency,
     hv_count: usize,
-    guard: Option<agent::GuardConfig>,
+    guard: Option<actor::GuardConfig>,
 }
 
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
@@ -114,41 +111,33 @@ impl AgentSetup {
             let store = MemoryStore::open_read_only(path)
                 .with_context(|| format!("opening the memory {}", path.display()))?;
             let config = RetrievalConfig {
-                empty_rule: match args.empty_layer {
-                    EmptyLayerArg::Slower => memory_index::EmptyLayerRule::Slower,
-                    EmptyLayerArg::Nearest => memory_index::EmptyLayerRule::NearestAnyway,
-                },
+                empty_rule: args.empty_layer,
                 ..RetrievalConfig::default()
             };
             Some(store.load(config)?)
         } else {
             None
         };
-        let reasoner = |mode: ModeArg| {
-            load_reasoner(
-                &ReasonerArgs {
-                    model: args.model.clone(),
-                    mode,
-                    llm_weight: None,
-                    intent_model: None,
-                    weights: args.weights,
-                },
-                args.weights.format(),
-                true,
-            )
+        let reasoner = |mode: ReasonerMode| {
+            reasoner::loader::load_reasoner(&ReasonerSpec {
+                model: args.model.clone(),
+                mode,
+                weights: args.weights,
+                ..ReasonerSpec::deployment()
+            })
         };
         Ok(Self {
             memory,
             deployment: needs_memory
-                .then(|| reasoner(ModeArg::Deployment))
+                .then(|| reasoner(ReasonerMode::Deployment))
                 .transpose()?,
             training: variants
                 .contains(&Variant::ReasonerOnly)
-                .then(|| reasoner(ModeArg::Training))
+                .then(|| reasoner(ReasonerMode::Training))
                 .transpose()?,
             latency,
             hv_count,
-            guard: args.guard.then(agent::GuardConfig::default),
+            guard: args.guard.then(actor::GuardConfig::default),
         })
     }
 
@@ -184,7 +173,7 @@ impl AgentSetup {
         config: &WorldConfig,
         progress: &ProgressBar,
     ) -> Result<(Vec<EpisodeRecord>, AgentReport)> {
-        let empty = Memory::new(models::embedder::EMBEDDING_DIM, RetrievalConfig::default());
+        let empty = Memory::new(embedder::EMBEDDING_DIM, RetrievalConfig::default());
         let memory = self.memory.as_ref().unwrap_or(&empty);
         let reasoner = match variant {
             Variant::ReasonerOnly => self.training.as_mut(),

@@ -180,7 +180,7 @@ fn feature_pool(seed: u64) -> Result<Vec<memory_index::ScenarioFeatures>> {
                     intent = said.intent;
                 }
                 let scene = world.scene_frame(world.step_count() as u64);
-                if let Some(opponent) = memory_index::select_opponent(&scene)?
+                if let Some(opponent) = world_model::select_opponent(&scene)?
                     && let Ok(f) =
                         memory_index::ScenarioFeatures::from_scene(&scene, opponent, intent)
                 {
@@ -528,10 +528,10 @@ pub struct BenchEmbedderArgs {
 pub fn run_embedder(args: BenchEmbedderArgs) -> Result<()> {
     let dir = args
         .dir
-        .unwrap_or_else(models::fetch::default_cache_dir)
+        .unwrap_or_else(model_fetch::default_cache_dir)
         .join("all-MiniLM-L6-v2");
     let t = Instant::now();
-    let embedder = models::embedder::Embedder::load(&dir)?;
+    let embedder = embedder::Embedder::load(&dir)?;
     let load_s = t.elapsed().as_secs_f64();
     let sentences: Vec<String> = sim::speech::REFERENCE_RUSH_PHRASES
         .iter()
@@ -579,10 +579,10 @@ pub struct BenchLlmArgs {
 }
 
 pub fn run_llm(args: BenchLlmArgs) -> Result<()> {
-    use models::llm::{Llm, WeightFormat};
-    let path = args.model.unwrap_or_else(|| {
-        models::fetch::default_cache_dir().join(models::fetch::SMOLLM2_GGUF.name)
-    });
+    use llm::{Llm, WeightFormat};
+    let path = args
+        .model
+        .unwrap_or_else(|| model_fetch::default_cache_dir().join(model_fetch::SMOLLM2_GGUF.name));
     let scene = "The AV is 24 m from the conflict point at 6.5 m/s. The other vehicle is 18 m from it at 8.9 m/s and arrives 1.2 s earlier. Over the last 3 s it accelerated and never braked. It said: I will go first.";
     let long_user = format!(
         "{scene} {scene} {scene} {scene} {scene} {scene} What does the other driver intend?"
@@ -710,8 +710,8 @@ struct ReasonerRun {
 }
 
 fn run_reasoner_on(
-    reasoner: &mut models::reasoner::Reasoner,
-    cases: &[models::reasoner::cases::SceneCase],
+    reasoner: &mut reasoner::Reasoner,
+    cases: &[reasoner::cases::SceneCase],
     stream_every: Option<usize>,
 ) -> Result<ReasonerRun> {
     let mut run = ReasonerRun {
@@ -729,7 +729,7 @@ fn run_reasoner_on(
     for case in cases {
         reasoner.reset();
         let frames = case.frames();
-        let mut previous: Option<models::reasoner::Verdict> = None;
+        let mut previous: Option<reasoner::Verdict> = None;
         for (i, frame) in frames.iter().enumerate() {
             let last = i + 1 == frames.len();
             let ask = match stream_every {
@@ -758,11 +758,20 @@ fn run_reasoner_on(
     Ok(run)
 }
 
+/// The two speed-ups `bench reasoner` measures against the naive path (both on by default).
+#[derive(Clone, Copy, Debug)]
+struct Speedups {
+    /// Continue from the cached prompt prefix.
+    reuse_prefix: bool,
+    /// Check earlier messages as drafts.
+    draft_messages: bool,
+}
+
 /// One configuration of `bench reasoner`.
 struct ReasonerBenchConfig {
-    mode: crate::reason_cmd::ModeArg,
-    weights: crate::reason_cmd::WeightsArg,
-    speedups: crate::reason_cmd::Speedups,
+    mode: reasoner::ReasonerMode,
+    weights: ipc_schema::WeightChoice,
+    speedups: Speedups,
     /// Runs on the few slow scenes only.
     slow: bool,
     /// Also measured as the deployed stream.
@@ -770,11 +779,13 @@ struct ReasonerBenchConfig {
 }
 
 pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
-    use crate::reason_cmd::{ModeArg, ReasonerArgs, Speedups, WeightsArg, load_reasoner_with};
-    let cases = models::reasoner::cases::parse_cases(models::reasoner::cases::LABELLED_SCENES)?;
+    use reasoner::loader::{ReasonerSpec, load_reasoner_with, load_understanding};
+    use ipc_schema::WeightChoice;
+    use reasoner::ReasonerMode;
+    let cases = reasoner::cases::parse_cases(reasoner::cases::LABELLED_SCENES)?;
     let all: Vec<_> = cases.into_iter().take(args.scenes.max(1)).collect();
     let slow: Vec<_> = all.iter().take(args.slow_scenes.max(1)).cloned().collect();
-    let understanding_model = crate::reason_cmd::load_understanding(None)?.model;
+    let understanding_model = load_understanding(None)?.model;
     println!(
         "Reasoner latency on this CPU ({} threads); {} labelled scenes (data/reasoner/labelled_scenes.json), {} for the slow configurations",
         rayon::current_num_threads(),
@@ -809,48 +820,72 @@ pub fn run_reasoner(args: BenchReasonerArgs) -> Result<()> {
         stream,
     };
     let configs = [
-        config(ModeArg::Deployment, WeightsArg::Q8_0, fast, false, true),
-        config(ModeArg::Deployment, WeightsArg::F32, fast, false, true),
         config(
-            ModeArg::Deployment,
-            WeightsArg::Q8_0,
+            ReasonerMode::Deployment,
+            WeightChoice::Q8_0,
+            fast,
+            false,
+            true,
+        ),
+        config(
+            ReasonerMode::Deployment,
+            WeightChoice::F32,
+            fast,
+            false,
+            true,
+        ),
+        config(
+            ReasonerMode::Deployment,
+            WeightChoice::Q8_0,
             undrafted,
             false,
             false,
         ),
         config(
-            ModeArg::Deployment,
-            WeightsArg::F32,
+            ReasonerMode::Deployment,
+            WeightChoice::F32,
             undrafted,
             false,
             false,
         ),
-        config(ModeArg::Deployment, WeightsArg::Q8_0, naive, true, false),
         config(
-            ModeArg::Deployment,
-            WeightsArg::AsShipped,
+            ReasonerMode::Deployment,
+            WeightChoice::Q8_0,
             naive,
             true,
             false,
         ),
-        config(ModeArg::Training, WeightsArg::Q8_0, fast, true, false),
-        config(ModeArg::Training, WeightsArg::F32, fast, true, false),
+        config(
+            ReasonerMode::Deployment,
+            WeightChoice::AsShipped,
+            naive,
+            true,
+            false,
+        ),
+        config(
+            ReasonerMode::Training,
+            WeightChoice::Q8_0,
+            fast,
+            true,
+            false,
+        ),
+        config(ReasonerMode::Training, WeightChoice::F32, fast, true, false),
     ];
     for c in configs {
         let (mode, weights) = (c.mode, c.weights);
-        let reasoner_args = ReasonerArgs {
+        let spec = ReasonerSpec {
             model: args.model.clone(),
             mode,
-            llm_weight: None,
-            intent_model: None,
             weights,
+            reuse_prefix: c.speedups.reuse_prefix,
+            draft_messages: c.speedups.draft_messages,
+            ..ReasonerSpec::deployment()
         };
-        let mut reasoner = load_reasoner_with(
-            &reasoner_args,
-            weights.format(),
-            c.speedups,
-            understanding_model.clone(),
+        let understanding = intent::Understanding::load_default(
+            &model_fetch::default_cache_dir(),
+            Some(understanding_model.clone()),
         )?;
+        let mut reasoner = load_reasoner_with(&spec, understanding)?;
         let scenes = if c.slow { &slow } else { &all };
         let mut measurements = vec![("cold", run_reasoner_on(&mut reasoner, scenes, None)?)];
         if c.stream {

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use ipc_schema::DrivingStyle;
-use models::calibration::{CalibrationSettings, TrajectoryStep, calibrate, reference_ratio};
+use reasoner::calibration::{CalibrationSettings, TrajectoryStep, calibrate, reference_ratio};
 use std::io::BufRead;
 use std::path::PathBuf;
 

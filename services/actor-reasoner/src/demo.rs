@@ -39,19 +39,19 @@ pub struct DemoArgs {
 }
 
 fn ensure_models() -> Result<()> {
-    let dir = models::fetch::default_cache_dir();
-    let missing = models::fetch::default_files()
+    let dir = model_fetch::default_cache_dir();
+    let missing = model_fetch::default_files()
         .into_iter()
         .filter(|f| {
             !matches!(
-                models::fetch::check(&dir, f),
-                Ok(models::fetch::FileState::Present)
+                model_fetch::check(&dir, f),
+                Ok(model_fetch::FileState::Present)
             )
         })
         .count();
     if missing > 0 {
         println!("fetching the default models into {}", dir.display());
-        models::fetch::fetch(&dir, &models::fetch::default_files(), |line| {
+        model_fetch::fetch(&dir, &model_fetch::default_files(), |line| {
             println!("  {line}")
         })?;
     }
@@ -63,7 +63,7 @@ fn ensure_models() -> Result<()> {
 fn ensure_memory(memory: &std::path::Path, train_episodes: u64, seed: u64) -> Result<()> {
     if let Ok(store) = MemoryStore::open_read_only(memory)
         && store.count().unwrap_or(0) > 0
-        && !agent::train::progress_path(memory).exists()
+        && !evaluation::train::progress_path(memory).exists()
     {
         println!("memory: {} ({} records)", memory.display(), store.count()?);
         return Ok(());
@@ -72,17 +72,15 @@ fn ensure_memory(memory: &std::path::Path, train_episodes: u64, seed: u64) -> Re
         "building a memory: the Reasoner drives {train_episodes} intersection episodes (resumable)"
     );
     crate::prepare_output(memory)?;
-    let reasoner_args = crate::reason_cmd::ReasonerArgs::deployment_defaults();
-    let mut reasoner = crate::reason_cmd::load_reasoner(
-        &reasoner_args,
-        Some(models::llm::WeightFormat::F32),
-        true,
-    )?;
+    let mut reasoner = reasoner::loader::load_reasoner(&reasoner::loader::ReasonerSpec {
+        weights: ipc_schema::WeightChoice::F32,
+        ..reasoner::loader::ReasonerSpec::deployment()
+    })?;
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("the memory needs the embedder");
     };
     let mut store = MemoryStore::open_or_create(memory, dim)?;
-    let options = agent::TrainOptions {
+    let options = evaluation::TrainOptions {
         scenarios: vec![ScenarioKind::Intersection],
         episodes: train_episodes,
         // Training episodes are drawn apart from the evaluated ones.
@@ -93,14 +91,14 @@ fn ensure_memory(memory: &std::path::Path, train_episodes: u64, seed: u64) -> Re
         retrieval: RetrievalConfig::default(),
     };
     let started = Instant::now();
-    agent::train(&mut store, &mut reasoner, &options, |p| {
+    evaluation::train(&mut store, &mut reasoner, &options, |p| {
         println!(
             "  episode {}/{}: {} records kept so far",
             p.episodes_done, p.episodes_total, p.kept
         );
     })?;
     // The progress file marks an unfinished run; a finished memory needs none.
-    let _ = std::fs::remove_file(agent::train::progress_path(memory));
+    let _ = std::fs::remove_file(evaluation::train::progress_path(memory));
     println!(
         "memory: {} records in {:.0} s",
         store.count()?,
@@ -149,7 +147,7 @@ pub fn prepare_simulated_run(plan: &RunPlan) -> Result<(PathBuf, stack::config::
     let prefix = format!("ardemo{}_", std::process::id());
     let v2v_port = free_port()?;
     let config_text = format!(
-        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\n\n[actor]\nmemory = {memory:?}\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
+        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
         memory = std::fs::canonicalize(&plan.memory)?.display().to_string(),
         episodes = plan.episodes,
         seed = plan.seed,
@@ -309,8 +307,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let text = std::fs::read_to_string(&summary_path).unwrap_or_default();
     let (mut successes, mut collisions, mut episodes) = (0, 0, 0);
     for line in text.lines() {
-        let s: stack::service::world::EpisodeSummary =
-            serde_json::from_str(line).context("a summary line")?;
+        let s: ar_world::EpisodeSummary = serde_json::from_str(line).context("a summary line")?;
         let m = &s.record.metrics;
         episodes += 1;
         successes += u32::from(m.success);

@@ -4,13 +4,13 @@ use crate::reasoner_styles::{Asker, ReasonerStyleRow, ReasonerStyleScore};
 use crate::{ScenarioArg, plots, prepare_output};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
+use evaluation::observer_eval::{ObserverScore, run_observed_episode_with};
 use indicatif::{ProgressBar, ProgressStyle};
 use ipc_schema::DrivingStyle;
 use ipc_schema::ScenarioKind;
-use models::ObserverConfig;
-use models::calibration::TrajectoryStep;
-use models::observer_eval::{ObserverScore, run_observed_episode_with};
 use rayon::prelude::*;
+use reasoner::ObserverConfig;
+use reasoner::calibration::TrajectoryStep;
 use sim::{BaselineKind, EpisodeKind, EpisodeRecord, Summary, WorldConfig};
 use std::io::Write;
 use std::path::PathBuf;
@@ -63,13 +63,13 @@ impl EvalPolicy {
         }
     }
 
-    pub fn variant(self) -> Option<agent::Variant> {
+    pub fn variant(self) -> Option<evaluation::Variant> {
         match self {
-            EvalPolicy::ActorReasoner => Some(agent::Variant::Full),
-            EvalPolicy::ArNoInstructions => Some(agent::Variant::NoInstructions),
-            EvalPolicy::ArNoPartition => Some(agent::Variant::NoPartition),
-            EvalPolicy::ArNoTwoLayer => Some(agent::Variant::NoTwoLayer),
-            EvalPolicy::ReasonerOnly => Some(agent::Variant::ReasonerOnly),
+            EvalPolicy::ActorReasoner => Some(evaluation::Variant::Full),
+            EvalPolicy::ArNoInstructions => Some(evaluation::Variant::NoInstructions),
+            EvalPolicy::ArNoPartition => Some(evaluation::Variant::NoPartition),
+            EvalPolicy::ArNoTwoLayer => Some(evaluation::Variant::NoTwoLayer),
+            EvalPolicy::ReasonerOnly => Some(evaluation::Variant::ReasonerOnly),
             _ => None,
         }
     }
@@ -171,7 +171,7 @@ fn run_observed(
     episode: u64,
     config: &WorldConfig,
     record: bool,
-    reasoner: Option<&mut models::reasoner::Reasoner>,
+    reasoner: Option<&mut reasoner::Reasoner>,
 ) -> Result<Observed> {
     let mut asker = reasoner.map(Asker::new);
     let (mut tracker, run) = run_observed_episode_with(
@@ -205,18 +205,13 @@ fn run_observed(
 }
 
 /// The Reasoner that `--reasoner-styles` asks (one per worker thread).
-fn styles_reasoner(args: &EvalArgs) -> Result<models::reasoner::Reasoner> {
-    let mut reasoner = crate::reason_cmd::load_reasoner(
-        &crate::reason_cmd::ReasonerArgs {
-            model: args.agent.model.clone(),
-            mode: crate::reason_cmd::ModeArg::Deployment,
-            llm_weight: Some(crate::reasoner_styles::SCORED_LLM_WEIGHT),
-            intent_model: None,
-            weights: args.agent.weights,
-        },
-        args.agent.weights.format(),
-        true,
-    )?;
+fn styles_reasoner(args: &EvalArgs) -> Result<reasoner::Reasoner> {
+    let mut reasoner = reasoner::loader::load_reasoner(&reasoner::loader::ReasonerSpec {
+        model: args.agent.model.clone(),
+        llm_weight: Some(crate::reasoner_styles::SCORED_LLM_WEIGHT),
+        weights: args.agent.weights,
+        ..reasoner::loader::ReasonerSpec::deployment()
+    })?;
     reasoner.reset();
     Ok(reasoner)
 }
@@ -262,7 +257,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         ..config.clone()
     };
     let baselines: Vec<BaselineKind> = policies.iter().filter_map(|p| p.baseline()).collect();
-    let variants: Vec<agent::Variant> = policies.iter().filter_map(|p| p.variant()).collect();
+    let variants: Vec<evaluation::Variant> = policies.iter().filter_map(|p| p.variant()).collect();
     let jobs: Vec<(ScenarioKind, BaselineKind)> = scenarios
         .iter()
         .flat_map(|s| baselines.iter().map(move |p| (*s, *p)))
@@ -324,7 +319,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             style: None,
         };
         let record_trajectories = trajectories.is_some();
-        let one = |episode: u64, reasoner: Option<&mut models::reasoner::Reasoner>| {
+        let one = |episode: u64, reasoner: Option<&mut reasoner::Reasoner>| {
             let run = run_observed(
                 kind,
                 *policy,
@@ -526,7 +521,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             human_rationality: args.human_rationality,
             phrases: args.phrases.describe(crate::intent_cmd::SplitArg::Heldout),
             reasoner_latency_ms: args.agent.reasoner_latency_ms,
-            empty_layer: format!("{:?}", args.agent.empty_layer).to_lowercase(),
+            empty_layer: args.agent.empty_layer.to_string(),
             guard: args.agent.guard,
             model_tag: agent_model_tag,
             memory: agent_memory,
@@ -628,7 +623,7 @@ fn memory_info(
     path: &std::path::Path,
     blocks: Vec<(ScenarioKind, DrivingStyle, usize)>,
 ) -> crate::results::MemoryInfo {
-    let trained = std::fs::read_to_string(agent::train::progress_path(path))
+    let trained = std::fs::read_to_string(evaluation::train::progress_path(path))
         .ok()
         .and_then(|text| serde_json::from_str(&text).ok());
     crate::results::MemoryInfo {

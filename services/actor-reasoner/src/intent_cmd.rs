@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use models::embedder::Embedder;
-use models::intent::{
+use embedder::Embedder;
+use intent::{
     InstructionIntent, IntentModel, IntentScore, IntentTraining, LabelledPhrase, parse_corpus,
 };
 use std::path::PathBuf;
@@ -81,13 +81,13 @@ fn corpus(args: &CorpusArgs) -> Result<Vec<LabelledPhrase>> {
         Some(path) => {
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?
         }
-        None => models::intent::DEFAULT_CORPUS.to_string(),
+        None => intent::DEFAULT_CORPUS.to_string(),
     };
     Ok(parse_corpus(&text)?)
 }
 
 fn embedder() -> Result<Embedder> {
-    let dir = models::fetch::default_cache_dir().join(models::fetch::MINILM_DIR);
+    let dir = model_fetch::default_cache_dir().join(model_fetch::MINILM_DIR);
     Embedder::load(&dir).with_context(|| format!("loading the embedder from {}", dir.display()))
 }
 
@@ -105,7 +105,7 @@ pub fn run(command: IntentCommand) -> Result<()> {
                 let train = phrases.iter().filter(|p| !p.held_out);
                 for (phrase, answer) in train.zip(&model.cross_validated_answers) {
                     if phrase.intent != *answer {
-                        let roles = models::intent::roles(&phrase.text);
+                        let roles = intent::roles(&phrase.text);
                         println!(
                             "{:<8} read {:<8} sign {:+.0} {}",
                             phrase.intent.as_str(),
@@ -282,7 +282,7 @@ impl PhraseArgs {
             return Ok(None);
         };
         let text = if source == "default" {
-            models::intent::DEFAULT_CORPUS.to_string()
+            intent::DEFAULT_CORPUS.to_string()
         } else {
             std::fs::read_to_string(source).with_context(|| format!("reading {source}"))?
         };
@@ -319,7 +319,7 @@ pub struct UnderstandArgs {
 }
 
 pub fn understand(args: UnderstandArgs) -> Result<()> {
-    let understanding = crate::reason_cmd::load_understanding(args.intent_model.as_deref())?;
+    let understanding = reasoner::loader::load_understanding(args.intent_model.as_deref())?;
     // First call warms the embedder; the second is the one timed.
     understanding
         .model

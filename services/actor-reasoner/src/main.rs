@@ -157,8 +157,7 @@ fn main() -> Result<()> {
         Command::Router(args) => router_cmd::run(args),
         Command::Service { name, config } => {
             let config = stack::config::StackConfig::load_or_default(config.as_deref())?;
-            stack::service::run(name, &config)
-                .map_err(|e| anyhow::anyhow!("{} failed: {e}", name.binary()))
+            run_service(name, &config).map_err(|e| anyhow::anyhow!("{} failed: {e}", name.binary()))
         }
         Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
@@ -174,6 +173,22 @@ fn main() -> Result<()> {
             BenchCommand::Llm(args) => bench::run_llm(args),
             BenchCommand::Reasoner(args) => bench::run_reasoner(args),
         },
+    }
+}
+
+/// Runs one service of the stack in this process, as its `ar-*` binary would.
+fn run_service(
+    name: stack::service::ServiceName,
+    config: &stack::config::StackConfig,
+) -> Result<(), stack::service::ServiceError> {
+    use stack::service::ServiceName;
+    match name {
+        ServiceName::Perception => ar_perception::run(config),
+        ServiceName::Reasoner => ar_reasoner::run(config),
+        ServiceName::Actor => ar_actor::run(config),
+        ServiceName::Actuation => ar_actuation::run(config),
+        ServiceName::World => ar_world::run(config),
+        ServiceName::Bridge => ar_bridge::run(config),
     }
 }
 

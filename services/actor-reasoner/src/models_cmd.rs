@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use models::fetch::{FileState, check, default_cache_dir, default_files, fetch};
+use model_fetch::{FileState, check, default_cache_dir, default_files, fetch};
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
@@ -31,10 +31,10 @@ pub fn run(command: ModelsCommand) -> Result<()> {
             // The intent model is trained from the shipped corpus once, here, so that services
             // starting together (ar-reasoner, ar-actor) find it kept instead of each training.
             let started = std::time::Instant::now();
-            let training = models::intent::IntentTraining::default();
-            let kept = dir.join(models::intent::default_model_file_name(&training));
+            let training = intent::IntentTraining::default();
+            let kept = dir.join(intent::default_model_file_name(&training));
             let was_kept = kept.exists();
-            models::reasoner::Understanding::load_default(&dir, None)
+            intent::Understanding::load_default(&dir, None)
                 .with_context(|| format!("intent model in {}", dir.display()))?;
             let name = kept
                 .file_name()

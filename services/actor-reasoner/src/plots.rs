@@ -5,9 +5,9 @@ use anyhow::{Result, anyhow};
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use plotters::prelude::*;
 use sim::episode::TrajectoryPoint;
-use sim::scenario::Scenario;
 use sim::{BaselineKind, EpisodeRecord, EpisodeRun, Summary};
 use std::path::{Path, PathBuf};
+use world_model::scenario::Scenario;
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting failed: {e:?}")
@@ -143,8 +143,8 @@ pub fn pet_histogram(path: &Path, title: &str, group: &[&Summary]) -> Result<()>
     chart
         .draw_series(LineSeries::new(
             vec![
-                (sim::metrics::RISKY_PET_S, 0.0),
-                (sim::metrics::RISKY_PET_S, y_max),
+                (world_model::kinematics::RISKY_PET_S, 0.0),
+                (world_model::kinematics::RISKY_PET_S, y_max),
             ],
             BLACK.stroke_width(1),
         ))

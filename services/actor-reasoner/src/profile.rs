@@ -290,20 +290,16 @@ impl Profile {
 }
 
 /// A recorded JSON mirror back to its payload (whose validation it passes).
-fn decode<J, T>(data: &[u8]) -> Result<T, String>
-where
-    J: serde::de::DeserializeOwned,
-    T: for<'a> TryFrom<&'a J, Error = ipc_schema::SchemaError>,
-{
-    let json: J = serde_json::from_slice(data).map_err(|e| e.to_string())?;
-    T::try_from(&json).map_err(|e| e.to_string())
+fn decode<T: ipc_schema::TopicPayload>(data: &[u8]) -> Result<T, String> {
+    let json: T::Json = serde_json::from_slice(data).map_err(|e| e.to_string())?;
+    T::from_json(&json).map_err(|e| e.to_string())
 }
 
 /// The same table from a recording (`record`): every hop the messages carry. A recording made
 /// through the bridge holds at most 20 commands a second, so its intervals say so; one made
 /// with `record --local` holds every message.
 fn from_recording(path: &std::path::Path, plot_path: &std::path::Path) -> Result<()> {
-    use ipc_schema::mirror::{ActorCommandJson, ActuationStateJson, ReasonerVerdictJson};
+    use ipc_schema::TopicId;
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let stream = mcap::MessageStream::new(&bytes)
         .map_err(|e| anyhow!("{}: not an MCAP file: {e}", path.display()))?;
@@ -312,14 +308,16 @@ fn from_recording(path: &std::path::Path, plot_path: &std::path::Path) -> Result
     for message in stream {
         let message = message.map_err(|e| anyhow!("{}: {e}", path.display()))?;
         let topic = message.channel.topic.rsplit('/').next().unwrap_or_default();
-        let parsed: Result<(), String> = match topic {
-            "command" => {
-                decode::<ActorCommandJson, ActorCommand>(&message.data).map(|c| profile.command(&c))
+        let parsed: Result<(), String> = match TopicId::from_key(topic) {
+            Some(TopicId::Command) => {
+                decode::<ActorCommand>(&message.data).map(|c| profile.command(&c))
             }
-            "actuation" => decode::<ActuationStateJson, ActuationState>(&message.data)
-                .map(|a| profile.actuation(&a)),
-            "verdict" => decode::<ReasonerVerdictJson, ReasonerVerdict>(&message.data)
-                .map(|v| profile.verdict(&v)),
+            Some(TopicId::Actuation) => {
+                decode::<ActuationState>(&message.data).map(|a| profile.actuation(&a))
+            }
+            Some(TopicId::Verdict) => {
+                decode::<ReasonerVerdict>(&message.data).map(|v| profile.verdict(&v))
+            }
             _ => Ok(()),
         };
         if let Err(e) = parsed {

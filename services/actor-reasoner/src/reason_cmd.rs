@@ -1,30 +1,15 @@
 //! `actor-reasoner reason`: one verdict (or one per labelled scene) from a scene file.
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use ipc_schema::SceneFrame;
+use ipc_schema::WeightChoice;
 use ipc_schema::mirror::SceneFrameJson;
-use models::intent::IntentModel;
-use models::llm::{Llm, WeightFormat};
-use models::reasoner::cases::SceneCase;
-use models::reasoner::{Reasoner, ReasonerConfig, ReasonerMode, Understanding, Verdict};
+use reasoner::cases::SceneCase;
+use reasoner::loader::ReasonerSpec;
+use reasoner::{ReasonerMode, Verdict};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
-pub enum ModeArg {
-    Training,
-    Deployment,
-}
-
-impl From<ModeArg> for ReasonerMode {
-    fn from(m: ModeArg) -> Self {
-        match m {
-            ModeArg::Training => ReasonerMode::Training,
-            ModeArg::Deployment => ReasonerMode::Deployment,
-        }
-    }
-}
 
 /// What every command that runs a Reasoner takes.
 #[derive(Args, Debug, Clone)]
@@ -32,8 +17,10 @@ pub struct ReasonerArgs {
     /// A llama-family GGUF (default: the fetched SmolLM2-135M-Instruct).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = ModeArg::Deployment)]
-    pub mode: ModeArg,
+    /// `deployment` (answer the fields only, fastest) or `training` (also a reasoning line,
+    /// stored in memories).
+    #[arg(long, default_value_t = ReasonerMode::Deployment)]
+    pub mode: ReasonerMode,
     /// Weight of the LLM's own answers against the observer and the words (default: 0 for
     /// models under 1B weights, 1 above).
     #[arg(long)]
@@ -42,134 +29,24 @@ pub struct ReasonerArgs {
     /// corpus (a few seconds).
     #[arg(long)]
     pub intent_model: Option<PathBuf>,
-    /// The format the weights run in; `auto` times Q8_0 and f32 at start-up (a few seconds)
-    /// and keeps the faster on this CPU.
-    #[arg(long, value_enum, default_value_t = WeightsArg::Auto)]
-    pub weights: WeightsArg,
+    /// The format the weights run in: auto, as-shipped, q8_0 or f32; `auto` times Q8_0 and
+    /// f32 at start-up (a few seconds) and keeps the faster on this CPU.
+    #[arg(long, default_value_t = WeightChoice::default())]
+    pub weights: WeightChoice,
 }
 
 impl ReasonerArgs {
-    /// The defaults of the command line: the default model in deployment mode.
-    pub fn deployment_defaults() -> Self {
-        Self {
-            model: None,
-            mode: ModeArg::Deployment,
-            llm_weight: None,
-            intent_model: None,
-            weights: WeightsArg::Auto,
+    /// The Reasoner these flags describe, every speed-up on.
+    pub fn spec(&self) -> ReasonerSpec {
+        ReasonerSpec {
+            model: self.model.clone(),
+            mode: self.mode,
+            llm_weight: self.llm_weight,
+            intent_model: self.intent_model.clone(),
+            weights: self.weights,
+            ..ReasonerSpec::deployment()
         }
     }
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
-pub enum WeightsArg {
-    /// Whichever of Q8_0 and f32 is faster here, measured at start-up.
-    Auto,
-    /// As the file stores them (Q4_1 for the default model: candle's slow scalar path).
-    AsShipped,
-    #[value(name = "q8_0")]
-    Q8_0,
-    F32,
-}
-
-impl WeightsArg {
-    /// The fixed format, or `None` for `auto`.
-    pub fn format(self) -> Option<WeightFormat> {
-        match self {
-            WeightsArg::Auto => None,
-            WeightsArg::AsShipped => Some(WeightFormat::AsShipped),
-            WeightsArg::Q8_0 => Some(WeightFormat::Q8_0),
-            WeightsArg::F32 => Some(WeightFormat::F32),
-        }
-    }
-}
-
-pub fn default_model_path() -> PathBuf {
-    models::fetch::default_cache_dir().join(models::fetch::SMOLLM2_GGUF.name)
-}
-
-/// The embedder and intent model, loaded or trained from the shipped corpus.
-pub fn load_understanding(intent_model: Option<&Path>) -> Result<Understanding> {
-    let dir = models::fetch::default_cache_dir();
-    let model = match intent_model {
-        Some(path) => Some(IntentModel::load(path, models::embedder::EMBEDDING_DIM)?),
-        None => None,
-    };
-    Understanding::load_default(&dir, model).with_context(|| {
-        format!(
-            "loading the embedder and intent model from {}",
-            dir.display()
-        )
-    })
-}
-
-/// A Reasoner as `args` say; `format` `None` picks the faster weights on this CPU.
-pub fn load_reasoner(
-    args: &ReasonerArgs,
-    format: Option<WeightFormat>,
-    reuse_prefix: bool,
-) -> Result<Reasoner> {
-    let understanding = load_understanding(args.intent_model.as_deref())?;
-    let speedups = Speedups {
-        reuse_prefix,
-        draft_messages: reuse_prefix,
-    };
-    load_reasoner_with(args, format, speedups, understanding.model)
-}
-
-/// The two speed-ups `bench reasoner` measures against the naive path (both on by default).
-#[derive(Clone, Copy, Debug)]
-pub struct Speedups {
-    /// Continue from the cached prompt prefix.
-    pub reuse_prefix: bool,
-    /// Check earlier messages as drafts.
-    pub draft_messages: bool,
-}
-
-/// [`load_reasoner`] with an intent model already at hand.
-pub fn load_reasoner_with(
-    args: &ReasonerArgs,
-    format: Option<WeightFormat>,
-    speedups: Speedups,
-    intent_model: IntentModel,
-) -> Result<Reasoner> {
-    let path = args.model.clone().unwrap_or_else(default_model_path);
-    let llm = match format {
-        Some(format) => Llm::load_with(&path, format)?,
-        None => {
-            let (llm, timings) = Llm::load_fastest(&path)?;
-            tracing::info!(
-                "weights: {:?} chosen on this CPU ({})",
-                llm.format(),
-                timings
-                    .iter()
-                    .map(|(f, s)| format!("{f:?} {:.0} ms", s * 1e3))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-            llm
-        }
-    };
-    let understanding =
-        Understanding::load_default(&models::fetch::default_cache_dir(), Some(intent_model))?;
-    let config = ReasonerConfig {
-        mode: args.mode.into(),
-        llm_weight: args.llm_weight,
-        reuse_prefix: speedups.reuse_prefix,
-        draft_messages: speedups.draft_messages,
-        ..ReasonerConfig::default()
-    };
-    if let Some(w) = args.llm_weight
-        && !(w.is_finite() && w >= 0.0)
-    {
-        bail!("--llm-weight must be a finite number >= 0, got {w}");
-    }
-    Ok(Reasoner::new(
-        llm,
-        Some(understanding),
-        config,
-        models::ObserverConfig::default(),
-    )?)
 }
 
 #[derive(Args, Debug)]
@@ -231,7 +108,7 @@ fn read_streams(path: &Path) -> Result<Vec<Stream>> {
 /// Cases through the checked parser, so that bad values are named.
 fn checked_cases(cases: Vec<SceneCase>) -> Result<Vec<Stream>> {
     let text = serde_json::to_string(&cases)?;
-    Ok(models::reasoner::cases::parse_cases(&text)?
+    Ok(reasoner::cases::parse_cases(&text)?
         .into_iter()
         .map(|c| (c.id.clone(), c.frames(), c.instruction.clone(), Some(c)))
         .collect())
@@ -254,7 +131,7 @@ pub fn run(args: ReasonArgs) -> Result<()> {
             bail!("no case {id:?} in {}", args.scene.display());
         }
     }
-    let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.format(), true)?;
+    let mut reasoner = reasoner::loader::load_reasoner(&args.reasoner.spec())?;
     if !args.json {
         println!(
             "Reasoner: {} ({:?} mode, {}-token cached prefix; ms are prompt/prefill/decode, tokens fed/decoded)",

@@ -6,9 +6,9 @@
 //! is the default fusion) answers on the scene history and the words heard so far; the LLM's
 //! own style and the verdict's are scored against the simulator's.
 
+use evaluation::observer_eval::ObserverRun;
 use ipc_schema::DrivingStyle;
-use models::observer_eval::ObserverRun;
-use models::reasoner::Reasoner;
+use reasoner::Reasoner;
 use serde::{Deserialize, Serialize};
 use sim::World;
 
@@ -25,7 +25,7 @@ pub type Answer = (usize, u32, DrivingStyle, Option<DrivingStyle>);
 /// What one episode's Reasoner has heard and been asked.
 pub struct Asker<'r> {
     reasoner: &'r mut Reasoner,
-    ears: agent::Ears,
+    ears: evaluation::Ears,
     /// Per human, the next checkpoint to ask at.
     next: Vec<(u32, usize)>,
     pub answers: Vec<Answer>,
@@ -36,7 +36,7 @@ impl<'r> Asker<'r> {
         reasoner.reset();
         Self {
             reasoner,
-            ears: agent::Ears::default(),
+            ears: evaluation::Ears::default(),
             next: Vec::new(),
             answers: Vec::new(),
         }

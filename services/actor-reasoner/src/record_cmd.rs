@@ -81,10 +81,9 @@ pub fn run_record(args: RecordArgs) -> Result<()> {
             config.ipc.prefix,
             args.out.display()
         );
-        let (counts, corrupt) = stack::recording::record_local(&ipc, &vehicle, &args.out, |_| {
-            out_of_time(args.seconds)
-        })
-        .with_context(|| format!("recording into {}", args.out.display()))?;
+        let (counts, corrupt) =
+            recorder::record_local(&ipc, &vehicle, &args.out, |_| out_of_time(args.seconds))
+                .with_context(|| format!("recording into {}", args.out.display()))?;
         if corrupt > 0 {
             println!("  {corrupt} corrupt messages not recorded");
         }
@@ -103,7 +102,7 @@ pub fn run_record(args: RecordArgs) -> Result<()> {
                 .unwrap_or("the configured endpoints"),
             args.out.display()
         );
-        stack::recording::record(&session, &vehicle, &args.out, |_| out_of_time(args.seconds))
+        recorder::record(&session, &vehicle, &args.out, |_| out_of_time(args.seconds))
             .with_context(|| format!("recording into {}", args.out.display()))?
     };
     for (topic, n) in &counts {
@@ -124,7 +123,7 @@ pub fn run_replay(args: ReplayArgs) -> Result<()> {
         args.listen,
         args.speed
     );
-    let sent = stack::recording::replay(&session, &args.file, args.speed, stop_requested)
+    let sent = recorder::replay(&session, &args.file, args.speed, stop_requested)
         .with_context(|| format!("replaying {}", args.file.display()))?;
     println!("{sent} messages replayed");
     Ok(())

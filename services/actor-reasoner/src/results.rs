@@ -5,8 +5,8 @@
 
 use crate::agent_eval::AgentReport;
 use anyhow::{Context, Result, bail};
+use evaluation::observer_eval::ObserverScore;
 use ipc_schema::{DrivingStyle, ScenarioKind};
-use models::observer_eval::ObserverScore;
 use serde::{Deserialize, Serialize};
 use sim::Summary;
 use std::path::{Path, PathBuf};

@@ -2,10 +2,10 @@
 //! become the Actor's memory (the paper's Algorithm 1). Resumable.
 
 use crate::ScenarioArg;
-use crate::reason_cmd::{ReasonerArgs, load_reasoner};
-use agent::{TrainOptions, train};
+use crate::reason_cmd::ReasonerArgs;
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use evaluation::{TrainOptions, train};
 use indicatif::{ProgressBar, ProgressStyle};
 use memory_index::{InsertionPolicy, MemoryStore, RetrievalConfig};
 use std::path::PathBuf;
@@ -36,13 +36,13 @@ pub struct TrainArgs {
 
 pub fn run(mut args: TrainArgs) -> Result<()> {
     // Training asks the model for its reasoning and scores every field.
-    args.reasoner.mode = crate::reason_cmd::ModeArg::Training;
+    args.reasoner.mode = reasoner::ReasonerMode::Training;
     let phrase_book = args.phrases.book(crate::intent_cmd::SplitArg::Train)?;
     crate::prepare_output(&args.memory)?;
     // Refused now rather than after loading the models if another trainer holds this memory
     // (`train` itself holds the lock for the whole run).
-    drop(agent::TrainLock::acquire(&args.memory)?);
-    let mut reasoner = load_reasoner(&args.reasoner, args.reasoner.weights.format(), true)?;
+    drop(evaluation::TrainLock::acquire(&args.memory)?);
+    let mut reasoner = reasoner::loader::load_reasoner(&args.reasoner.spec())?;
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("training needs the embedder (run `actor-reasoner models fetch`)");
     };

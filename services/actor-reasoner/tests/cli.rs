@@ -379,12 +379,12 @@ fn simulated_recording(path: &std::path::Path) {
         Box::new(sim::speech::ReferenceSpeech::from_book(None)),
     )
     .expect("world");
-    let scenario = sim::scenario::Scenario::get(ScenarioKind::Intersection);
-    let mut recording = stack::recording::Recording::create(path).expect("recording");
+    let scenario = world_model::scenario::Scenario::get(ScenarioKind::Intersection);
+    let mut recording = recorder::Recording::create(path).expect("recording");
     let t0 = 1_000_000_000_000u64;
     for step in 0..30u64 {
         world.step(sim::AvCommand::Meta(MetaAction::Idle));
-        let mut scene = sim::world::scene_of(&scenario, world.vehicles(), step, step as f64 * 0.1);
+        let mut scene = world_model::scene_of(&scenario, world.vehicles(), step, step as f64 * 0.1);
         scene.header.stamp_ns = t0 + step * 100_000_000;
         let json =
             serde_json::to_vec(&SceneFrameJson::try_from(&scene).expect("mirror")).expect("JSON");

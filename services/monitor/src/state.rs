@@ -8,7 +8,7 @@ use ipc_schema::mirror::{
     ActorCommandJson, ActuationStateJson, BridgeHealthJson, HvInstructionJson, ReasonerVerdictJson,
     SceneFrameJson,
 };
-use ipc_schema::{DrivingStyle, HopStage, SceneFrame};
+use ipc_schema::{DrivingStyle, HopStage, SceneFrame, TopicId};
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
@@ -132,16 +132,6 @@ pub struct VehicleView {
     pub last_message_at: Option<Instant>,
 }
 
-/// Topics the monitor understands, as the last chunk of `av/<vehicle>/<topic>`.
-pub const TOPICS: [&str; 6] = [
-    "scene",
-    "verdict",
-    "command",
-    "actuation",
-    "instruction",
-    "health",
-];
-
 fn parse<T: serde::de::DeserializeOwned>(key: &str, payload: &[u8]) -> Result<T, IngestError> {
     serde_json::from_slice(payload).map_err(|e| IngestError::Malformed {
         key: key.to_string(),
@@ -210,15 +200,11 @@ impl VehicleView {
                 vehicle: self.vehicle.clone(),
             });
         };
-        let topic =
-            TOPICS
-                .iter()
-                .find(|t| **t == topic)
-                .ok_or_else(|| IngestError::UnknownTopic {
-                    key: key.to_string(),
-                })?;
-        match *topic {
-            "scene" => {
+        let topic = TopicId::from_key(topic).ok_or_else(|| IngestError::UnknownTopic {
+            key: key.to_string(),
+        })?;
+        match topic {
+            TopicId::Scene => {
                 let scene: SceneFrameJson = parse(key, payload)?;
                 check_version(key, scene.schema_version)?;
                 // The same bounds the vehicle enforces (vehicle count, text) before it is drawn.
@@ -235,7 +221,7 @@ impl VehicleView {
                     at: now,
                 });
             }
-            "verdict" => {
+            TopicId::Verdict => {
                 let verdict: ReasonerVerdictJson = parse(key, payload)?;
                 check_version(key, verdict.schema_version)?;
                 self.record(Latency::Reasoner, verdict.latency.total_ns);
@@ -247,7 +233,7 @@ impl VehicleView {
                     },
                 );
             }
-            "command" => {
+            TopicId::Command => {
                 let command: ActorCommandJson = parse(key, payload)?;
                 check_version(key, command.schema_version)?;
                 let hops = &command.header.hops;
@@ -261,7 +247,7 @@ impl VehicleView {
                     at: now,
                 });
             }
-            "actuation" => {
+            TopicId::Actuation => {
                 let actuation: ActuationStateJson = parse(key, payload)?;
                 check_version(key, actuation.schema_version)?;
                 let hops = &actuation.header.hops;
@@ -285,7 +271,7 @@ impl VehicleView {
                     at: now,
                 });
             }
-            "instruction" => {
+            TopicId::Instruction => {
                 let instruction: HvInstructionJson = parse(key, payload)?;
                 check_version(key, instruction.schema_version)?;
                 self.instruction = Some(Received {
@@ -293,7 +279,7 @@ impl VehicleView {
                     at: now,
                 });
             }
-            "health" => {
+            TopicId::Health => {
                 let health: BridgeHealthJson = parse(key, payload)?;
                 check_version(key, health.schema_version)?;
                 self.health = Some(Received {
@@ -301,13 +287,8 @@ impl VehicleView {
                     at: now,
                 });
             }
-            _ => {
-                return Err(IngestError::UnknownTopic {
-                    key: key.to_string(),
-                });
-            }
         }
-        *self.received.entry(topic).or_default() += 1;
+        *self.received.entry(topic.key()).or_default() += 1;
         self.last_message_at = Some(now);
         Ok(())
     }
@@ -337,7 +318,7 @@ impl VehicleView {
     /// very rule the Actor uses.
     pub fn opponent_id(&self) -> Option<u32> {
         let scene = SceneFrame::try_from(&self.scene.as_ref()?.message).ok()?;
-        let index = memory_index::select_opponent(&scene).ok().flatten()?;
+        let index = world_model::select_opponent(&scene).ok().flatten()?;
         Some(
             self.scene
                 .as_ref()?

@@ -132,7 +132,7 @@ fn title_line(
 /// wider than the map), keeping the aspect ratio in a terminal area whose cells are about
 /// twice as tall as wide.
 fn bounds_for(kind: ScenarioKind, area: Rect, positions: &[(f64, f64)]) -> ([f64; 2], [f64; 2]) {
-    let scenario = sim::scenario::Scenario::get(kind);
+    let scenario = world_model::scenario::Scenario::get(kind);
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for route in &scenario.routes {
         for p in route.path.points() {
@@ -205,7 +205,7 @@ fn draw_map(
         .map(|v| (v.position_x_m, v.position_y_m))
         .collect();
     let (x_bounds, y_bounds) = bounds_for(message.scenario, area, &positions);
-    let scenario = sim::scenario::Scenario::get(message.scenario);
+    let scenario = world_model::scenario::Scenario::get(message.scenario);
     let opponent = view.opponent_id();
     let ego = message.ego.clone();
     let others: Vec<(VehicleStateJson, Color, bool)> = message
@@ -442,13 +442,11 @@ fn actuation_panel(view: &VehicleView, staleness: &Staleness, now: Instant) -> P
 
 /// The service behind each topic, as the bridge sees it on the vehicle.
 fn service_of(topic: &str) -> &str {
-    match topic {
-        "scene" => "perception",
-        "verdict" => "reasoner",
-        "command" => "actor",
-        "actuation" => "actuation",
-        "instruction" => "V2V words",
-        other => other,
+    match ipc_schema::TopicId::from_key(topic) {
+        // Instructions come from the humans over V2V (perception only passes them on).
+        Some(ipc_schema::TopicId::Instruction) => "V2V words",
+        Some(t) => t.producer(),
+        None => topic,
     }
 }
 

@@ -33,8 +33,8 @@ fn simulated_scene() -> SceneFrame {
     for _ in 0..20 {
         world.step(AvCommand::Meta(MetaAction::Idle));
     }
-    let scenario = sim::scenario::Scenario::get(ScenarioKind::Intersection);
-    sim::world::scene_of(&scenario, world.vehicles(), 20, 2.0)
+    let scenario = world_model::scenario::Scenario::get(ScenarioKind::Intersection);
+    world_model::scene_of(&scenario, world.vehicles(), 20, 2.0)
 }
 
 fn json(value: &impl serde::Serialize) -> Vec<u8> {
@@ -70,7 +70,7 @@ fn a_simulated_scene_is_drawn_with_the_opponent_marked_and_its_inferred_style() 
         .expect("an opponent in a 3-human intersection");
     assert_eq!(
         Some(opponent),
-        memory_index::select_opponent(&scene)
+        world_model::select_opponent(&scene)
             .expect("scene")
             .map(|i| scene.others().expect("others")[i].vehicle_id),
         "the Actor's own rule"

@@ -1,12 +1,87 @@
 //! The stack's configuration: one TOML file per vehicle, one section per service. Every key
 //! has a default; an unknown key or a bad value is an error naming it, at start-up.
 
-use crate::v2v::geo::MapOrigin;
-use crate::v2v::{GateLimits, HeaderMode};
-use ipc_schema::ScenarioKind;
+use ipc_schema::{EmptyLayerRule, ScenarioKind, WeightChoice};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapOrigin {
+    /// WGS84 latitude of the map's (0, 0), degrees north.
+    pub latitude_deg: f64,
+    /// WGS84 longitude of the map's (0, 0), degrees east.
+    pub longitude_deg: f64,
+}
+
+impl MapOrigin {
+    /// Why the origin cannot be used (a latitude beyond 89 degrees or a longitude beyond 180).
+    pub fn check(&self) -> Result<(), String> {
+        if self.latitude_deg.is_nan() || self.latitude_deg.abs() > 89.0 {
+            return Err(format!(
+                "map origin latitude {} is outside -89..=89 degrees",
+                self.latitude_deg
+            ));
+        }
+        if self.longitude_deg.is_nan() || self.longitude_deg.abs() > 180.0 {
+            return Err(format!(
+                "map origin longitude {} is outside -180..=180 degrees",
+                self.longitude_deg
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Default for MapOrigin {
+    /// A test ground's coordinates (Tongji University's campus, Shanghai, where the paper's
+    /// authors work): any origin will do for a simulated run.
+    fn default() -> Self {
+        Self {
+            latitude_deg: 31.2856,
+            longitude_deg: 121.2148,
+        }
+    }
+}
+
+/// How the datagrams on the V2V port are framed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeaderMode {
+    /// Bare UPER CAMs.
+    None,
+    /// GeoNetworking + BTP headers before every CAM (as an OBU forwards them).
+    GnBtp,
+    /// Bare first; GeoNetworking + BTP when that fails.
+    #[default]
+    Auto,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GateLimits {
+    /// Datagrams longer than this are dropped unread.
+    pub max_datagram_bytes: usize,
+    /// CAMs whose data is older than this are stale.
+    pub max_cam_age_ms: u64,
+    /// Instructions spoken longer ago than this are stale.
+    pub max_instruction_age_ms: u64,
+    /// How far ahead of this host's clock a sender's clock may run.
+    pub clock_tolerance_ms: u64,
+}
+
+impl Default for GateLimits {
+    fn default() -> Self {
+        Self {
+            // A CAM with a long path history is a few hundred bytes; 1 500 is one Ethernet MTU.
+            max_datagram_bytes: 1_500,
+            max_cam_age_ms: 500,
+            max_instruction_age_ms: 5_000,
+            clock_tolerance_ms: 100,
+        }
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -85,22 +160,12 @@ impl Default for PerceptionSection {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum WeightsSetting {
-    /// Time Q8_0 and f32 at start-up and keep the faster.
-    Auto,
-    Q8_0,
-    F32,
-    AsShipped,
-}
-
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReasonerSection {
     /// A llama-family GGUF (default: the fetched SmolLM2-135M-Instruct).
     pub model: Option<PathBuf>,
-    pub weights: WeightsSetting,
+    pub weights: WeightChoice,
     /// Scenes are fed to the evidence at most this often (the observer expects ~10 Hz).
     pub observe_period_ms: u64,
 }
@@ -109,17 +174,10 @@ impl Default for ReasonerSection {
     fn default() -> Self {
         Self {
             model: None,
-            weights: WeightsSetting::Auto,
+            weights: WeightChoice::default(),
             observe_period_ms: 100,
         }
     }
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum EmptyLayerSetting {
-    Slower,
-    Nearest,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -127,8 +185,8 @@ pub enum EmptyLayerSetting {
 pub struct ActorSection {
     /// The trained memory file.
     pub memory: PathBuf,
-    pub empty_layer: EmptyLayerSetting,
-    /// The kinematic guard around retrieved actions (agent::guard; `eval --guard`).
+    pub empty_layer: EmptyLayerRule,
+    /// The kinematic guard around retrieved actions (actor::guard; `eval --guard`).
     pub guard: bool,
     /// Scenes older than this are not acted on.
     pub max_scene_age_ms: u64,
@@ -142,7 +200,7 @@ impl Default for ActorSection {
     fn default() -> Self {
         Self {
             memory: PathBuf::from("out/memory.sqlite"),
-            empty_layer: EmptyLayerSetting::Nearest,
+            empty_layer: EmptyLayerRule::default(),
             guard: false,
             max_scene_age_ms: 200,
             verdict_timeout_ms: 5_000,
@@ -326,10 +384,13 @@ impl StackConfig {
                 ),
             });
         }
-        crate::v2v::geo::LocalFrame::new(self.map.origin).map_err(|e| ConfigError::Invalid {
-            key: "map.origin",
-            detail: e.to_string(),
-        })?;
+        self.map
+            .origin
+            .check()
+            .map_err(|detail| ConfigError::Invalid {
+                key: "map.origin",
+                detail,
+            })?;
         let p = &self.perception;
         positive("perception.scene_rate_hz", p.scene_rate_hz)?;
         positive("perception.road_speed_limit_mps", p.road_speed_limit_mps)?;

@@ -10,9 +10,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use ipc_schema::{
-    ActorCommand, ActuationState, HvInstruction, MessageHeader, ReasonerVerdict, SceneFrame,
-};
+use ipc_schema::TopicPayload;
 use std::fmt::Debug;
 use std::marker::PhantomData;
 use std::time::Duration;
@@ -50,33 +48,14 @@ pub enum IpcError {
     Wait { topic: &'static str, detail: String },
 }
 
-/// A payload type and the name its topic has.
-pub trait Topic: Debug + Copy + ZeroCopySend + 'static {
+/// A payload that travels through iceoryx2: its topic (from `ipc_schema::topics`, the one
+/// table of topics) names the service.
+pub trait Topic: TopicPayload + Debug + Copy + ZeroCopySend {
     /// The topic's name below the vehicle: `scene`, `verdict`, ...
-    const NAME: &'static str;
-    fn header(&self) -> &MessageHeader;
-    fn header_mut(&mut self) -> &mut MessageHeader;
+    const NAME: &'static str = <Self as TopicPayload>::TOPIC.key();
 }
 
-macro_rules! topic {
-    ($payload:ty, $name:literal) => {
-        impl Topic for $payload {
-            const NAME: &'static str = $name;
-            fn header(&self) -> &MessageHeader {
-                &self.header
-            }
-            fn header_mut(&mut self) -> &mut MessageHeader {
-                &mut self.header
-            }
-        }
-    };
-}
-
-topic!(SceneFrame, "scene");
-topic!(HvInstruction, "instruction");
-topic!(ReasonerVerdict, "verdict");
-topic!(ActorCommand, "command");
-topic!(ActuationState, "actuation");
+impl<T: TopicPayload + Debug + Copy + ZeroCopySend> Topic for T {}
 
 /// Where this process's topics live.
 #[derive(Clone, Debug, PartialEq, Eq)]

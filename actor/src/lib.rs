@@ -1,0 +1,189 @@
+//! The Actor: the fast half of the Actor-Reasoner. Every tick it retrieves the AV's action
+//! from the memory the Reasoner built in simulation, in the block of the human's inferred
+//! style, by two-layer retrieval (the paper's Section IV-C), with the experience embedding
+//! cached until the experience text changes. The same code acts in `eval` and in `ar-actor`.
+//!
+//! - [`Actor`]: one retrieval per tick from a [`Belief`] about the opponent.
+//! - [`guard`]: the optional kinematic envelope around the retrieved action.
+
+#![forbid(unsafe_code)]
+
+pub mod guard;
+
+pub use guard::{GuardConfig, GuardOverride, guard};
+
+use embedder::Embedder;
+use intent::InstructionReading;
+use ipc_schema::{DrivingStyle, HvIntent, MetaAction};
+use memory_index::{Experience, Memory, Query, RetrievalMode, ScenarioFeatures};
+use std::time::Instant;
+
+/// Without a conflict ahead the AV drives on to its cruising speed.
+pub const NO_CONFLICT_ACTION: MetaAction = MetaAction::Faster;
+
+/// The experience before any verdict: nothing known, the general block, what was said and
+/// how it was understood.
+pub fn initial_experience(
+    instruction: Option<&str>,
+    reading: Option<&InstructionReading>,
+) -> Experience {
+    Experience {
+        intent: HvIntent::Unknown,
+        style: ipc_schema::DrivingStyle::General,
+        instruction: instruction.unwrap_or_default().to_string(),
+        said_intent: said_intent(reading),
+        ehmi: String::new(),
+    }
+}
+
+/// The intent the words were understood as; words the model could not read are "unclear".
+pub fn said_intent(reading: Option<&InstructionReading>) -> Option<HvIntent> {
+    Some(reading.map_or(HvIntent::Unknown, |r| r.intent.to_hv_intent()))
+}
+
+/// What the Actor believes about its opponent when it retrieves.
+pub struct Belief<'a> {
+    pub experience: &'a Experience,
+    pub style: DrivingStyle,
+    pub intent: HvIntent,
+}
+
+/// One retrieval's outcome.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Decision {
+    pub action: MetaAction,
+    /// The memory record acted on; `None` for a fallback action.
+    pub record_id: Option<u64>,
+    /// Time spent embedding a changed experience text (`None`: the cached one was reused).
+    pub embed_ns: Option<u64>,
+    /// Time of the memory search itself (`None`: no search ran).
+    pub retrieval_ns: Option<u64>,
+}
+
+/// The Actor: two-layer retrieval from the memory, with the experience embedding cached
+/// until the experience text changes. The same code acts in `eval` and in `ar-actor`.
+pub struct Actor<'m> {
+    memory: &'m Memory,
+    mode: RetrievalMode,
+    experience_text: String,
+    experience_embedding: Vec<f32>,
+}
+
+impl<'m> Actor<'m> {
+    pub fn new(memory: &'m Memory, mode: RetrievalMode) -> Self {
+        Self {
+            memory,
+            mode,
+            experience_text: String::new(),
+            experience_embedding: Vec::new(),
+        }
+    }
+
+    /// The action for `scene` against the human at `opponent_index` among its others. Without
+    /// an embedder, or when the search fails, the Actor slows down (the empty-layer rule).
+    pub fn decide(
+        &mut self,
+        scenario: ipc_schema::ScenarioKind,
+        scene: &ipc_schema::SceneFrame,
+        opponent_index: usize,
+        belief: &Belief<'_>,
+        embedder: Option<&Embedder>,
+    ) -> Decision {
+        let mut decision = Decision {
+            action: MetaAction::Slower,
+            record_id: None,
+            embed_ns: None,
+            retrieval_ns: None,
+        };
+        let text = belief.experience.text();
+        if text != self.experience_text {
+            let started = Instant::now();
+            let embedded = embedder.and_then(|e| {
+                let mut v = e.embed_one(&text).ok()?;
+                memory_index::record::normalise(&mut v).then_some(v)
+            });
+            decision.embed_ns = Some(started.elapsed().as_nanos() as u64);
+            match embedded {
+                Some(v) => {
+                    self.experience_embedding = v;
+                    self.experience_text = text;
+                }
+                None => return decision,
+            }
+        }
+        let features = match ScenarioFeatures::from_scene(scene, opponent_index, belief.intent) {
+            Ok(f) => f,
+            Err(memory_index::features::FeatureError::NoConflict { .. }) => {
+                decision.action = NO_CONFLICT_ACTION;
+                return decision;
+            }
+            // Corrupt or non-finite scene data: the safe action, never "faster".
+            Err(_) => return decision,
+        };
+        let query = Query {
+            scenario,
+            style: belief.style,
+            features,
+            experience_embedding: &self.experience_embedding,
+        };
+        let started = Instant::now();
+        let result = self.memory.retrieve(&query, self.mode, false);
+        decision.retrieval_ns = Some(started.elapsed().as_nanos() as u64);
+        if let Ok(r) = result {
+            decision.action = r.action;
+            decision.record_id = r.record_id;
+        }
+        decision
+    }
+
+    /// Forgets the cached experience (a new encounter).
+    pub fn reset(&mut self) {
+        self.experience_text.clear();
+        self.experience_embedding.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_schema::{
+        ConflictData, ConflictKind, ScenarioKind, SceneFrame, VehicleRole, VehicleState,
+    };
+
+    /// A scene whose conflict data arrived corrupt (NaN) must not make the Actor speed up.
+    #[test]
+    fn corrupt_scene_data_gives_the_safe_action() {
+        let memory = Memory::new(4, memory_index::RetrievalConfig::default());
+        let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
+        let mut scene = SceneFrame::new(
+            ScenarioKind::Intersection,
+            VehicleState::new(100, VehicleRole::Av, "n2-straight"),
+        );
+        let mut conflict = ConflictData::none(101);
+        conflict.set_kind(ConflictKind::Crossing);
+        conflict.delta_ttcp_s = f64::NAN;
+        scene
+            .push_other(
+                VehicleState::new(101, VehicleRole::Hv, "e2-straight"),
+                conflict,
+            )
+            .expect("room");
+        let experience = crate::initial_experience(None, None);
+        // The experience embedding is cached already: no embedder needed for this call.
+        actor.experience_text = experience.text();
+        actor.experience_embedding = vec![0.5; 4];
+        let decision = actor.decide(
+            ScenarioKind::Intersection,
+            &scene,
+            0,
+            &Belief {
+                experience: &experience,
+                style: DrivingStyle::General,
+                intent: HvIntent::Unknown,
+            },
+            None,
+        );
+        assert_eq!(decision.action, MetaAction::Slower);
+        assert_eq!(decision.record_id, None);
+    }
+}

@@ -1,0 +1,63 @@
+//! Evaluation: the Actor-Reasoner and its ablations as AV policies of the simulator, the
+//! Reasoner driving to build memories, and the style observer scored against the simulator's
+//! ground truth.
+//!
+//! - [`ReasonerDriver`]: the Reasoner drives the AV in training mode; its decisions pass the
+//!   insertion filter into the style block it inferred (the paper's Algorithm 1). [`train`]
+//!   runs it over seeded episodes into a memory file, resumably.
+//! - [`ActorReasoner`]: the Actor acts every step from the memory while the Reasoner runs in
+//!   parallel, its verdicts landing in simulated time as late as its latency makes them (the
+//!   paper's Algorithm 2); the ablations and the Reasoner-only driver are its variants.
+//! - [`observer_eval`]: the style observer on seeded baseline episodes, with its ceiling.
+
+pub mod actor_reasoner;
+pub mod observer_eval;
+pub mod reasoner_driver;
+pub mod train;
+
+pub use actor_reasoner::{ActorReasoner, ActorStats, ReasonerLatency, Variant};
+pub use reasoner_driver::{DriverStats, ReasonerDriver};
+pub use train::{TrainError, TrainLock, TrainOptions, TrainProgress, train};
+
+use memory_index::Experience;
+use reasoner::Verdict;
+use sim::World;
+
+/// What each human said last, from the world's instruction events.
+#[derive(Clone, Debug, Default)]
+pub struct Ears {
+    latest: Vec<(u32, String)>,
+}
+
+impl Ears {
+    /// Takes in what was said during the last step.
+    pub fn listen(&mut self, world: &World) {
+        for event in world.new_instructions() {
+            self.latest.retain(|(id, _)| *id != event.vehicle_id);
+            self.latest.push((event.vehicle_id, event.text.clone()));
+        }
+    }
+
+    pub fn latest(&self, vehicle_id: u32) -> Option<&str> {
+        self.latest
+            .iter()
+            .find(|(id, _)| *id == vehicle_id)
+            .map(|(_, t)| t.as_str())
+    }
+
+    pub fn clear(&mut self) {
+        self.latest.clear();
+    }
+}
+
+/// The paper's experience description E = [intent, style, instruction, eHMI] of a verdict,
+/// with the understood intent of the words beside them (issue 7).
+pub fn experience_of(verdict: &Verdict) -> Experience {
+    Experience {
+        intent: verdict.intent,
+        style: verdict.style,
+        instruction: verdict.instruction.clone().unwrap_or_default(),
+        said_intent: actor::said_intent(verdict.instruction_reading.as_ref()),
+        ehmi: verdict.ehmi.clone(),
+    }
+}

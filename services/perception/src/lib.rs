@@ -1,0 +1,187 @@
+//! `ar-perception`: the V2V bridge.
+//!
+//! - input: UDP datagrams on `perception.listen` (ETSI CAMs, instruction messages)
+//! - output: `scene` (at `perception.scene_rate_hz`, tracks dead-reckoned between CAMs),
+//!   `instruction` (one per accepted instruction message)
+
+pub mod tracks;
+
+use crate::tracks::{Perception, PerceptionSettings};
+use ipc_schema::{HopStage, HvInstruction, SceneFrame, monotonic_ns};
+use stack::config::StackConfig;
+use stack::ipc::Ipc;
+use stack::service::{ServiceError, Supervision};
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+use v2v::geo::LocalFrame;
+use v2v::{Packet, PacketGate, its_now_ms};
+
+/// Room for bursts (a dozen vehicles' CAMs arriving together, or a flood of bad packets)
+/// while the loop publishes a scene; the kernel caps it at `net.core.rmem_max`.
+const RECEIVE_BUFFER_BYTES: libc::c_int = 1 << 20;
+
+fn enlarge_receive_buffer(socket: &UdpSocket) {
+    use std::os::fd::AsRawFd;
+    let size = RECEIVE_BUFFER_BYTES;
+    // SAFETY: a valid socket descriptor and a c_int option value of the right size.
+    let rc = unsafe {
+        libc::setsockopt(
+            socket.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&size as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if rc != 0 {
+        tracing::warn!(
+            "could not enlarge the V2V receive buffer: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
+/// Waits until `socket` has a datagram (true) or `timeout` passed or a signal came (false).
+fn readable_within(socket: &UdpSocket, timeout: Duration) -> bool {
+    use std::os::fd::AsRawFd;
+    let mut fd = libc::pollfd {
+        fd: socket.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: libc::c_long::from(timeout.subsec_nanos() as i32),
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    let ready = unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
+    ready > 0 && fd.revents & libc::POLLIN != 0
+}
+
+pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
+    v2v::install_quiet_decoder_panic_hook();
+    let p = &config.perception;
+    stack::service::set_realtime("perception", config.scheduling.perception);
+    let ipc = Ipc::open("ar-perception", &config.ipc_settings())?;
+    let mut scenes = ipc.publisher::<SceneFrame>()?;
+    let mut instructions = ipc.publisher::<HvInstruction>()?;
+    let socket = UdpSocket::bind(p.listen).map_err(ServiceError::io(format!(
+        "binding the V2V socket {}",
+        p.listen
+    )))?;
+    enlarge_receive_buffer(&socket);
+    socket
+        .set_nonblocking(true)
+        .map_err(ServiceError::io("making the V2V socket non-blocking"))?;
+    let frame = LocalFrame::new(config.map.origin)
+        .map_err(|e| ServiceError::Setup(format!("map origin: {e}")))?;
+    let mut perception = Perception::new(
+        PerceptionSettings {
+            scenario: config.map.scenario,
+            ego_station_id: p.ego_station_id,
+            ego_speed_limit_mps: p.ego_speed_limit_mps,
+            road_speed_limit_mps: p.road_speed_limit_mps,
+            track_timeout_ns: p.track_timeout_ms * 1_000_000,
+        },
+        frame,
+    );
+    let mut gate = PacketGate::new(p.limits, p.headers);
+    let period = Duration::from_secs_f64(1.0 / p.scene_rate_hz);
+    let mut supervision = Supervision::new("perception");
+    supervision.ready(&format!("listening on {}", p.listen));
+    let mut buffer = vec![0u8; 65_536];
+    let mut next_scene = Instant::now() + period;
+    let (mut published, mut off_map) = (0u64, 0u64);
+    let mut last_dropped_log = Instant::now() - Duration::from_secs(10);
+    while !ipc.termination_requested() {
+        let now = Instant::now();
+        if now < next_scene {
+            // Sleep until the next datagram or the next scene is due. ppoll's timeout is a
+            // high-resolution timer; SO_RCVTIMEO would round up to the next jiffy (4 ms).
+            if !readable_within(&socket, next_scene - now) {
+                continue;
+            }
+            match socket.recv_from(&mut buffer) {
+                Ok((len, _from)) => {
+                    let received_ns = monotonic_ns();
+                    match gate.admit(&buffer[..len], its_now_ms()) {
+                        Ok(Packet::Cam(report)) => {
+                            if let Err(e) = perception.ingest(&report, received_ns) {
+                                off_map += 1;
+                                tracing::debug!("{e}");
+                            }
+                        }
+                        Ok(Packet::Instruction(message)) => {
+                            let age_ms = its_now_ms().saturating_sub(message.spoken_at_its_ms);
+                            let spoken_at_ns = received_ns.saturating_sub(age_ms * 1_000_000);
+                            let mut instruction = HvInstruction::new(
+                                message.sender_station_id,
+                                spoken_at_ns,
+                                &message.text,
+                            );
+                            instruction.header.stamp_ns = received_ns;
+                            instruction
+                                .header
+                                .trace
+                                .push(HopStage::V2vReceived, received_ns);
+                            instruction
+                                .header
+                                .trace
+                                .push(HopStage::InstructionPublished, monotonic_ns());
+                            instructions.send(instruction)?;
+                        }
+                        Err(dropped) => {
+                            // One line a second at most: a flood must not flood the log.
+                            if last_dropped_log.elapsed() >= Duration::from_secs(1) {
+                                tracing::warn!("dropped a V2V datagram: {dropped}");
+                                last_dropped_log = Instant::now();
+                            }
+                        }
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::Interrupted
+                    ) => {}
+                Err(e) => tracing::warn!("V2V socket: {e}"),
+            }
+            continue;
+        }
+        next_scene += period;
+        if next_scene < now {
+            // Behind (the host was busy): skip the missed scenes rather than burst them.
+            next_scene = now + period;
+        }
+        let now_ns = monotonic_ns();
+        if let Some(mut scene) = perception.scene(now_ns, scenes.next_sequence()) {
+            if let Some(received) = perception.last_received_ns() {
+                scene.header.trace.push(HopStage::V2vReceived, received);
+            }
+            scene
+                .header
+                .trace
+                .push(HopStage::ScenePublished, monotonic_ns());
+            scenes.send(scene)?;
+            published += 1;
+        }
+        if supervision.tick() {
+            let c = gate.counters;
+            supervision.status(&format!(
+                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}), off map {off_map}",
+                perception.track_count(),
+                c.cams,
+                c.instructions,
+                c.dropped(),
+                c.malformed,
+                c.oversized,
+                c.stale,
+                c.replayed
+            ));
+        }
+    }
+    supervision.stopping();
+    Ok(())
+}

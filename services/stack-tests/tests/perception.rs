@@ -1,0 +1,131 @@
+//! Perception against ground truth: every vehicle of simulated episodes broadcast as an
+//! encoded CAM, decoded, tracked on the map; the scene perception builds must match the one
+//! the simulator itself computes (routes, arc lengths, conflicts), to CAM resolution.
+
+use ar_perception::tracks::{Perception, PerceptionSettings};
+use ar_world::cam_of;
+use ipc_schema::ScenarioKind;
+use sim::{AvCommand, EpisodeKind, EpisodeSpec, World, WorldConfig, episode_seed};
+use stack::config::MapOrigin;
+use stack::config::{GateLimits, HeaderMode};
+use v2v::geo::LocalFrame;
+use v2v::{Packet, PacketGate};
+
+const BASE: u32 = 100;
+
+fn check_episode(scenario: ScenarioKind, hvs: usize, seed: u64) -> usize {
+    let spec = EpisodeSpec::draw(
+        EpisodeKind {
+            scenario,
+            hv_count: hvs,
+            style: None,
+        },
+        episode_seed(seed, 0),
+    )
+    .expect("spec");
+    let config = WorldConfig::default();
+    let mut world = World::new(
+        &spec,
+        config.clone(),
+        Box::new(sim::speech::ReferenceSpeech::from_book(None)),
+    )
+    .expect("world");
+    let frame = LocalFrame::new(MapOrigin::default()).expect("frame");
+    let mut perception = Perception::new(
+        PerceptionSettings {
+            scenario,
+            ego_station_id: BASE,
+            ego_speed_limit_mps: config.av_speed_limit_mps,
+            road_speed_limit_mps: 10.0,
+            track_timeout_ns: 1_000_000_000,
+        },
+        frame,
+    );
+    let mut gate = PacketGate::new(
+        GateLimits {
+            // Simulated time runs faster than the clock here: no age check.
+            max_cam_age_ms: u64::MAX / 4,
+            ..GateLimits::default()
+        },
+        HeaderMode::Auto,
+    );
+    let mut compared = 0;
+    for step in 0..60u64 {
+        let now_ns = step * 100_000_000;
+        let its_ms = 700_000_000_000 + step * 100;
+        for index in 0..world.vehicles().len() {
+            if !world.vehicles()[index].active {
+                continue;
+            }
+            let id = BASE + world.vehicles()[index].id;
+            let report = cam_of(&world, index, id, &frame, its_ms, step % 5 == 0);
+            let bytes = v2v::cam::encode(&report).expect("encode");
+            match gate.admit(&bytes, its_ms) {
+                Ok(Packet::Cam(decoded)) => {
+                    perception.ingest(&decoded, now_ns).expect("on the map")
+                }
+                other => panic!("step {step}: {other:?}"),
+            }
+        }
+        let truth = world.scene_frame(step);
+        let seen = perception.scene(now_ns, step).expect("ego tracked");
+        assert_eq!(
+            seen.ego.route, truth.ego.route,
+            "{scenario} step {step}: ego route"
+        );
+        assert!((seen.ego.arc_length_m - truth.ego.arc_length_m).abs() < 0.05);
+        let truth_others = truth.others().expect("others");
+        let seen_others = seen.others().expect("others");
+        assert_eq!(
+            seen_others.len(),
+            truth_others.len(),
+            "{scenario} step {step}"
+        );
+        for (t, tc) in truth_others
+            .iter()
+            .zip(truth.conflicts().expect("conflicts"))
+        {
+            let (i, s) = seen_others
+                .iter()
+                .enumerate()
+                .find(|(_, s)| s.vehicle_id == BASE + t.vehicle_id)
+                .expect("the same human");
+            assert_eq!(
+                s.route.as_str().ok(),
+                t.route.as_str().ok(),
+                "{scenario} step {step}: route of human {}",
+                t.vehicle_id
+            );
+            assert!((s.arc_length_m - t.arc_length_m).abs() < 0.05);
+            assert!((s.speed_mps - t.speed_mps).abs() < 0.01);
+            let sc = &seen.conflicts().expect("conflicts")[i];
+            assert_eq!(
+                sc.kind().ok(),
+                tc.kind().ok(),
+                "{scenario} step {step}: conflict"
+            );
+            assert!(
+                (sc.ego_distance_to_conflict_m - tc.ego_distance_to_conflict_m).abs() < 0.1,
+                "{scenario} step {step}"
+            );
+            compared += 1;
+        }
+        world.step(AvCommand::Meta(ipc_schema::MetaAction::Idle));
+    }
+    compared
+}
+
+#[test]
+fn perceived_scenes_match_the_simulators_own() {
+    let mut compared = 0;
+    for (scenario, hvs) in [
+        (ScenarioKind::Intersection, 3),
+        (ScenarioKind::Roundabout, 1),
+        (ScenarioKind::Merge, 1),
+    ] {
+        for seed in 1..=4 {
+            compared += check_episode(scenario, hvs, seed);
+        }
+    }
+    assert!(compared > 500, "{compared} human states compared");
+}

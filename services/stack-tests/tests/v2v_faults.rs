@@ -1,0 +1,150 @@
+//! Bad V2V traffic against the real `ar-perception` process: malformed, truncated, oversized,
+//! stale and replayed datagrams are counted and dropped; the service keeps publishing scenes.
+
+mod common;
+
+use common::{Stack, one_at_a_time};
+use stack::config::MapOrigin;
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+use v2v::cam::{self, CamReport, STATION_TYPE_PASSENGER_CAR, TurnSignal};
+use v2v::geo::LocalFrame;
+use v2v::instruction::InstructionMessage;
+use v2v::{generation_delta_time, its_now_ms};
+
+/// A CAM of a vehicle on the intersection's north approach, generated at `its_ms`.
+fn cam_at(station: u32, its_ms: u64) -> Vec<u8> {
+    let frame = LocalFrame::new(MapOrigin::default()).expect("origin");
+    let (lat, lon) = frame.to_wgs84(-1.75, 40.0);
+    cam::encode(&CamReport {
+        station_id: station,
+        station_type: STATION_TYPE_PASSENGER_CAR,
+        generation_delta_time_ms: generation_delta_time(its_ms),
+        latitude_deg: lat,
+        longitude_deg: lon,
+        heading_deg: Some(180.0),
+        speed_mps: Some(6.0),
+        longitudinal_accel_mps2: Some(0.0),
+        length_m: 4.0,
+        width_m: 2.0,
+        turn_signal: Some(TurnSignal::None),
+    })
+    .expect("encode")
+}
+
+/// The numbers of perception's last status line, by name.
+fn counters(status: &str) -> std::collections::HashMap<String, u64> {
+    let mut out = std::collections::HashMap::new();
+    let words: Vec<&str> = status.split([',', '(', ')', ';']).collect();
+    for part in words {
+        let tokens: Vec<&str> = part.split_whitespace().collect();
+        for pair in tokens.windows(2) {
+            if let Ok(n) = pair[0].parse::<u64>() {
+                out.insert(pair[1].to_string(), n);
+            }
+            if let Ok(n) = pair[1].parse::<u64>() {
+                out.insert(pair[0].to_string(), n);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
+    let _serial = one_at_a_time();
+    let mut stack = Stack::without_actor("v2v-faults");
+    stack.start_all(&["perception"]);
+    let ipc = stack::ipc::Ipc::open("test-scenes", &stack.ipc()).expect("node");
+    let scenes = ipc.subscriber::<ipc_schema::SceneFrame>().expect("scenes");
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("socket");
+    let target = ("127.0.0.1", stack.v2v_port);
+    let ego = 100;
+    let valid = cam_at(ego, its_now_ms());
+    socket.send_to(&valid, target).expect("send");
+
+    // Random bytes, and valid CAMs cut short or with bits flipped.
+    let mut rng = sim::rng::Rng::seed_from_u64(5);
+    let mut garbage = 0;
+    for i in 0..300 {
+        let bytes: Vec<u8> = if i % 3 == 0 {
+            (0..(rng.next_u64() % 200) as usize)
+                .map(|_| rng.next_u64() as u8)
+                .collect()
+        } else if i % 3 == 1 {
+            let cut = (rng.next_u64() as usize) % valid.len().max(1);
+            valid[..cut.min(valid.len().saturating_sub(2))].to_vec()
+        } else {
+            let mut b = valid.clone();
+            let at = (rng.next_u64() as usize) % b.len();
+            b[at] ^= 0x5a;
+            // The first bytes are the PDU header: corrupt them so the packet cannot pass.
+            b[0] ^= 0xff;
+            b
+        };
+        socket.send_to(&bytes, target).expect("send");
+        garbage += 1;
+        // UDP is lossy: a burst beyond the socket buffer would be lost, not counted.
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    let oversized = vec![0x02u8; 4_000];
+    socket.send_to(&oversized, target).expect("send");
+    // Replayed: the very same CAM again; stale: a CAM from 10 s ago.
+    socket.send_to(&valid, target).expect("send");
+    socket
+        .send_to(&cam_at(ego + 1, its_now_ms() - 10_000), target)
+        .expect("send");
+    // A corrupted instruction and a replayed one.
+    let said = InstructionMessage {
+        sender_station_id: ego + 1,
+        sequence: 1,
+        spoken_at_its_ms: its_now_ms(),
+        text: "go ahead".into(),
+    }
+    .encode()
+    .expect("encode");
+    socket.send_to(&said, target).expect("send");
+    socket.send_to(&said, target).expect("send");
+    let mut flipped = said.clone();
+    flipped[30] ^= 1;
+    socket.send_to(&flipped, target).expect("send");
+
+    // Perception still publishes scenes from fresh CAMs.
+    let started = Instant::now();
+    let mut fresh_scenes = 0;
+    while started.elapsed() < Duration::from_secs(3) {
+        socket
+            .send_to(&cam_at(ego, its_now_ms()), target)
+            .expect("send");
+        let _ = scenes.wait(Duration::from_millis(50));
+        fresh_scenes += scenes.drain(|_| {}).expect("drain");
+    }
+    assert!(
+        fresh_scenes > 10,
+        "{fresh_scenes} scenes after the bad traffic"
+    );
+
+    std::thread::sleep(Duration::from_millis(700));
+    let status = stack.last_status("perception").expect("status line");
+    let c = counters(&status);
+    assert_eq!(c.get("oversized"), Some(&1), "{status}");
+    assert!(c.get("replayed").copied().unwrap_or(0) >= 2, "{status}");
+    assert!(c.get("stale").copied().unwrap_or(0) >= 1, "{status}");
+    // A CAM cut at its last bytes can still decode (UPER needs no trailer): it then reads
+    // as a replay of the valid one, and is dropped as such.
+    let bad = ["malformed", "replayed", "stale", "oversized"]
+        .iter()
+        .map(|k| c.get(*k).copied().unwrap_or(0))
+        .sum::<u64>();
+    // Loopback UDP may still lose a datagram of the burst: each one that arrived was
+    // dropped, and there were at least as many as the garbage alone.
+    assert!(
+        bad >= garbage,
+        "the {garbage} garbage datagrams and the named bad ones are dropped: {status}"
+    );
+    assert!(c.get("malformed").copied().unwrap_or(0) >= 150, "{status}");
+    assert_eq!(c.get("instructions"), Some(&1), "{status}");
+    for (name, exit) in stack.stop_all() {
+        assert!(exit.success(), "{name}: {exit}");
+    }
+}

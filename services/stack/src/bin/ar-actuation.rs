@@ -1,5 +1,0 @@
-//! `ar-actuation`: see `stack::service::actuation`.
-
-fn main() -> anyhow::Result<()> {
-    stack::service_main(stack::service::ServiceName::Actuation)
-}

@@ -1,5 +1,0 @@
-//! `ar-bridge`: see `stack::service::bridge`.
-
-fn main() -> anyhow::Result<()> {
-    stack::service_main(stack::service::ServiceName::Bridge)
-}

@@ -1,0 +1,360 @@
+//! V2V packets as perception receives them over UDP: ETSI CAMs (with or without
+//! GeoNetworking/BTP headers) and the stack's own instruction messages. [`PacketGate`] is the
+//! one door: every datagram is classified, checked for size, age and replay, and counted;
+//! nothing that comes through the air can make it panic.
+
+pub mod cam;
+pub mod geo;
+pub mod gn;
+pub mod instruction;
+
+use cam::{CamError, CamReport};
+use instruction::{InstructionError, InstructionMessage};
+use serde::{Deserialize, Serialize};
+use stack::config::{GateLimits, HeaderMode};
+use std::collections::HashMap;
+
+/// Milliseconds from the Unix epoch to the ITS epoch (2004-01-01T00:00:00 UTC), less the five
+/// leap seconds TAI gained since (TimestampIts counts TAI milliseconds).
+const UNIX_TO_ITS_MS: i64 = 1_072_915_200_000 - 5_000;
+/// CAM generation time wraps every 65 536 ms.
+const GENERATION_WRAP_MS: i64 = 65_536;
+
+/// TimestampIts (TAI milliseconds since 2004) of the host clock now.
+pub fn its_now_ms() -> u64 {
+    let unix_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64);
+    (unix_ms - UNIX_TO_ITS_MS).max(0) as u64
+}
+
+/// A CAM's generationDeltaTime for the ITS time `its_ms`.
+pub fn generation_delta_time(its_ms: u64) -> u16 {
+    (its_ms % GENERATION_WRAP_MS as u64) as u16
+}
+
+thread_local! {
+    static DECODING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// [`cam::decode`] with panics turned into errors: the GeoNetworking decoder (geonetworking
+/// 0.4.2, decode.rs:1223) reaches `unimplemented!()` on some corrupted headers, which the
+/// property test below found. A radio must not be able to stop perception with one packet.
+fn guarded_decode(datagram: &[u8], headers: c_its_parser::Headers) -> Result<CamReport, CamError> {
+    DECODING.with(|d| d.set(true));
+    let outcome = std::panic::catch_unwind(|| cam::decode(datagram, headers));
+    DECODING.with(|d| d.set(false));
+    outcome.unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "panic".to_string());
+        Err(CamError::Decode(format!("decoder panicked: {what}")))
+    })
+}
+
+/// Keeps the panic hook quiet for panics caught inside the decoder (each is counted as a
+/// malformed packet instead), so a flood of bad packets cannot flood the log.
+pub fn install_quiet_decoder_panic_hook() {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !DECODING.with(std::cell::Cell::get) {
+            previous(info);
+        }
+    }));
+}
+
+/// What came through the gate.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Packet {
+    Cam(CamReport),
+    Instruction(InstructionMessage),
+}
+
+/// Why a datagram was dropped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Dropped {
+    #[error("oversized datagram: {len} bytes (limit {limit})")]
+    Oversized { len: usize, limit: usize },
+    #[error("malformed CAM: {0}")]
+    MalformedCam(CamError),
+    #[error("malformed instruction: {0}")]
+    MalformedInstruction(InstructionError),
+    #[error("stale {what}: {age_ms} ms old (limit {limit_ms})")]
+    Stale {
+        what: &'static str,
+        age_ms: i64,
+        limit_ms: u64,
+    },
+    #[error("replayed {what} from station {station}")]
+    Replayed { what: &'static str, station: u32 },
+}
+
+/// Counts of everything the gate saw, for the service status and the tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GateCounters {
+    pub received: u64,
+    pub cams: u64,
+    pub instructions: u64,
+    pub oversized: u64,
+    pub malformed: u64,
+    pub stale: u64,
+    pub replayed: u64,
+}
+
+impl GateCounters {
+    pub fn dropped(&self) -> u64 {
+        self.oversized + self.malformed + self.stale + self.replayed
+    }
+}
+
+/// Classifies, checks and counts datagrams.
+#[derive(Debug)]
+pub struct PacketGate {
+    limits: GateLimits,
+    headers: HeaderMode,
+    last_cam_generation: HashMap<u32, u16>,
+    last_instruction_sequence: HashMap<u32, u32>,
+    pub counters: GateCounters,
+}
+
+impl PacketGate {
+    pub fn new(limits: GateLimits, headers: HeaderMode) -> Self {
+        Self {
+            limits,
+            headers,
+            last_cam_generation: HashMap::new(),
+            last_instruction_sequence: HashMap::new(),
+            counters: GateCounters::default(),
+        }
+    }
+
+    /// One datagram received when the host's ITS clock read `now_its_ms`.
+    pub fn admit(&mut self, datagram: &[u8], now_its_ms: u64) -> Result<Packet, Dropped> {
+        self.counters.received += 1;
+        let result = self.classify(datagram, now_its_ms);
+        match &result {
+            Ok(Packet::Cam(_)) => self.counters.cams += 1,
+            Ok(Packet::Instruction(_)) => self.counters.instructions += 1,
+            Err(Dropped::Oversized { .. }) => self.counters.oversized += 1,
+            Err(Dropped::MalformedCam(_) | Dropped::MalformedInstruction(_)) => {
+                self.counters.malformed += 1
+            }
+            Err(Dropped::Stale { .. }) => self.counters.stale += 1,
+            Err(Dropped::Replayed { .. }) => self.counters.replayed += 1,
+        }
+        result
+    }
+
+    fn classify(&mut self, datagram: &[u8], now_its_ms: u64) -> Result<Packet, Dropped> {
+        if datagram.len() > self.limits.max_datagram_bytes {
+            return Err(Dropped::Oversized {
+                len: datagram.len(),
+                limit: self.limits.max_datagram_bytes,
+            });
+        }
+        if datagram.starts_with(instruction::MAGIC) {
+            let message =
+                InstructionMessage::decode(datagram).map_err(Dropped::MalformedInstruction)?;
+            self.check_instruction(&message, now_its_ms)?;
+            return Ok(Packet::Instruction(message));
+        }
+        let report = self.decode_cam(datagram)?;
+        self.check_cam(&report, now_its_ms)?;
+        Ok(Packet::Cam(report))
+    }
+
+    fn decode_cam(&self, datagram: &[u8]) -> Result<CamReport, Dropped> {
+        use c_its_parser::Headers;
+        let result = match self.headers {
+            HeaderMode::None => guarded_decode(datagram, Headers::None),
+            HeaderMode::GnBtp => guarded_decode(datagram, Headers::GnBtp),
+            HeaderMode::Auto => guarded_decode(datagram, Headers::None)
+                .or_else(|bare| guarded_decode(datagram, Headers::GnBtp).map_err(|_| bare)),
+        };
+        result.map_err(Dropped::MalformedCam)
+    }
+
+    fn check_cam(&mut self, report: &CamReport, now_its_ms: u64) -> Result<(), Dropped> {
+        let now = i64::from(generation_delta_time(now_its_ms));
+        let generated = i64::from(report.generation_delta_time_ms);
+        let mut age_ms = (now - generated).rem_euclid(GENERATION_WRAP_MS);
+        // A sender slightly ahead of this clock reads as almost a full wrap old.
+        if GENERATION_WRAP_MS - age_ms <= self.limits.clock_tolerance_ms as i64 {
+            age_ms = 0;
+        }
+        if age_ms > self.limits.max_cam_age_ms as i64 {
+            return Err(Dropped::Stale {
+                what: "CAM",
+                age_ms,
+                limit_ms: self.limits.max_cam_age_ms,
+            });
+        }
+        if let Some(last) = self.last_cam_generation.get(&report.station_id) {
+            let ahead = (generated - i64::from(*last)).rem_euclid(GENERATION_WRAP_MS);
+            if ahead == 0 || ahead >= GENERATION_WRAP_MS / 2 {
+                return Err(Dropped::Replayed {
+                    what: "CAM",
+                    station: report.station_id,
+                });
+            }
+        }
+        self.last_cam_generation
+            .insert(report.station_id, report.generation_delta_time_ms);
+        Ok(())
+    }
+
+    fn check_instruction(
+        &mut self,
+        message: &InstructionMessage,
+        now_its_ms: u64,
+    ) -> Result<(), Dropped> {
+        let age_ms = now_its_ms as i64 - message.spoken_at_its_ms as i64;
+        if age_ms > self.limits.max_instruction_age_ms as i64
+            || -age_ms > self.limits.clock_tolerance_ms as i64
+        {
+            return Err(Dropped::Stale {
+                what: "instruction",
+                age_ms,
+                limit_ms: self.limits.max_instruction_age_ms,
+            });
+        }
+        let station = message.sender_station_id;
+        if self
+            .last_instruction_sequence
+            .get(&station)
+            .is_some_and(|last| message.sequence <= *last)
+        {
+            return Err(Dropped::Replayed {
+                what: "instruction",
+                station,
+            });
+        }
+        self.last_instruction_sequence
+            .insert(station, message.sequence);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cam::{STATION_TYPE_PASSENGER_CAR, TurnSignal};
+    use proptest::prelude::*;
+
+    const NOW: u64 = 700_000_000_000;
+
+    fn cam_at(station: u32, its_ms: u64) -> Vec<u8> {
+        cam::encode(&CamReport {
+            station_id: station,
+            station_type: STATION_TYPE_PASSENGER_CAR,
+            generation_delta_time_ms: generation_delta_time(its_ms),
+            latitude_deg: 31.0,
+            longitude_deg: 121.0,
+            heading_deg: Some(90.0),
+            speed_mps: Some(5.0),
+            longitudinal_accel_mps2: Some(0.0),
+            length_m: 4.0,
+            width_m: 2.0,
+            turn_signal: Some(TurnSignal::None),
+        })
+        .expect("encode")
+    }
+
+    fn gate() -> PacketGate {
+        static QUIET: std::sync::Once = std::sync::Once::new();
+        QUIET.call_once(install_quiet_decoder_panic_hook);
+        PacketGate::new(GateLimits::default(), HeaderMode::Auto)
+    }
+
+    #[test]
+    fn fresh_cams_pass_and_replays_do_not() {
+        let mut g = gate();
+        assert!(g.admit(&cam_at(1, NOW - 50), NOW).is_ok());
+        assert!(matches!(
+            g.admit(&cam_at(1, NOW - 50), NOW),
+            Err(Dropped::Replayed { .. })
+        ));
+        assert!(matches!(
+            g.admit(&cam_at(1, NOW - 150), NOW),
+            Err(Dropped::Replayed { .. })
+        ));
+        assert!(g.admit(&cam_at(1, NOW), NOW).is_ok());
+        assert!(
+            g.admit(&cam_at(2, NOW - 50), NOW).is_ok(),
+            "another station"
+        );
+        assert_eq!(g.counters.cams, 3);
+        assert_eq!(g.counters.replayed, 2);
+    }
+
+    #[test]
+    fn stale_and_oversized_are_dropped() {
+        let mut g = gate();
+        assert!(matches!(
+            g.admit(&cam_at(1, NOW - 2_000), NOW),
+            Err(Dropped::Stale { .. })
+        ));
+        assert!(
+            g.admit(&cam_at(1, NOW + 50), NOW).is_ok(),
+            "clock skew tolerated"
+        );
+        assert!(matches!(
+            g.admit(&vec![0u8; 4_000], NOW),
+            Err(Dropped::Oversized { .. })
+        ));
+        assert_eq!(g.counters.dropped(), 2);
+    }
+
+    #[test]
+    fn instructions_are_checked_for_age_and_order() {
+        let mut g = gate();
+        let said = |sequence, at| {
+            InstructionMessage {
+                sender_station_id: 3,
+                sequence,
+                spoken_at_its_ms: at,
+                text: "after you".into(),
+            }
+            .encode()
+            .expect("encode")
+        };
+        assert!(g.admit(&said(1, NOW - 10), NOW).is_ok());
+        assert!(matches!(
+            g.admit(&said(1, NOW - 10), NOW),
+            Err(Dropped::Replayed { .. })
+        ));
+        assert!(matches!(
+            g.admit(&said(2, NOW - 60_000), NOW),
+            Err(Dropped::Stale { .. })
+        ));
+        assert!(g.admit(&said(3, NOW), NOW).is_ok());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2_000))]
+
+        /// Any bytes at all: a verdict, never a panic.
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2_000)) {
+            let mut g = gate();
+            let _ = g.admit(&bytes, NOW);
+            prop_assert_eq!(g.counters.received, 1);
+        }
+
+        /// A valid CAM with bytes flipped or cut: counted either way, never a panic.
+        #[test]
+        fn corrupted_cams_never_panic(flips in proptest::collection::vec((0usize..64, any::<u8>()), 1..6), cut in 0usize..64) {
+            let mut bytes = cam_at(9, NOW);
+            for (at, x) in flips {
+                let i = at % bytes.len();
+                bytes[i] ^= x;
+            }
+            bytes.truncate(bytes.len().saturating_sub(cut % 8));
+            let mut g = gate();
+            let _ = g.admit(&bytes, NOW);
+            prop_assert_eq!(g.counters.received, g.counters.cams + g.counters.instructions + g.counters.dropped());
+        }
+    }
+}

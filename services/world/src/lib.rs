@@ -1,0 +1,309 @@
+//! `ar-world`: the simulator as a process, driving the stack exactly as a vehicle would.
+//!
+//! - input: `actuation` (the AV's applied acceleration)
+//! - output: UDP to `world.v2v_target`: every vehicle's state as an ETSI CAM each step, every
+//!   human utterance as an instruction message; one JSON line per episode to
+//!   `world.summary`
+//!
+//! Each step of 0.1 s simulated time takes 0.1 s / `world.speed` of wall-clock time, during
+//! which the stack perceives, decides and actuates; the AV then moves as actuation said.
+//! Before each episode the world waits until actuation follows fresh commands.
+
+use ipc_schema::{ActuationState, ActuationStatus};
+use serde::{Deserialize, Serialize};
+use sim::{AvCommand, EpisodeKind, EpisodeRecord, EpisodeSpec, World, WorldConfig, episode_seed};
+use stack::config::StackConfig;
+use stack::ipc::Ipc;
+use stack::service::{ServiceError, Supervision};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+use v2v::cam::{self, CamReport, STATION_TYPE_PASSENGER_CAR, TurnSignal};
+use v2v::geo::{LocalFrame, etsi_heading_deg};
+use v2v::instruction::InstructionMessage;
+use v2v::{generation_delta_time, its_now_ms};
+use world_model::scenario::Turn;
+
+/// The CAM low-frequency container (exterior lights) goes out at most every 500 ms
+/// (EN 302 637-2).
+const LOW_FREQUENCY_PERIOD: Duration = Duration::from_millis(500);
+/// Pause between episodes, longer than perception's track timeout so every track ends.
+const BETWEEN_EPISODES: Duration = Duration::from_millis(1_500);
+
+/// One episode as the world saw it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    pub record: EpisodeRecord,
+    /// Distinct eHMI messages actuation showed, in the order they first appeared.
+    pub ehmi_messages: Vec<String>,
+    /// Actuation outputs received, by status.
+    pub actuation_status_counts: BTreeMap<String, u64>,
+    /// Steps at which no actuation output had arrived since the previous step.
+    pub steps_without_actuation: u32,
+    /// Wall-clock seconds the episode took.
+    pub wall_s: f64,
+}
+
+/// A vehicle's state as the CAM it broadcasts.
+pub fn cam_of(
+    world: &World,
+    index: usize,
+    station_id: u32,
+    frame: &LocalFrame,
+    its_ms: u64,
+    with_lights: bool,
+) -> CamReport {
+    let v = &world.vehicles()[index];
+    let (latitude_deg, longitude_deg) = frame.to_wgs84(v.pose.position.x, v.pose.position.y);
+    let turn_signal = with_lights.then(|| match world.scenario().routes[v.route].turn {
+        Turn::Straight => TurnSignal::None,
+        Turn::Left => TurnSignal::Left,
+        Turn::Right => TurnSignal::Right,
+    });
+    CamReport {
+        station_id,
+        station_type: STATION_TYPE_PASSENGER_CAR,
+        generation_delta_time_ms: generation_delta_time(its_ms),
+        latitude_deg,
+        longitude_deg,
+        heading_deg: Some(etsi_heading_deg(v.pose.heading_rad)),
+        speed_mps: Some(v.speed_mps),
+        longitudinal_accel_mps2: Some(v.accel_mps2),
+        length_m: world_model::kinematics::VEHICLE_LENGTH_M,
+        width_m: world_model::kinematics::VEHICLE_WIDTH_M,
+        turn_signal,
+    }
+}
+
+struct Radio {
+    socket: UdpSocket,
+    target: std::net::SocketAddr,
+    frame: LocalFrame,
+    station_id_base: u32,
+    last_lights: Option<Instant>,
+    instruction_sequence: u32,
+    gn_btp_headers: bool,
+}
+
+impl Radio {
+    fn broadcast(&mut self, world: &World) -> Result<(), ServiceError> {
+        let its_ms = its_now_ms();
+        let with_lights = self
+            .last_lights
+            .is_none_or(|t| t.elapsed() >= LOW_FREQUENCY_PERIOD);
+        if with_lights {
+            self.last_lights = Some(Instant::now());
+        }
+        for (index, v) in world.vehicles().iter().enumerate() {
+            if !v.active {
+                continue;
+            }
+            let report = cam_of(
+                world,
+                index,
+                self.station_id_base + v.id,
+                &self.frame,
+                its_ms,
+                with_lights,
+            );
+            let bytes = cam::encode(&report)
+                .map_err(|e| ServiceError::Setup(format!("encoding a CAM: {e}")))?;
+            if self.gn_btp_headers {
+                self.send(&v2v::gn::wrap_cam(&bytes, &report, its_ms))?;
+            } else {
+                self.send(&bytes)?;
+            }
+        }
+        for said in world.new_instructions() {
+            self.instruction_sequence += 1;
+            let message = InstructionMessage {
+                sender_station_id: self.station_id_base + said.vehicle_id,
+                sequence: self.instruction_sequence,
+                spoken_at_its_ms: its_ms,
+                text: said.text.clone(),
+            };
+            match message.encode() {
+                Ok(bytes) => self.send(&bytes)?,
+                Err(e) => tracing::warn!("not sent: {e}"),
+            }
+        }
+        Ok(())
+    }
+
+    fn send(&self, bytes: &[u8]) -> Result<(), ServiceError> {
+        self.socket
+            .send_to(bytes, self.target)
+            .map_err(ServiceError::io(format!("sending V2V to {}", self.target)))?;
+        Ok(())
+    }
+}
+
+pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
+    let w = &config.world;
+    let ipc = Ipc::open("ar-world", &config.ipc_settings())?;
+    let actuation = ipc.reader::<ActuationState>()?;
+    let socket = UdpSocket::bind(("127.0.0.1", 0))
+        .map_err(ServiceError::io("binding the simulated radio"))?;
+    let frame = LocalFrame::new(config.map.origin)
+        .map_err(|e| ServiceError::Setup(format!("map origin: {e}")))?;
+    let mut radio = Radio {
+        socket,
+        target: w.v2v_target,
+        frame,
+        station_id_base: w.station_id_base,
+        last_lights: None,
+        instruction_sequence: 0,
+        gn_btp_headers: w.gn_btp_headers,
+    };
+    let mut summary_file = match &w.summary {
+        Some(path) => Some(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(path)
+                .map_err(ServiceError::io(format!("opening {}", path.display())))?,
+        ),
+        None => None,
+    };
+    let world_config = WorldConfig::default();
+    let step = Duration::from_secs_f64(world_config.dt_s / w.speed);
+    let mut supervision = Supervision::new("world");
+    supervision.ready(&format!(
+        "{} episodes of {} with {} human(s), seed {}",
+        w.episodes, config.map.scenario, w.hvs, w.seed
+    ));
+    for episode in 0..w.episodes {
+        let spec = EpisodeSpec::draw(
+            EpisodeKind {
+                scenario: config.map.scenario,
+                hv_count: w.hvs,
+                style: None,
+            },
+            episode_seed(w.seed, episode),
+        )
+        .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
+        let speech = Box::new(sim::speech::ReferenceSpeech::from_book(
+            world_config.phrase_book.as_ref(),
+        ));
+        let mut world = World::new(&spec, world_config.clone(), speech)
+            .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
+        // Frozen at t = 0, the world broadcasts until the stack follows fresh commands.
+        let waiting = Instant::now();
+        loop {
+            if ipc.termination_requested() {
+                supervision.stopping();
+                return Ok(());
+            }
+            radio.broadcast(&world)?;
+            let mut following = false;
+            actuation.drain(|a| {
+                following |= a.status() == Ok(ActuationStatus::Nominal) && a.command_sequence > 0;
+            })?;
+            if following {
+                break;
+            }
+            if waiting.elapsed().as_secs_f64() > w.start_timeout_s {
+                return Err(ServiceError::Setup(format!(
+                    "the stack did not follow within {} s (is every service running under ipc.prefix {:?}?)",
+                    w.start_timeout_s, config.ipc.prefix
+                )));
+            }
+            if supervision.tick() {
+                supervision.status(&format!(
+                    "episode {episode}: waiting for the stack ({:.0} s)",
+                    waiting.elapsed().as_secs_f64()
+                ));
+            }
+            ipc.sleep(step);
+        }
+        let started = Instant::now();
+        let mut monitor = sim::metrics::EpisodeMonitor::new(&world);
+        let mut instructions = Vec::new();
+        let mut ehmi_messages: Vec<String> = Vec::new();
+        let mut status_counts: BTreeMap<String, u64> = BTreeMap::new();
+        let mut steps_without_actuation = 0u32;
+        let mut applied_mps2 = 0.0;
+        let mut next_step = Instant::now() + step;
+        while world.step_count() < world_config.max_steps {
+            radio.broadcast(&world)?;
+            let now = Instant::now();
+            if next_step > now && !ipc.sleep(next_step - now) {
+                supervision.stopping();
+                return Ok(());
+            }
+            next_step += step;
+            let mut heard = false;
+            actuation.drain(|a| {
+                heard = true;
+                applied_mps2 = a.applied_acceleration_mps2;
+                if let Ok(status) = a.status() {
+                    *status_counts.entry(status.to_string()).or_default() += 1;
+                }
+                if let Ok(text) = a.ehmi.as_str()
+                    && !text.is_empty()
+                    && !ehmi_messages.iter().any(|m| m == text)
+                {
+                    ehmi_messages.push(text.to_string());
+                }
+            })?;
+            steps_without_actuation += u32::from(!heard);
+            world.step(AvCommand::Acceleration(applied_mps2));
+            monitor.observe(&world);
+            instructions.extend_from_slice(world.new_instructions());
+            if monitor.terminal() || (monitor.exited() && !monitor.pending_interactions(&world)) {
+                break;
+            }
+            if supervision.tick() {
+                let av = world.av();
+                supervision.status(&format!(
+                    "episode {episode}: t {:.1} s, AV {:.1} m/s at s {:.1} m, {:+.2} m/s2",
+                    world.time_s(),
+                    av.speed_mps,
+                    av.s_m,
+                    applied_mps2
+                ));
+            }
+        }
+        let metrics = monitor.finish(&world);
+        let summary = EpisodeSummary {
+            record: EpisodeRecord {
+                scenario: spec.scenario,
+                hv_count: w.hvs,
+                policy: "stack".into(),
+                episode,
+                seed: spec.seed,
+                spec: spec.clone(),
+                metrics,
+                instructions,
+            },
+            ehmi_messages,
+            actuation_status_counts: status_counts,
+            steps_without_actuation,
+            wall_s: started.elapsed().as_secs_f64(),
+        };
+        let m = &summary.record.metrics;
+        supervision.status(&format!(
+            "episode {episode}: {:?} after {:.1} s{}",
+            m.outcome,
+            m.steps as f64 * world_config.dt_s,
+            if m.collision.is_some() {
+                " COLLISION"
+            } else {
+                ""
+            }
+        ));
+        if let Some(file) = summary_file.as_mut() {
+            let line = serde_json::to_string(&summary)
+                .map_err(|e| ServiceError::Setup(format!("summary: {e}")))?;
+            writeln!(file, "{line}").map_err(ServiceError::io("writing the summary"))?;
+            file.flush()
+                .map_err(ServiceError::io("writing the summary"))?;
+        }
+        if episode + 1 < w.episodes && !ipc.sleep(BETWEEN_EPISODES) {
+            break;
+        }
+    }
+    supervision.stopping();
+    Ok(())
+}
