@@ -82,7 +82,7 @@ pub struct ActorStats {
     /// Actions the kinematic guard changed: yield, defer braking, go.
     pub guard_overrides: [u64; 3],
     /// Every instruction heard, as the Reasoner understood it against what the simulated
-    /// human meant: `[meant][read]`, each in rush, yield, unclear order (issue 7).
+    /// human meant: `[meant][read]`, each in rush, yield, unclear order.
     pub words_read: [[u64; 3]; 3],
 }
 

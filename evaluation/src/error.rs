@@ -16,6 +16,11 @@ pub enum EvalError {
     },
     #[error("{path}: {detail}")]
     File { path: PathBuf, detail: String },
+    /// Writing a table or progress to the output the caller gave.
+    #[error("writing the output: {0}")]
+    Output(#[from] std::io::Error),
+    #[error("formatting the report: {0}")]
+    Format(#[from] std::fmt::Error),
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),
     #[error("plot {path}: {detail}")]
@@ -25,9 +30,25 @@ pub enum EvalError {
     #[error(transparent)]
     Simulation(#[from] sim::world::SimError),
     #[error(transparent)]
+    Spec(#[from] sim::episode::SpecError),
+    #[error(transparent)]
     Memory(#[from] memory_index::StoreError),
     #[error(transparent)]
     Load(#[from] reasoner::loader::LoadError),
+    #[error("the Reasoner: {0}")]
+    Reasoner(#[from] reasoner::ReasonerError),
+    #[error("the language model: {0}")]
+    Llm(#[from] llm::LlmError),
+    #[error("the embedder: {0}")]
+    Embedder(#[from] embedder::EmbedderError),
+    #[error("the intent model: {0}")]
+    Intent(#[from] intent::IntentError),
+    #[error(transparent)]
+    Retrieval(#[from] memory_index::MemoryError),
+    #[error("labelled scenes: {0}")]
+    Cases(#[from] reasoner::cases::CaseError),
+    #[error("payload: {0}")]
+    Schema(#[from] ipc_schema::SchemaError),
     #[error(transparent)]
     Train(#[from] crate::TrainError),
 }

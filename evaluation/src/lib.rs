@@ -8,12 +8,27 @@
 //! - [`ActorReasoner`]: the Actor acts every step from the memory while the Reasoner runs in
 //!   parallel, its verdicts landing in simulated time as late as its latency makes them (the
 //!   paper's Algorithm 2); the ablations and the Reasoner-only driver are its variants.
-//! - [`observer_eval`]: the style observer on seeded baseline episodes, with its ceiling.
+//! - [`observer_eval`]: the style observer on seeded baseline episodes, with its ceiling;
+//!   [`reasoner_styles`]: the Reasoner asked beside it.
+//! - [`agent_runs`]: the Actor-Reasoner variants over seeded episodes, with what they measured.
+//! - [`runner`]: `eval`'s engine over all of these; [`tables`]: what it prints.
+//! - [`run_file`]: the files `eval --results` keeps; [`report`] turns them into the paper's
+//!   tables and figures ([`plots`]).
 
 pub mod actor_reasoner;
+pub mod agent_runs;
+pub mod error;
 pub mod observer_eval;
+pub mod plots;
 pub mod reasoner_driver;
+pub mod reasoner_styles;
+pub mod report;
+pub mod run_file;
+pub mod runner;
+pub mod tables;
 pub mod train;
+
+pub use error::{EvalError, prepare_output};
 
 pub use actor_reasoner::{ActorReasoner, ActorStats, ReasonerLatency, Variant};
 pub use reasoner_driver::{DriverStats, ReasonerDriver};
@@ -51,7 +66,7 @@ impl Ears {
 }
 
 /// The paper's experience description E = [intent, style, instruction, eHMI] of a verdict,
-/// with the understood intent of the words beside them (issue 7).
+/// with the understood intent of the words beside them.
 pub fn experience_of(verdict: &Verdict) -> Experience {
     Experience {
         intent: verdict.intent,

@@ -3,7 +3,7 @@
 //!
 //! Both are log-linear pools (a product of experts): the LLM's distribution enters with a
 //! weight `llm_weight`, zero by default for small models (the 135M default answers style at
-//! chance, issue 8), so the observer and the words decide; a large model given weight 1 may
+//! chance: docs/REASONER.md), so the observer and the words decide; a large model given weight 1 may
 //! overrule the observer's style, and the Reasoner then asks it for a stated reason (no reason,
 //! no overrule). See docs/REASONER.md.
 

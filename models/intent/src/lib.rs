@@ -1,10 +1,10 @@
 //! What a human driver's words mean for the conflict: rush (the human goes first), yield (the
 //! human lets the AV go first) or unclear, from a multinomial logistic regression on MiniLM
-//! sentence embeddings trained on a labelled phrase corpus (issue 7).
+//! sentence embeddings trained on a labelled phrase corpus.
 //!
 //! Why a trained component: on natural paraphrases the 135M LLM answers at chance and the
 //! nearest of the reference's ten sentences by cosine gets 8/20, while a linear model on the
-//! embeddings generalises (measured in issue 7 and docs/INSTRUCTIONS.md). The confidence is
+//! embeddings generalises (measured in docs/INSTRUCTIONS.md). The confidence is
 //! calibrated by temperature scaling on cross-validated predictions of the training split, so
 //! nothing is tuned on the held-out split.
 

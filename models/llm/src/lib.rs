@@ -4,7 +4,7 @@
 //! The tokenizer is built from the GGUF metadata (`tokenizer.ggml.tokens`, `.merges`,
 //! `.token_type`) as a byte-level BPE without prefix space, digits split one by one, with the
 //! control and user-defined tokens added as special tokens. candle's own `TokenizerFromGguf`
-//! adds a prefix space, which breaks SmolLM2's chat markup (deps-notes).
+//! adds a prefix space, which breaks SmolLM2's chat markup (candle 0.11.1).
 
 use candle_core::quantized::gguf_file;
 use candle_core::{Device, Tensor};

@@ -97,7 +97,7 @@ fn bad_files_are_clear_errors() {
 
 /// candle 0.11 quantizes activations row by row and takes different kernels for one-token and
 /// many-token steps, so a cached prefix (or token-by-token decoding) is not bit-identical to one
-/// pass over the whole prompt (deps-notes said it was): measured 0.57 of logits up to 33. The
+/// pass over the whole prompt (as was assumed before measuring): measured 0.57 of logits up to 33. The
 /// test bounds that noise and checks that the cache is reusable.
 #[test]
 fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {

@@ -1,22 +1,16 @@
 //! `actor-reasoner`: the user's command line. Thin: every command is library code.
 
-mod agent_eval;
-mod bench;
+mod bench_cmd;
 mod calibrate;
-mod demo;
 mod eval;
 mod intent_cmd;
-mod launch;
+mod launch_cmd;
 mod memory_cmd;
 mod models_cmd;
 mod monitor_cmd;
-mod plots;
-mod profile;
 mod reason_cmd;
-mod reasoner_styles;
 mod record_cmd;
-mod report;
-mod results;
+mod report_cmd;
 mod router_cmd;
 mod train_cmd;
 
@@ -60,7 +54,7 @@ enum Command {
     /// Evaluate AV policies over seeded episodes and summarise the paper's metrics.
     Eval(eval::EvalArgs),
     /// The paper's tables and figures as markdown from the runs of `eval --results DIR`.
-    Report(report::ReportArgs),
+    Report(report_cmd::ReportArgs),
     /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
     Calibrate(calibrate::CalibrateArgs),
     /// Build the Actor's memory: the Reasoner drives simulated encounters (resumable).
@@ -86,11 +80,11 @@ enum Command {
     },
     /// The README's main job: the full multi-process stack on simulated intersections,
     /// decisions and eHMI messages printed as they happen (fetches models, builds a memory).
-    Demo(demo::DemoArgs),
+    Demo(launch_cmd::DemoArgs),
     /// Start the stack's services as separate processes and supervise them.
-    Launch(launch::LaunchArgs),
+    Launch(launch_cmd::LaunchArgs),
     /// Latency of the running stack hop by hop (`--launch`: of a simulated run it starts).
-    Profile(profile::ProfileArgs),
+    Profile(launch_cmd::ProfileArgs),
     /// Live terminal view of a vehicle over zenoh: the scene from above, verdicts, actions,
     /// eHMI, latencies and service health (read-only).
     Monitor(monitor_cmd::MonitorArgs),
@@ -119,16 +113,16 @@ enum Command {
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Simulator throughput: episodes per second on one core and on all cores.
-    Sim(bench::BenchSimArgs),
+    Sim(bench_cmd::BenchSimArgs),
     /// Actor retrieval latency against memory size, partitioned and not, tree and linear scan.
-    Retrieval(bench::BenchRetrievalArgs),
+    Retrieval(bench_cmd::BenchRetrievalArgs),
     /// Sentence-embedding latency of the default embedder.
-    Embedder(bench::BenchEmbedderArgs),
+    Embedder(bench_cmd::BenchEmbedderArgs),
     /// Prefill and decode speed of a GGUF model, as shipped and re-quantized.
-    Llm(bench::BenchLlmArgs),
+    Llm(bench_cmd::BenchLlmArgs),
     /// Verdict latency of the Reasoner in both modes, against the naive path (no prefix cache,
     /// weights as shipped) in the same run.
-    Reasoner(bench::BenchReasonerArgs),
+    Reasoner(bench_cmd::BenchReasonerArgs),
 }
 
 fn main() -> Result<()> {
@@ -147,10 +141,10 @@ fn main() -> Result<()> {
         .init();
     match cli.command {
         Command::Eval(args) => eval::run(args),
-        Command::Report(args) => report::run(args),
-        Command::Demo(args) => demo::run(args),
-        Command::Launch(args) => launch::run(args),
-        Command::Profile(args) => profile::run(args),
+        Command::Report(args) => report_cmd::run(args),
+        Command::Demo(args) => launch_cmd::demo(args),
+        Command::Launch(args) => launch_cmd::launch(args),
+        Command::Profile(args) => launch_cmd::profile(args),
         Command::Monitor(args) => monitor_cmd::run(args),
         Command::Record(args) => record_cmd::run_record(args),
         Command::Replay(args) => record_cmd::run_replay(args),
@@ -167,11 +161,11 @@ fn main() -> Result<()> {
         Command::Understand(args) => intent_cmd::understand(args),
         Command::Models { what } => models_cmd::run(what),
         Command::Bench { what } => match what {
-            BenchCommand::Sim(args) => bench::run_sim(args),
-            BenchCommand::Retrieval(args) => bench::run_retrieval(args),
-            BenchCommand::Embedder(args) => bench::run_embedder(args),
-            BenchCommand::Llm(args) => bench::run_llm(args),
-            BenchCommand::Reasoner(args) => bench::run_reasoner(args),
+            BenchCommand::Sim(args) => bench_cmd::run_sim(args),
+            BenchCommand::Retrieval(args) => bench_cmd::run_retrieval(args),
+            BenchCommand::Embedder(args) => bench_cmd::run_embedder(args),
+            BenchCommand::Llm(args) => bench_cmd::run_llm(args),
+            BenchCommand::Reasoner(args) => bench_cmd::run_reasoner(args),
         },
     }
 }

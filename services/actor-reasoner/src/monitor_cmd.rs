@@ -1,8 +1,8 @@
 //! `actor-reasoner monitor`: the live terminal view of a vehicle, over zenoh only.
 
-use crate::launch::{install_stop_handler, stop_requested};
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use launcher::supervisor::{install_stop_handler, stop_requested};
 use monitor::Observer;
 use monitor::state::Staleness;
 use monitor::view;

@@ -1,9 +1,9 @@
 //! `actor-reasoner record` and `replay`: a vehicle's topics (zenoh, or iceoryx2 on the
 //! vehicle) to MCAP, and MCAP back onto zenoh.
 
-use crate::launch::{install_stop_handler, stop_requested};
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use launcher::supervisor::{install_stop_handler, stop_requested};
 use std::path::PathBuf;
 use std::time::Instant;
 use zenoh::Wait;

@@ -2,9 +2,9 @@
 //! TLS, logins, access control), for monitors that reach vehicles from another site. zenohd
 //! runs the same file; this saves installing it.
 
-use crate::launch::{install_stop_handler, stop_requested};
 use anyhow::{Result, bail};
 use clap::Args;
+use launcher::supervisor::{install_stop_handler, stop_requested};
 use std::path::PathBuf;
 use std::time::Duration;
 use zenoh::Wait;

@@ -653,7 +653,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "bolder",
         "--quiet",
     ]));
-    // The Reasoner asked beside the observer (issue 8's LLM-alone and fused rows).
+    // The Reasoner asked beside the observer (the LLM-alone and fused rows).
     let asked = succeeds(cli().args([
         "eval",
         "--scenario",

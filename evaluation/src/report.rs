@@ -4,27 +4,13 @@
 //! writes one markdown report with SVG plots beside it. Nothing is measured here: every number
 //! is read from a run file, and every run file names the command that made it.
 
-use crate::agent_eval::AgentReport;
-use crate::results::{RETRIEVAL_BENCH_FILE, RetrievalBench, RunFile, read_runs, utc_date};
-use anyhow::{Context, Result};
-use clap::Args;
+use crate::agent_runs::AgentReport;
+use crate::error::{EvalError, Result, prepare_output};
+use crate::run_file::{RETRIEVAL_BENCH_FILE, RetrievalBench, RunFile, read_runs, utc_date};
 use ipc_schema::ScenarioKind;
 use sim::Summary;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-
-#[derive(Args, Debug)]
-pub struct ReportArgs {
-    /// The results directory `eval --results` wrote into.
-    #[arg(long)]
-    pub results: PathBuf,
-    /// The markdown report (default: DIR/RESULTS.md); plots go into a folder beside it.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Markdown appended verbatim under "Reading the numbers" (the explanations of the gaps).
-    #[arg(long)]
-    pub notes: Option<PathBuf>,
-}
 
 /// Policies in the order the paper's figures list them.
 const POLICY_ORDER: [&str; 8] = [
@@ -42,7 +28,7 @@ fn is_agent(policy: &str) -> bool {
     policy.starts_with("ar-") || policy == "actor-reasoner"
 }
 
-/// The paper's number for a policy in the one-human ablation (reference-facts.md).
+/// The paper's number for a policy in the one-human ablation (its Section V-C and Fig. 3).
 fn paper_success(policy: &str) -> &'static str {
     match policy {
         "actor-reasoner" => "intersection 94 %, merge 100 %, roundabout between",
@@ -155,13 +141,13 @@ fn agent_report<'a>(run: &'a RunFile, summary: &Summary) -> Option<&'a AgentRepo
         .find(|a| a.scenario == summary.scenario && a.policy == summary.policy)
 }
 
-pub fn run(args: ReportArgs) -> Result<()> {
-    let runs = read_runs(&args.results)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| args.results.join("RESULTS.md"));
-    let out = crate::prepare_output(&out)?;
+/// Writes the report of the runs in `results` to `out` (default `results/RESULTS.md`), its
+/// plots in a folder beside it, with `notes` (markdown) appended; where it wrote, and how many
+/// runs it read.
+pub fn write(results: &Path, out: Option<&Path>, notes: Option<&Path>) -> Result<(PathBuf, usize)> {
+    let runs = read_runs(results)?;
+    let out = out.map_or_else(|| results.join("RESULTS.md"), Path::to_path_buf);
+    let out = prepare_output(&out)?;
     let stem = out
         .file_stem()
         .and_then(|s| s.to_str())
@@ -169,25 +155,18 @@ pub fn run(args: ReportArgs) -> Result<()> {
         .to_lowercase();
     let plot_dir_name = format!("{stem}-plots");
     let plot_dir = out.with_file_name(&plot_dir_name);
-    std::fs::create_dir_all(&plot_dir)
-        .with_context(|| format!("cannot create {}", plot_dir.display()))?;
-    let bench_path = args.results.join(RETRIEVAL_BENCH_FILE);
+    std::fs::create_dir_all(&plot_dir).map_err(EvalError::io(&plot_dir))?;
+    let bench_path = results.join(RETRIEVAL_BENCH_FILE);
     let bench: Option<RetrievalBench> = match std::fs::read_to_string(&bench_path) {
-        Ok(text) => Some(serde_json::from_str(&text).with_context(|| {
-            format!(
-                "{} is not the output of `bench retrieval --json`",
-                bench_path.display()
-            )
+        Ok(text) => Some(serde_json::from_str(&text).map_err(|e| EvalError::File {
+            path: bench_path.clone(),
+            detail: format!("not the output of `bench retrieval --json`: {e}"),
         })?),
         Err(_) => None,
     };
-    let notes = match &args.notes {
-        Some(path) => Some(
-            std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read the notes {}", path.display()))?,
-        ),
-        None => None,
-    };
+    let notes = notes
+        .map(|path| std::fs::read_to_string(path).map_err(EvalError::io(path)))
+        .transpose()?;
     let text = render(
         &runs,
         bench.as_ref(),
@@ -195,14 +174,8 @@ pub fn run(args: ReportArgs) -> Result<()> {
         &plot_dir,
         &plot_dir_name,
     )?;
-    std::fs::write(&out, text).with_context(|| format!("cannot write {}", out.display()))?;
-    println!(
-        "report: {} ({} runs; plots in {})",
-        out.display(),
-        runs.len(),
-        plot_dir.display()
-    );
-    Ok(())
+    std::fs::write(&out, text).map_err(EvalError::io(&out))?;
+    Ok((out, runs.len()))
 }
 
 /// The whole report; plots are written into `plot_dir` and linked as `plot_link/NAME.svg`.
@@ -544,7 +517,7 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
         "## Style and intent against the simulator's ground truth, over time\n\n\
          The latest verdict that had landed (after the Reasoner's latency) at 1, 2 and 3 s after \
          the episode began, against the human's true style and against who went through the \
-         conflict first. Beside it, the motion observer alone (issue 8) on the baseline runs, \
+         conflict first. Beside it, the motion observer alone on the baseline runs, \
          timed from the start of the interaction, and the ceiling any observer of motion faces: \
          the accuracy of a perfect observer that knows the simulator's humans, replays each step \
          under every style, and names the likeliest of the styles whose motion would have been \
@@ -652,7 +625,7 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
             }
         }
     }
-    let heard: Vec<(&RunFile, &crate::agent_eval::AgentReport)> = runs
+    let heard: Vec<(&RunFile, &crate::agent_runs::AgentReport)> = runs
         .iter()
         .flat_map(|run| run.agent.iter().map(move |a| (run, a)))
         .filter(|(_, a)| a.words_read.iter().flatten().sum::<u64>() > 0)
@@ -661,7 +634,7 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
         writeln!(
             md,
             "\nThe words themselves: every instruction the simulated humans spoke, as the Reasoner \
-             understood it (issue 7's intent model) against what the speaking rule meant.\n\n\
+             understood it (the instruction intent model) against what the speaking rule meant.\n\n\
              | scenario | humans | policy | phrasings | understood (rush<->yield reversed) | run |\n|---|---|---|---|---|---|"
         )?;
         for (run, a) in heard {
@@ -672,7 +645,7 @@ fn accuracy(md: &mut String, runs: &[RunFile], plot_dir: &Path, plot_link: &str)
                 run.hvs,
                 a.policy,
                 run.phrases,
-                crate::agent_eval::words_understood(&a.words_read),
+                crate::agent_runs::words_understood(&a.words_read),
                 run.name
             )?;
         }
@@ -709,7 +682,7 @@ fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBench>) -> Resu
             }
             _ => "-".into(),
         };
-        let figure = crate::agent_eval::figure;
+        let figure = crate::agent_runs::figure;
         writeln!(
             md,
             "| {} | {} | {} | {} | {} / {} | {} | {} | {ratio} | {:.1} % | {} |",

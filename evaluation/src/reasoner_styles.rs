@@ -1,12 +1,12 @@
 //! `eval --reasoner-styles`: the Reasoner asked beside the motion observer on the baseline runs
-//! (issue 8's measurement of observer, LLM and fused verdict on the same encounters).
+//! (the observer, the LLM alone and the fused verdict measured on the same encounters).
 //!
 //! At 1, 2 and 3 s after each human's interaction with the AV began, the Reasoner (deployment
 //! mode, its LLM asked for intent, style and action but given almost no weight, so the verdict
 //! is the default fusion) answers on the scene history and the words heard so far; the LLM's
 //! own style and the verdict's are scored against the simulator's.
 
-use evaluation::observer_eval::ObserverRun;
+use crate::observer_eval::ObserverRun;
 use ipc_schema::DrivingStyle;
 use reasoner::Reasoner;
 use serde::{Deserialize, Serialize};
@@ -25,7 +25,7 @@ pub type Answer = (usize, u32, DrivingStyle, Option<DrivingStyle>);
 /// What one episode's Reasoner has heard and been asked.
 pub struct Asker<'r> {
     reasoner: &'r mut Reasoner,
-    ears: evaluation::Ears,
+    ears: crate::Ears,
     /// Per human, the next checkpoint to ask at.
     next: Vec<(u32, usize)>,
     pub answers: Vec<Answer>,
@@ -36,7 +36,7 @@ impl<'r> Asker<'r> {
         reasoner.reset();
         Self {
             reasoner,
-            ears: evaluation::Ears::default(),
+            ears: crate::Ears::default(),
             next: Vec::new(),
             answers: Vec::new(),
         }

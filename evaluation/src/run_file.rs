@@ -3,9 +3,9 @@
 //! Per run, `RUN.run.json` (how it was run and its aggregates) and `RUN.episodes.jsonl` (one
 //! `EpisodeRecord` per line). Every number in the report traces back to one of these files.
 
-use crate::agent_eval::AgentReport;
-use anyhow::{Context, Result, bail};
-use evaluation::observer_eval::ObserverScore;
+use crate::agent_runs::AgentReport;
+use crate::error::{EvalError, Result};
+use crate::observer_eval::ObserverScore;
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use serde::{Deserialize, Serialize};
 use sim::Summary;
@@ -112,7 +112,9 @@ pub fn check_name(name: &str) -> Result<()> {
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
     if !ok {
-        bail!("--name {name:?}: use letters, digits, '-', '_' or '.' (it names files)");
+        return Err(EvalError::invalid(format!(
+            "--name {name:?}: use letters, digits, '-', '_' or '.' (it names files)"
+        )));
     }
     Ok(())
 }
@@ -122,43 +124,45 @@ pub fn write_run(dir: &Path, run: &RunFile) -> Result<PathBuf> {
     let path = run_path(dir, &run.name);
     let tmp = path.with_extension("json.tmp");
     let text = serde_json::to_string_pretty(run)?;
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::write(&tmp, text).map_err(EvalError::io(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(EvalError::io(&path))?;
     Ok(path)
 }
 
 /// Every run in a results directory, by name.
 pub fn read_runs(dir: &Path) -> Result<Vec<RunFile>> {
-    let entries = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot read the results directory {}", dir.display()))?;
+    let entries = std::fs::read_dir(dir).map_err(EvalError::io(dir))?;
     let mut runs = Vec::new();
     for entry in entries {
-        let path = entry?.path();
+        let path = entry.map_err(EvalError::io(dir))?.path();
         let Some(file_name) = path.file_name().and_then(|n| n.to_str()) else {
             continue;
         };
         if !file_name.ends_with(".run.json") {
             continue;
         }
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        let run: RunFile = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not a run file of `eval --results`", path.display()))?;
+        let text = std::fs::read_to_string(&path).map_err(EvalError::io(&path))?;
+        let run: RunFile = serde_json::from_str(&text).map_err(|e| EvalError::File {
+            path: path.clone(),
+            detail: format!("not a run file of `eval --results`: {e}"),
+        })?;
         if run.schema != RUN_SCHEMA {
-            bail!(
-                "{}: run schema {} (this report reads {RUN_SCHEMA}); rerun that eval",
-                path.display(),
-                run.schema
-            );
+            return Err(EvalError::File {
+                path,
+                detail: format!(
+                    "run schema {} (this report reads {RUN_SCHEMA}); rerun that eval",
+                    run.schema
+                ),
+            });
         }
         runs.push(run);
     }
     if runs.is_empty() {
-        bail!(
+        return Err(EvalError::invalid(format!(
             "no run files (*.run.json) in {}: make them with `actor-reasoner eval --results {} --name RUN ...`",
             dir.display(),
             dir.display()
-        );
+        )));
     }
     runs.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(runs)

@@ -1,35 +1,33 @@
-//! `actor-reasoner launch`: the stack as separate processes, supervised.
+//! The stack as separate processes, supervised.
 //!
-//! Each service runs as `actor-reasoner service NAME --config FILE` (this very executable, so
-//! the processes are always of one build); its stdout carries status lines, its stderr goes to
-//! a log file. A service that dies is restarted (a few times); SIGINT/SIGTERM stop everything
+//! Each service runs as `EXE service NAME --config FILE`, where `EXE` is the `actor-reasoner`
+//! executable that asked (so the processes are always of one build); its stdout carries status
+//! lines, its stderr goes to a log file. A service that dies is restarted (a few times); SIGINT/SIGTERM stop everything
 //! cleanly. With `--world` the simulator drives the stack and the launch ends with it.
 
-use anyhow::{Context, Result, bail};
-use clap::Args;
+use crate::error::{Context, LaunchError, Result, bail};
 use stack::service::ServiceName;
 use std::collections::BTreeMap;
-use std::io::{BufRead, IsTerminal, Write};
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-#[derive(Args, Debug, Clone)]
-pub struct LaunchArgs {
-    /// The stack's TOML configuration (default: every key's default; see deploy/config/).
-    #[arg(long)]
+/// How a launch runs.
+#[derive(Clone, Debug)]
+pub struct LaunchOptions {
+    /// The stack's TOML configuration; `None`: every key's default.
     pub config: Option<PathBuf>,
     /// Also run the simulator (`ar-world`); the launch ends when its episodes are done.
-    #[arg(long)]
     pub world: bool,
-    /// Directory for the services' logs (default: out/launch).
-    #[arg(long, default_value = "out/launch")]
+    /// Where the services' logs go.
     pub logs: PathBuf,
     /// Restarts allowed per service before the launch gives up on it.
-    #[arg(long, default_value_t = 3)]
     pub max_restarts: u32,
+    /// Redraw the status block in place (the output is a terminal); else print it every 5 s.
+    pub redraw: bool,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -72,11 +70,17 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    pub fn new(config: Option<PathBuf>, logs: &Path, max_restarts: u32) -> Result<Self> {
+    /// A supervisor that runs the services as `exe service NAME`.
+    pub fn new(
+        exe: &Path,
+        config: Option<PathBuf>,
+        logs: &Path,
+        max_restarts: u32,
+    ) -> Result<Self> {
         std::fs::create_dir_all(logs)
             .with_context(|| format!("creating the log directory {}", logs.display()))?;
         Ok(Self {
-            exe: std::env::current_exe().context("locating this executable")?,
+            exe: exe.to_path_buf(),
             config,
             logs: logs.to_path_buf(),
             max_restarts,
@@ -203,7 +207,7 @@ impl Supervisor {
                 );
             }
             let restarts = service.restarts + 1;
-            eprintln!(
+            tracing::warn!(
                 "{} died ({status}); restarting (log: {})",
                 name.binary(),
                 self.log_path(name).display()
@@ -238,7 +242,7 @@ impl Supervisor {
                     break;
                 }
                 if started.elapsed() > grace {
-                    eprintln!("{} did not stop within {grace:?}: killed", s.name.binary());
+                    tracing::warn!("{} did not stop within {grace:?}: killed", s.name.binary());
                     let _ = s.child.kill();
                     s.exited = s.child.wait().ok();
                     break;
@@ -283,8 +287,7 @@ struct StatusView {
 }
 
 impl StatusView {
-    fn show(&mut self, lines: &[String]) {
-        let mut out = std::io::stdout().lock();
+    fn show(&mut self, lines: &[String], out: &mut dyn Write) {
         if self.tty {
             if self.drawn > 0 {
                 let _ = write!(out, "\x1b[{}A", self.drawn);
@@ -308,27 +311,30 @@ impl StatusView {
     }
 }
 
-pub fn run(args: LaunchArgs) -> Result<()> {
+/// Starts the stack from `exe` as `args` say and supervises it until SIGINT/SIGTERM (or, with
+/// the simulator, until its episodes are done), showing the services' status on `out`.
+pub fn launch(args: &LaunchOptions, exe: &Path, out: &mut dyn Write) -> Result<()> {
     install_stop_handler();
     if let Some(path) = &args.config {
         // Checked here too, so a bad key is one clear error rather than five dying services.
         stack::config::StackConfig::load(path)?;
     }
-    let mut supervisor = Supervisor::new(args.config.clone(), &args.logs, args.max_restarts)?;
+    let mut supervisor = Supervisor::new(exe, args.config.clone(), &args.logs, args.max_restarts)?;
     for name in ServiceName::STACK {
         supervisor.start(name)?;
     }
-    println!(
+    writeln!(
+        out,
         "starting {} services (logs in {})",
         ServiceName::STACK.len(),
         args.logs.display()
-    );
+    )?;
     supervisor.wait_ready(Duration::from_secs(300))?;
     if args.world {
         supervisor.start(ServiceName::World)?;
     }
     let mut view = StatusView {
-        tty: std::io::stdout().is_terminal(),
+        tty: args.redraw,
         drawn: 0,
         last_print: None,
     };
@@ -338,15 +344,17 @@ pub fn run(args: LaunchArgs) -> Result<()> {
         }
         match supervisor.poll() {
             Ok(Some(status)) if status.success() => break Ok(()),
-            Ok(Some(status)) => break Err(anyhow::anyhow!("ar-world failed: {status}")),
+            Ok(Some(status)) => {
+                break Err(LaunchError::Failed(format!("ar-world failed: {status}")));
+            }
             Ok(None) => {}
             Err(e) => break Err(e),
         }
-        view.show(&supervisor.status_block());
+        view.show(&supervisor.status_block(), out);
         std::thread::sleep(Duration::from_millis(250));
     };
-    view.show(&supervisor.status_block());
-    println!("stopping");
+    view.show(&supervisor.status_block(), out);
+    writeln!(out, "stopping")?;
     supervisor.stop(Duration::from_secs(5));
     result
 }

@@ -1,41 +1,30 @@
 //! The Actor-Reasoner and its variants inside `eval`: episodes run one after another (the
 //! Reasoner is one model on this machine's cores), each with the Actor acting every step.
 
-use reasoner::loader::ReasonerSpec;
-use anyhow::{Context, Result, bail};
-use clap::Args;
-use evaluation::{ActorReasoner, ReasonerLatency, Variant};
-use indicatif::ProgressBar;
+use crate::error::{EvalError, Result};
+use crate::{ActorReasoner, ReasonerLatency, Variant};
 use ipc_schema::ScenarioKind;
 use ipc_schema::{EmptyLayerRule, WeightChoice};
 use memory_index::{Memory, MemoryStore, RetrievalConfig};
 use reasoner::Reasoner;
 use reasoner::ReasonerMode;
+use reasoner::loader::ReasonerSpec;
 use sim::{EpisodeKind, EpisodeRecord, EpisodeSpec, RunOptions, WorldConfig, episode_seed};
 use std::path::PathBuf;
 
-#[derive(Args, Debug, Clone)]
-pub struct AgentArgs {
-    /// The trained memory (`actor-reasoner train`) the Actor retrieves from.
-    #[arg(long)]
+/// How the Actor-Reasoner runs of an evaluation are set up.
+#[derive(Clone, Debug, Default)]
+pub struct AgentOptions {
+    /// The trained memory the Actor retrieves from (needed by every variant but the
+    /// Reasoner-only driver).
     pub memory: Option<PathBuf>,
-    /// Fixed Reasoner latency in simulated time (default: each call's measured latency).
-    #[arg(long)]
+    /// A fixed Reasoner latency in simulated time; `None`: each call's measured latency.
     pub reasoner_latency_ms: Option<f64>,
-    /// A llama-family GGUF for the Reasoner (default: the fetched SmolLM2-135M-Instruct).
-    #[arg(long)]
+    /// A llama-family GGUF; `None`: the fetched default.
     pub model: Option<PathBuf>,
-    /// The format the Reasoner's weights run in: auto, as-shipped, q8_0 or f32.
-    #[arg(long, default_value_t = WeightChoice::default())]
     pub weights: WeightChoice,
-    /// What the Actor does when layer 1 finds no memory within its radius: `slower` (the
-    /// reference's rule) or `nearest` (use the nearest records whatever their distance).
-    #[arg(long, default_value_t = EmptyLayerRule::default())]
     pub empty_layer: EmptyLayerRule,
-    /// Put the kinematic guard around the Actor's actions: yield when a human's window of the
-    /// conflict zone overlaps the AV's, defer braking that can wait, drive off when the way is
-    /// clear (agent/src/guard.rs). Counted per run.
-    #[arg(long)]
+    /// The kinematic guard around the Actor's actions.
     pub guard: bool,
 }
 
@@ -77,7 +66,10 @@ pub struct AgentSetup {
 }
 
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
-    (!v.is_empty()).then(|| crate::quantile_of(&mut v, q))
+    (!v.is_empty()).then(|| {
+        v.sort_by(f64::total_cmp);
+        sim::metrics::quantile(&v, q)
+    })
 }
 
 /// A measured figure with one decimal, or "-" when nothing was measured.
@@ -86,19 +78,23 @@ pub fn figure(x: Option<f64>) -> String {
 }
 
 impl AgentSetup {
-    pub fn load(args: &AgentArgs, variants: &[Variant], hv_count: usize) -> Result<Self> {
+    pub fn load(args: &AgentOptions, variants: &[Variant], hv_count: usize) -> Result<Self> {
         if hv_count > 1 {
             tracing::info!("several humans: the Actor's opponent is the human of highest risk");
         }
         let latency = match args.reasoner_latency_ms {
             Some(ms) if ms.is_finite() && ms >= 0.0 => ReasonerLatency::FixedS(ms / 1e3),
-            Some(ms) => bail!("--reasoner-latency-ms must be a number >= 0, got {ms}"),
+            Some(ms) => {
+                return Err(EvalError::invalid(format!(
+                    "--reasoner-latency-ms must be a number >= 0, got {ms}"
+                )));
+            }
             None => ReasonerLatency::Measured,
         };
         let needs_memory = variants.iter().any(|v| *v != Variant::ReasonerOnly);
         let memory = if needs_memory {
             let Some(path) = &args.memory else {
-                bail!(
+                return Err(EvalError::invalid(format!(
                     "--policy {} needs --memory FILE (a memory from `actor-reasoner train`)",
                     variants
                         .iter()
@@ -106,10 +102,9 @@ impl AgentSetup {
                         .map(|v| v.as_str())
                         .collect::<Vec<_>>()
                         .join(",")
-                );
+                )));
             };
-            let store = MemoryStore::open_read_only(path)
-                .with_context(|| format!("opening the memory {}", path.display()))?;
+            let store = MemoryStore::open_read_only(path)?;
             let config = RetrievalConfig {
                 empty_rule: args.empty_layer,
                 ..RetrievalConfig::default()
@@ -171,7 +166,7 @@ impl AgentSetup {
         episodes: u64,
         seed: u64,
         config: &WorldConfig,
-        progress: &ProgressBar,
+        on_episode: &(dyn Fn() + Sync),
     ) -> Result<(Vec<EpisodeRecord>, AgentReport)> {
         let empty = Memory::new(embedder::EMBEDDING_DIM, RetrievalConfig::default());
         let memory = self.memory.as_ref().unwrap_or(&empty);
@@ -179,7 +174,7 @@ impl AgentSetup {
             Variant::ReasonerOnly => self.training.as_mut(),
             _ => self.deployment.as_mut(),
         }
-        .context("the Reasoner for this variant was not loaded")?;
+        .ok_or_else(|| EvalError::invalid("the Reasoner for this variant was not loaded"))?;
         let mut policy = ActorReasoner::new(memory, reasoner, variant, self.latency);
         if let Some(config) = self.guard {
             policy = policy.with_guard(config);
@@ -245,7 +240,7 @@ impl AgentSetup {
                 intent_correct[k] += u64::from(*intent == truth);
             }
             records.push(run.record);
-            progress.inc(1);
+            on_episode();
         }
         let stats = &policy.stats;
         let retrieval_us: Vec<f64> = stats.retrieval_ns.iter().map(|n| *n as f64 / 1e3).collect();

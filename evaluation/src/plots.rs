@@ -1,7 +1,7 @@
 //! SVG plots of an evaluation: PET histograms per policy, one episode's trajectories and speeds;
 //! and the report's: success per scenario and variant, accuracy over time.
 
-use anyhow::{Result, anyhow};
+use crate::error::{EvalError, Result};
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use plotters::prelude::*;
 use sim::episode::TrajectoryPoint;
@@ -9,8 +9,8 @@ use sim::{BaselineKind, EpisodeRecord, EpisodeRun, Summary};
 use std::path::{Path, PathBuf};
 use world_model::scenario::Scenario;
 
-fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("plotting failed: {e:?}")
+fn plot_err<E: std::fmt::Debug>(e: E) -> EvalError {
+    EvalError::invalid(format!("plotting failed: {e:?}"))
 }
 
 /// The series labels in a framed, lightly opaque box.

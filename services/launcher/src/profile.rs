@@ -6,40 +6,33 @@
 //! one command measures the chain while the Reasoner is busy on the same cores. With
 //! `--recording` it reads the hops from an MCAP recording instead.
 
-use crate::launch::{Supervisor, install_stop_handler, stop_requested};
-use anyhow::{Context, Result, anyhow};
-use clap::Args;
+use crate::error::{Context, LaunchError, Result};
+use crate::supervisor::{Supervisor, install_stop_handler, stop_requested};
 use ipc_schema::{ActorCommand, ActuationState, HopStage, HopTrace, ReasonerVerdict};
 use plotters::prelude::*;
 use stack::service::ServiceName;
-use std::path::PathBuf;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-#[derive(Args, Debug)]
-pub struct ProfileArgs {
-    /// The stack's TOML configuration (the running stack's; ignored with --launch).
-    #[arg(long)]
+/// What `profile` watches.
+#[derive(Clone, Debug)]
+pub struct ProfileOptions {
+    /// The running stack's configuration (ignored with `launch`).
     pub config: Option<PathBuf>,
     /// Start the stack and the simulator first, profile the whole simulated run, stop them.
-    #[arg(long)]
     pub launch: bool,
-    /// With --launch: simulated episodes.
-    #[arg(long, default_value_t = 3)]
+    /// With `launch`: simulated episodes.
     pub episodes: u64,
-    /// Without --launch: how long to listen.
-    #[arg(long, default_value_t = 30.0)]
+    /// Without `launch`: how long to listen.
     pub seconds: f64,
-    /// Latency plot (SVG).
-    #[arg(long, default_value = "out/profile/latency.svg")]
+    /// The latency plot (SVG).
     pub plot: PathBuf,
-    /// With --launch: perception, Actor and actuation at SCHED_FIFO priorities.
-    #[arg(long)]
+    /// With `launch`: perception, Actor and actuation at SCHED_FIFO priorities.
     pub realtime: bool,
-    /// Profile a recording (`record`, best with `--local`) instead of a running stack.
-    #[arg(long, conflicts_with = "launch")]
+    /// Profile a recording instead of a running stack.
     pub recording: Option<PathBuf>,
-    /// With --launch: where the run's config and logs go.
-    #[arg(long, default_value = "out/profile")]
+    /// With `launch`: where the run's config and logs go.
     pub out: PathBuf,
 }
 
@@ -70,7 +63,10 @@ impl Series {
             return format!("| {} | 0 | - | - | - | - |", self.name);
         }
         let n = self.us.len();
-        let q = |v: &mut Vec<f64>, q| crate::quantile_of(v, q);
+        let q = |v: &mut Vec<f64>, q| {
+            v.sort_by(f64::total_cmp);
+            sim::metrics::quantile(v, q)
+        };
         let (p50, p90, p99) = (
             q(&mut self.us, 0.5),
             q(&mut self.us, 0.9),
@@ -88,6 +84,10 @@ impl Series {
     }
 }
 
+fn plot_error(e: impl std::fmt::Debug) -> LaunchError {
+    LaunchError::Failed(format!("plot: {e:?}"))
+}
+
 fn fmt_us(us: f64) -> String {
     if us >= 10_000.0 {
         format!("{:.0} ms", us / 1e3)
@@ -99,9 +99,9 @@ fn fmt_us(us: f64) -> String {
 }
 
 fn plot(path: &std::path::Path, series: &[&Series]) -> Result<()> {
-    crate::prepare_output(path)?;
+    evaluation::prepare_output(path)?;
     let root = SVGBackend::new(path, (900, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("plot: {e:?}"))?;
+    root.fill(&WHITE).map_err(plot_error)?;
     let max_us = series
         .iter()
         .flat_map(|s| s.us.iter().copied())
@@ -116,13 +116,13 @@ fn plot(path: &std::path::Path, series: &[&Series]) -> Result<()> {
         .x_label_area_size(40)
         .y_label_area_size(50)
         .build_cartesian_2d((0.1f64..max_us).log_scale(), 0f64..1f64)
-        .map_err(|e| anyhow!("plot: {e:?}"))?;
+        .map_err(plot_error)?;
     chart
         .configure_mesh()
         .x_desc("microseconds (log)")
         .y_desc("fraction of messages")
         .draw()
-        .map_err(|e| anyhow!("plot: {e:?}"))?;
+        .map_err(plot_error)?;
     let colours = [
         BLUE,
         RED,
@@ -148,7 +148,7 @@ fn plot(path: &std::path::Path, series: &[&Series]) -> Result<()> {
                     .map(|(k, v)| (v.max(0.1), (k + 1) as f64 / n)),
                 colour.stroke_width(2),
             ))
-            .map_err(|e| anyhow!("plot: {e:?}"))?
+            .map_err(plot_error)?
             .label(s.name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
     }
@@ -158,8 +158,8 @@ fn plot(path: &std::path::Path, series: &[&Series]) -> Result<()> {
         .border_style(BLACK)
         .position(SeriesLabelPosition::LowerRight)
         .draw()
-        .map_err(|e| anyhow!("plot: {e:?}"))?;
-    root.present().map_err(|e| anyhow!("plot: {e:?}"))?;
+        .map_err(plot_error)?;
+    root.present().map_err(plot_error)?;
     Ok(())
 }
 
@@ -238,7 +238,7 @@ impl Profile {
     }
 
     /// The table, the sustained rate, and the plot.
-    fn report(mut self, plot_path: &std::path::Path) -> Result<()> {
+    fn report(mut self, plot_path: &Path, out: &mut dyn Write) -> Result<()> {
         // The rate while the Actor is at work: gaps between episodes (no scenes) left out.
         let active: Vec<f64> = self
             .intervals
@@ -253,7 +253,10 @@ impl Profile {
             active.len() as f64 / (active.iter().sum::<f64>() / 1e6)
         };
         let late = active.iter().filter(|us| **us > 15_000.0).count();
-        println!("\n| hop | messages | p50 | p90 | p99 | max |\n|---|---|---|---|---|---|");
+        writeln!(
+            out,
+            "\n| hop | messages | p50 | p90 | p99 | max |\n|---|---|---|---|---|---|"
+        )?;
         for s in [
             &mut self.perception,
             &mut self.to_actor,
@@ -265,13 +268,14 @@ impl Profile {
             &mut self.reasoning,
             &mut self.intervals,
         ] {
-            println!("{}", s.row());
+            writeln!(out, "{}", s.row())?;
         }
-        println!(
+        writeln!(
+            out,
             "\nActor: {} commands, {rate_hz:.1} Hz sustained while scenes flowed; {late} of {} intervals over 15 ms",
             self.commands_seen,
             active.len()
-        );
+        )?;
         plot(
             plot_path,
             &[
@@ -282,9 +286,8 @@ impl Profile {
                 &self.end_to_end,
                 &self.reasoning,
             ],
-        )
-        .with_context(|| format!("writing {}", plot_path.display()))?;
-        println!("plot: {}", plot_path.display());
+        )?;
+        writeln!(out, "plot: {}", plot_path.display())?;
         Ok(())
     }
 }
@@ -298,15 +301,16 @@ fn decode<T: ipc_schema::TopicPayload>(data: &[u8]) -> Result<T, String> {
 /// The same table from a recording (`record`): every hop the messages carry. A recording made
 /// through the bridge holds at most 20 commands a second, so its intervals say so; one made
 /// with `record --local` holds every message.
-fn from_recording(path: &std::path::Path, plot_path: &std::path::Path) -> Result<()> {
+fn from_recording(path: &Path, plot_path: &Path, out: &mut dyn Write) -> Result<()> {
     use ipc_schema::TopicId;
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let stream = mcap::MessageStream::new(&bytes)
-        .map_err(|e| anyhow!("{}: not an MCAP file: {e}", path.display()))?;
+        .map_err(|e| LaunchError::Failed(format!("{}: not an MCAP file: {e}", path.display())))?;
     let mut profile = Profile::new();
     let mut unreadable = 0u64;
     for message in stream {
-        let message = message.map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        let message =
+            message.map_err(|e| LaunchError::Failed(format!("{}: {e}", path.display())))?;
         let topic = message.channel.topic.rsplit('/').next().unwrap_or_default();
         let parsed: Result<(), String> = match TopicId::from_key(topic) {
             Some(TopicId::Command) => {
@@ -325,31 +329,37 @@ fn from_recording(path: &std::path::Path, plot_path: &std::path::Path) -> Result
             tracing::warn!("{}: skipping a {topic} message: {e}", path.display());
         }
     }
-    println!(
+    writeln!(
+        out,
         "profile of {} ({unreadable} messages unreadable; a recording made through the bridge holds at most [bridge] max_rate_hz commands a second, one made with `record --local` every one)",
         path.display()
-    );
-    profile.report(plot_path)
+    )?;
+    profile.report(plot_path, out)
 }
 
-pub fn run(args: ProfileArgs) -> Result<()> {
+/// Profiles what `args` say, reporting on `out`; `exe` runs the services (`exe service NAME`)
+/// when the stack is launched here.
+pub fn run(args: &ProfileOptions, exe: &Path, out: &mut dyn Write) -> Result<()> {
     if let Some(recording) = &args.recording {
-        return from_recording(recording, &args.plot);
+        return from_recording(recording, &args.plot, out);
     }
     install_stop_handler();
     let mut supervisor = None;
     let config = if args.launch {
-        let (path, config) = crate::demo::prepare_simulated_run(&crate::demo::RunPlan {
-            out: args.out.clone(),
-            memory: crate::demo::DEFAULT_MEMORY.into(),
-            episodes: args.episodes,
-            seed: 1,
-            hvs: 1,
-            speed: 1.0,
-            train_episodes: 8,
-            realtime: args.realtime,
-        })?;
-        let mut s = Supervisor::new(Some(path), &args.out, 0)?;
+        let (path, config) = crate::demo::prepare_simulated_run(
+            &crate::demo::RunPlan {
+                out: args.out.clone(),
+                memory: crate::demo::DEFAULT_MEMORY.into(),
+                episodes: args.episodes,
+                seed: 1,
+                hvs: 1,
+                speed: 1.0,
+                train_episodes: 8,
+                realtime: args.realtime,
+            },
+            out,
+        )?;
+        let mut s = Supervisor::new(exe, Some(path), &args.out, 0)?;
         for name in ServiceName::STACK {
             s.start(name)?;
         }
@@ -366,10 +376,11 @@ pub fn run(args: ProfileArgs) -> Result<()> {
     if let Some(s) = supervisor.as_mut() {
         s.start(ServiceName::World)?;
     }
-    println!(
+    writeln!(
+        out,
         "profiling {} (prefix {:?}) ...",
         config.ipc.vehicle, config.ipc.prefix
-    );
+    )?;
     let mut profile = Profile::new();
     let started = Instant::now();
     loop {
@@ -392,5 +403,5 @@ pub fn run(args: ProfileArgs) -> Result<()> {
     if let Some(s) = supervisor.as_mut() {
         s.stop(Duration::from_secs(5));
     }
-    profile.report(&args.plot)
+    profile.report(&args.plot, out)
 }

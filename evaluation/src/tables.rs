@@ -1,0 +1,138 @@
+//! The tables `eval` prints (also valid markdown): the summary of every (scenario, policy),
+//! the style observer beside its ceiling, and the Reasoner beside the observer.
+
+use crate::reasoner_styles::ReasonerStyleRow;
+use crate::run_file::ObserverRow;
+use sim::Summary;
+use std::fmt::Write as _;
+
+/// The observer table, with the sentence that says what its columns mean.
+pub fn observer_table(rows: &[ObserverRow]) -> String {
+    let mut out = String::from(
+        "style observer alone (motion evidence, baseline runs), accuracy at 1 / 2 / 3 s after the interaction began; ceiling: the best accuracy any observer of motion can reach by then (a perfect observer that knows the simulator's humans, replays every step under each style, and names the likeliest of the styles still possible); pinned down: every other style ruled out:\n\n\
+         | scenario | policy | true style | humans | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | ceiling 1 s | ceiling 2 s | ceiling 3 s | ceiling by the end | pinned down by 3 s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for row in rows {
+        let score = &row.score;
+        let label = row.true_style.map_or("all".to_string(), |s| s.to_string());
+        let ceiling = |k: usize| score.best_style_share(k).map_or("-".into(), pct);
+        let _ = writeln!(
+            out,
+            "| {} | {} | {label} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            row.scenario,
+            row.policy,
+            score.style_total[0],
+            pct(score.style_accuracy(0)),
+            pct(score.style_accuracy(1)),
+            pct(score.style_accuracy(2)),
+            pct(score.intent_accuracy(0)),
+            pct(score.intent_accuracy(1)),
+            pct(score.intent_accuracy(2)),
+            ceiling(0),
+            ceiling(1),
+            ceiling(2),
+            ceiling(3),
+            score.identified_share(2).map_or("-".into(), pct),
+        );
+    }
+    out
+}
+
+/// The Reasoner beside the observer (`eval --reasoner-styles`).
+pub fn reasoner_styles_table(rows: &[ReasonerStyleRow]) -> String {
+    let mut out = String::from(
+        "the Reasoner beside the observer on the same encounters (asked at 1 / 2 / 3 s after the interaction began; the LLM's own style answer, and the verdict's, which fuses it with the observer):\n\n\
+         | scenario | policy | model | verdict 1 s | verdict 2 s | verdict 3 s | LLM alone 1 s | LLM alone 2 s | LLM alone 3 s |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for row in rows {
+        let (verdict, llm) = crate::reasoner_styles::cells(&row.score);
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} |",
+            row.scenario,
+            row.policy,
+            row.model_tag,
+            verdict.join(" | "),
+            llm.join(" | ")
+        );
+    }
+    out
+}
+
+pub fn pct(x: f64) -> String {
+    format!("{:.1}%", 100.0 * x)
+}
+
+/// The summary as a fixed-width text table (also valid Markdown).
+pub fn summary_table(summaries: &[Summary]) -> String {
+    let header = [
+        "scenario",
+        "hvs",
+        "policy",
+        "episodes",
+        "success",
+        "collisions",
+        "deadlocks",
+        "timeouts",
+        "interactions",
+        "dangerous",
+        "PET<1.5s",
+        "PET p5/p50/p95 (s)",
+        "min TTC p50 (s)",
+        "speed avg/max/min (m/s)",
+        "exit (s)",
+    ];
+    let rows: Vec<Vec<String>> = summaries
+        .iter()
+        .map(|s| {
+            vec![
+                s.scenario.to_string(),
+                s.hv_count.to_string(),
+                s.policy.clone(),
+                s.episodes.to_string(),
+                pct(s.success_rate()),
+                s.collisions.to_string(),
+                s.deadlocks.to_string(),
+                s.timeouts.to_string(),
+                s.interactions.to_string(),
+                pct(s.dangerous_rate()),
+                pct(s.risky_pet_rate()),
+                s.pet_quantiles_s
+                    .map(|q| format!("{:.2}/{:.2}/{:.2}", q[0], q[2], q[4]))
+                    .unwrap_or_else(|| "-".into()),
+                s.min_ttc_median_s
+                    .map(|t| format!("{t:.2}"))
+                    .unwrap_or_else(|| "-".into()),
+                format!(
+                    "{:.2}/{:.2}/{:.2}",
+                    s.speed_avg_mps, s.speed_max_mps, s.speed_min_mps
+                ),
+                s.time_to_exit_mean_s
+                    .map(|t| format!("{t:.1}"))
+                    .unwrap_or_else(|| "-".into()),
+            ]
+        })
+        .collect();
+    let mut widths: Vec<usize> = header.iter().map(|h| h.len()).collect();
+    for row in &rows {
+        for (w, cell) in widths.iter_mut().zip(row) {
+            *w = (*w).max(cell.len());
+        }
+    }
+    let line = |cells: Vec<String>| {
+        let padded: Vec<String> = cells
+            .iter()
+            .zip(&widths)
+            .map(|(c, w)| format!("{c:<w$}"))
+            .collect();
+        format!("| {} |\n", padded.join(" | "))
+    };
+    let mut table = line(header.iter().map(|h| h.to_string()).collect());
+    table += &line(widths.iter().map(|w| "-".repeat(*w)).collect());
+    for row in rows {
+        table += &line(row);
+    }
+    table
+}
