@@ -4,12 +4,15 @@
 //! cached until the experience text changes. The same code acts in `eval` and in `ar-actor`.
 //!
 //! - [`Actor`]: one retrieval per tick from a [`Belief`] about the opponent.
+//! - [`belief`]: the belief held between ticks (from a verdict payload and the words heard).
 //! - [`guard`]: the optional kinematic envelope around the retrieved action.
 
 #![forbid(unsafe_code)]
 
+pub mod belief;
 pub mod guard;
 
+pub use belief::HeldBelief;
 pub use guard::{GuardConfig, GuardOverride, guard};
 
 use embedder::Embedder;

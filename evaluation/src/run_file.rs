@@ -131,7 +131,12 @@ pub fn write_run(dir: &Path, run: &RunFile) -> Result<PathBuf> {
 
 /// Every run in a results directory, by name.
 pub fn read_runs(dir: &Path) -> Result<Vec<RunFile>> {
-    let entries = std::fs::read_dir(dir).map_err(EvalError::io(dir))?;
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        EvalError::invalid(format!(
+            "cannot read the results directory {}: {e}",
+            dir.display()
+        ))
+    })?;
     let mut runs = Vec::new();
     for entry in entries {
         let path = entry.map_err(EvalError::io(dir))?.path();

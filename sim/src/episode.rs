@@ -1,10 +1,11 @@
 //! Episodes: drawn from a seed, run under a policy, measured.
 
+use crate::config::WorldConfig;
 use crate::metrics::{EpisodeMonitor, EpisodeRecord};
 use crate::policy::Policy;
 use crate::rng::{Rng, derive_seed};
 use crate::speech::InstructionSource;
-use crate::world::{EpisodeSpec, SimError, VehicleSpec, World, WorldConfig};
+use crate::world::{EpisodeSpec, SimError, VehicleSpec, World};
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use serde::{Deserialize, Serialize};
 use world_model::scenario::Scenario;

@@ -9,6 +9,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod config;
 pub mod episode;
 pub mod metrics;
 pub mod policy;
@@ -16,10 +17,11 @@ pub mod rng;
 pub mod speech;
 pub mod world;
 
+pub use config::WorldConfig;
 pub use episode::{
     EpisodeError, EpisodeKind, EpisodeRun, RunOptions, episode_seed, run_baseline_episode,
     run_baseline_episode_observed, run_episode,
 };
 pub use metrics::{EpisodeMetrics, EpisodeRecord, Summary};
 pub use policy::{BaselineKind, Policy};
-pub use world::{AvCommand, EpisodeSpec, World, WorldConfig};
+pub use world::{AvCommand, EpisodeSpec, World};

@@ -8,7 +8,14 @@
 //! calibrated by temperature scaling on cross-validated predictions of the training split, so
 //! nothing is tuned on the held-out split.
 
+mod corpus;
+mod heard;
 mod roles;
+mod understanding;
+
+pub use corpus::{LabelledPhrase, parse_corpus};
+pub use heard::HeardWords;
+pub use understanding::Understanding;
 
 pub use roles::{ROLE_FEATURES, Roles, roles};
 
@@ -90,13 +97,6 @@ impl InstructionReading {
     }
 }
 
-#[derive(Clone, Debug, PartialEq)]
-pub struct LabelledPhrase {
-    pub intent: InstructionIntent,
-    pub held_out: bool,
-    pub text: String,
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum IntentError {
     #[error("corpus line {line}: {detail}")]
@@ -107,58 +107,6 @@ pub enum IntentError {
     ModelFile { path: String, detail: String },
     #[error("embedder: {0}")]
     Embedder(#[from] EmbedderError),
-}
-
-/// Parses the corpus: one phrase per line, `intent<TAB>split<TAB>text`, split `train` or
-/// `heldout`; `#` starts a comment line.
-pub fn parse_corpus(text: &str) -> Result<Vec<LabelledPhrase>, IntentError> {
-    let mut phrases = Vec::new();
-    for (n, line) in text.lines().enumerate() {
-        let line_no = n + 1;
-        let trimmed = line.trim();
-        if trimmed.is_empty() || trimmed.starts_with('#') {
-            continue;
-        }
-        let mut fields = line.splitn(3, '\t');
-        let (Some(intent), Some(split), Some(phrase)) =
-            (fields.next(), fields.next(), fields.next())
-        else {
-            return Err(IntentError::Corpus {
-                line: line_no,
-                detail: "expected intent<TAB>split<TAB>text".into(),
-            });
-        };
-        let intent = intent
-            .trim()
-            .parse()
-            .map_err(|detail| IntentError::Corpus {
-                line: line_no,
-                detail,
-            })?;
-        let held_out = match split.trim() {
-            "train" => false,
-            "heldout" => true,
-            other => {
-                return Err(IntentError::Corpus {
-                    line: line_no,
-                    detail: format!("split {other:?} is neither train nor heldout"),
-                });
-            }
-        };
-        let phrase = phrase.trim();
-        if phrase.is_empty() {
-            return Err(IntentError::Corpus {
-                line: line_no,
-                detail: "empty phrase".into(),
-            });
-        }
-        phrases.push(LabelledPhrase {
-            intent,
-            held_out,
-            text: phrase.to_string(),
-        });
-    }
-    Ok(phrases)
 }
 
 /// How many correct answers one reversed answer (rush read as yield, or yield as rush) costs
@@ -631,44 +579,5 @@ impl IntentScore {
 
     pub fn accuracy(&self) -> f64 {
         self.correct as f64 / self.total.max(1) as f64
-    }
-}
-
-/// Instruction understanding: the embedder and the trained intent model.
-pub struct Understanding {
-    pub embedder: Embedder,
-    pub model: IntentModel,
-}
-
-impl Understanding {
-    /// The embedder from the model cache and the intent model of the shipped corpus, or
-    /// `model` when one is given. The shipped model is trained once (about half a minute on
-    /// two cores) and kept in the cache under a key of the corpus and the training settings;
-    /// training is deterministic, so the kept model is the one training would give. A cache
-    /// that cannot be read or written only costs the training.
-    pub fn load_default(
-        cache_dir: &std::path::Path,
-        model: Option<IntentModel>,
-    ) -> Result<Self, IntentError> {
-        let embedder = Embedder::load(&cache_dir.join(model_fetch::MINILM_DIR))?;
-        let model = match model {
-            Some(m) => m,
-            None => {
-                let training = IntentTraining::default();
-                let kept = cache_dir.join(default_model_file_name(&training));
-                match IntentModel::load(&kept, embedder.dim()) {
-                    Ok(m) => m,
-                    Err(_) => {
-                        let corpus = parse_corpus(DEFAULT_CORPUS)?;
-                        let m = IntentModel::train(&embedder, &corpus, &training)?;
-                        if let Err(e) = m.save(&kept) {
-                            tracing::warn!("intent model not kept for the next start: {e}");
-                        }
-                        m
-                    }
-                }
-            }
-        };
-        Ok(Self { embedder, model })
     }
 }

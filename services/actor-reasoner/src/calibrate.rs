@@ -16,6 +16,7 @@ pub struct CalibrateArgs {
     /// Target speed of unlabelled humans (labelled ones use their style's).
     #[arg(long, default_value_t = 10.0)]
     pub target_speed: f64,
+    /// Gradient steps of the maximum-entropy fit.
     #[arg(long, default_value_t = 400)]
     pub iterations: usize,
 }

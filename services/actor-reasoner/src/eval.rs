@@ -111,6 +111,7 @@ impl AgentArgs {
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
+    /// The scenario to evaluate, or all three.
     #[arg(long, value_enum, default_value = "all")]
     pub scenario: ScenarioArg,
     /// Human drivers per episode: 1 (every scenario) or up to 3 (intersection).
@@ -124,8 +125,10 @@ pub struct EvalArgs {
     pub agent: AgentArgs,
     #[command(flatten)]
     pub phrases: crate::intent_cmd::PhraseArgs,
+    /// Episodes per scenario and policy.
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
+    /// Seed of the episodes: episode i of seed S is the same for every policy.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Write one JSON line per episode here.

@@ -23,11 +23,13 @@ pub struct CorpusArgs {
     /// Labelled phrases (default: the shipped data/instructions/phrases.tsv).
     #[arg(long)]
     pub corpus: Option<PathBuf>,
+    /// Seed of the training (the model is deterministic for a seed).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// L2 penalty (default: the shipped setting).
     #[arg(long)]
     pub l2: Option<f64>,
+    /// Training epochs (default: the shipped setting).
     #[arg(long)]
     pub epochs: Option<usize>,
     /// Scale of the word n-gram features (0: the embedding alone).
@@ -56,6 +58,7 @@ impl CorpusArgs {
 pub struct IntentTrainArgs {
     #[command(flatten)]
     pub corpus: CorpusArgs,
+    /// Where the trained model goes (JSON).
     #[arg(long)]
     pub out: PathBuf,
     /// Print the training phrases that cross-validation reads wrong (the held-out split is

@@ -97,6 +97,7 @@ enum Command {
     Router(router_cmd::RouterArgs),
     /// Run one service of the stack in this process (what `launch` and the `ar-*` binaries run).
     Service {
+        /// The service: perception, reasoner, actor, actuation, world or bridge.
         #[arg(value_enum)]
         name: stack::service::ServiceName,
         /// The stack's TOML configuration.
@@ -201,4 +202,34 @@ pub fn prepare_output(path: &std::path::Path) -> Result<PathBuf> {
             .map_err(|e| anyhow::anyhow!("cannot create directory {}: {e}", parent.display()))?;
     }
     Ok(path.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every subcommand and every flag says what it is for (`--help` is the user's manual).
+    #[test]
+    fn every_subcommand_and_flag_has_a_help_text() {
+        fn missing(command: &clap::Command, path: &str, out: &mut Vec<String>) {
+            let path = format!("{path} {}", command.get_name());
+            if command.get_about().is_none() && !path.trim().eq("actor-reasoner") {
+                out.push(format!("{path}: no about"));
+            }
+            for arg in command.get_arguments() {
+                let id = arg.get_id().as_str();
+                if id != "help" && id != "version" && arg.get_help().is_none() {
+                    out.push(format!("{path} --{id}: no help"));
+                }
+            }
+            for sub in command.get_subcommands() {
+                if sub.get_name() != "help" {
+                    missing(sub, &path, out);
+                }
+            }
+        }
+        let mut out = Vec::new();
+        missing(&super::Cli::command(), "", &mut out);
+        assert!(out.is_empty(), "{}", out.join("\n"));
+    }
 }

@@ -11,9 +11,13 @@ use std::path::PathBuf;
 #[derive(Subcommand, Debug)]
 pub enum MemoryCommand {
     /// Counts per block and action.
-    Stats { file: PathBuf },
+    Stats {
+        /// The memory file.
+        file: PathBuf,
+    },
     /// A sample of records.
     Inspect {
+        /// The memory file.
         file: PathBuf,
         /// How many records to show (spread evenly over the file).
         #[arg(long, default_value_t = 10)]
@@ -21,7 +25,9 @@ pub enum MemoryCommand {
     },
     /// Every record as one JSON line (with its embedding).
     Export {
+        /// The memory file.
         file: PathBuf,
+        /// Where the JSON lines go.
         #[arg(long)]
         out: PathBuf,
     },
@@ -32,9 +38,12 @@ pub enum MemoryCommand {
 
 #[derive(Args, Debug)]
 pub struct ImportArgs {
+    /// The memory file (created if missing).
     pub file: PathBuf,
+    /// The JSON lines to import (as `export` writes them).
     #[arg(long)]
     pub from: PathBuf,
+    /// Records per transaction.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     pub batch: u64,
 }

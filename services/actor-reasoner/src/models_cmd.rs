@@ -17,6 +17,7 @@ pub enum ModelsCommand {
     },
     /// Report which default model files are present, missing or corrupt.
     Verify {
+        /// The model cache (default: $AR_MODEL_DIR, else ~/.cache/actor-reasoner/models).
         #[arg(long)]
         dir: Option<PathBuf>,
     },

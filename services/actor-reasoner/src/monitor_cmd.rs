@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use launcher::supervisor::{install_stop_handler, stop_requested};
-use monitor::Observer;
+use monitor::VehicleSubscription;
 use monitor::state::Staleness;
 use monitor::view;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
@@ -17,6 +17,7 @@ pub struct MonitorArgs {
     /// tcp/127.0.0.1:7447].
     #[arg(long)]
     pub connect: Option<String>,
+    /// The vehicle to watch (its `[ipc] vehicle`).
     #[arg(long, default_value = "av1")]
     pub vehicle: String,
     /// A zenoh configuration file (router, TLS, credentials): see deploy/zenoh/.
@@ -54,13 +55,14 @@ pub fn run(args: MonitorArgs) -> Result<()> {
     let staleness = Staleness {
         stream_after: Duration::from_millis(args.stale_after_ms),
     };
-    let config = monitor::observer_config(args.connect.as_deref(), args.zenoh_config.as_deref())?;
+    let config =
+        monitor::subscription_config(args.connect.as_deref(), args.zenoh_config.as_deref())?;
     let source = match (&args.connect, &args.zenoh_config) {
         (Some(c), _) => c.clone(),
         (None, Some(file)) => file.display().to_string(),
         (None, None) => "tcp/127.0.0.1:7447".to_string(),
     };
-    let mut observer = Observer::open(config, &args.vehicle)?;
+    let mut observer = VehicleSubscription::open(config, &args.vehicle)?;
     install_stop_handler();
     if let Some(seconds) = args.snapshot_after {
         if !(seconds.is_finite() && seconds >= 0.0) {
@@ -95,7 +97,7 @@ pub fn run(args: MonitorArgs) -> Result<()> {
 
 fn live(
     terminal: &mut ratatui::DefaultTerminal,
-    observer: &mut Observer,
+    observer: &mut VehicleSubscription,
     staleness: &Staleness,
     source: &str,
 ) -> Result<()> {

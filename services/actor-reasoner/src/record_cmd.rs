@@ -91,7 +91,7 @@ pub fn run_record(args: RecordArgs) -> Result<()> {
     } else {
         let vehicle = args.vehicle.unwrap_or_else(|| "av1".to_string());
         let config =
-            monitor::observer_config(args.connect.as_deref(), args.zenoh_config.as_deref())?;
+            monitor::subscription_config(args.connect.as_deref(), args.zenoh_config.as_deref())?;
         let session = zenoh::open(config)
             .wait()
             .map_err(|e| anyhow::anyhow!("opening the zenoh session: {e}"))?;

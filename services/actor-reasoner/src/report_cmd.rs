@@ -18,8 +18,13 @@ pub struct ReportArgs {
 }
 
 pub fn run(args: ReportArgs) -> Result<()> {
-    let (out, runs) =
+    let written =
         evaluation::report::write(&args.results, args.out.as_deref(), args.notes.as_deref())?;
-    println!("report: {} ({runs} runs; plots beside it)", out.display());
+    println!(
+        "report: {} ({} runs; plots in {})",
+        written.report.display(),
+        written.runs,
+        written.plots.display()
+    );
     Ok(())
 }

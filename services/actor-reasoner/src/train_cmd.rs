@@ -12,11 +12,13 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
+    /// The scenario to train on, or all three.
     #[arg(long, value_enum, default_value = "all")]
     pub scenario: ScenarioArg,
     /// Episodes per scenario.
     #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
+    /// Seed of the training episodes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// The memory file (created, or resumed where an earlier run stopped).

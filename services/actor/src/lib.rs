@@ -7,16 +7,16 @@
 //! it keeps the last style (or general) and says so in its status; scenes older than
 //! `actor.max_scene_age_ms` are not acted on (actuation then brakes when its deadline passes).
 
-use actor::{Actor, Belief, NO_CONFLICT_ACTION, initial_experience};
+use actor::{Actor, HeldBelief, NO_CONFLICT_ACTION};
+use intent::HeardWords;
 use ipc_schema::{
-    ActorCommand, DrivingStyle, HopStage, HvInstruction, HvIntent, ReasonerVerdict, SceneFrame,
+    ActorCommand, DrivingStyle, HopStage, HvInstruction, MetaAction, ReasonerVerdict, SceneFrame,
     monotonic_ns,
 };
-use memory_index::{Experience, MemoryStore, RetrievalConfig, RetrievalMode};
-use stack::config::StackConfig;
+use memory_index::{Memory, MemoryStore, RetrievalConfig, RetrievalMode};
+use stack::config::{ActorSection, StackConfig};
 use stack::ipc::Ipc;
 use stack::service::{ServiceError, Supervision};
-use std::collections::HashMap;
 
 /// What the Actor's belief about its opponent was built from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,6 +24,33 @@ struct BeliefKey {
     hv: u32,
     verdict_sequence: Option<u64>,
     words_generation: u64,
+}
+
+fn load_memory(a: &ActorSection) -> Result<Memory, ServiceError> {
+    let retrieval = RetrievalConfig {
+        empty_rule: a.empty_layer,
+        ..RetrievalConfig::default()
+    };
+    MemoryStore::open_read_only(&a.memory)
+        .and_then(|store| store.load(retrieval))
+        .map_err(|e| {
+            ServiceError::Setup(format!(
+                "memory {}: {e} (train one with `actor-reasoner train`)",
+                a.memory.display()
+            ))
+        })
+}
+
+/// The embedder for experience texts, and the intent model to read the human's words itself:
+/// retrieval must not wait for the Reasoner to know what was meant.
+fn load_understanding() -> Result<intent::Understanding, ServiceError> {
+    let cache = model_fetch::default_cache_dir();
+    intent::Understanding::load_default(&cache, None).map_err(|e| {
+        ServiceError::Setup(format!(
+            "embedder or intent model in {}: {e} (run `actor-reasoner models fetch`)",
+            cache.display()
+        ))
+    })
 }
 
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
@@ -37,29 +64,19 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let verdicts = ipc.reader::<ReasonerVerdict>()?;
     let instructions = ipc.reader::<HvInstruction>()?;
     let mut commands = ipc.publisher::<ActorCommand>()?;
-    let retrieval = RetrievalConfig {
-        empty_rule: a.empty_layer,
-        ..RetrievalConfig::default()
+    let memory = load_memory(a)?;
+    let understanding = load_understanding()?;
+    let mut tick = Tick {
+        actor: Actor::new(&memory, RetrievalMode::TwoLayer),
+        understanding: &understanding,
+        guard: a.guard.then(actor::GuardConfig::default),
+        default_scenario: config.map.scenario,
+        heard: HeardWords::default(),
+        latest_verdict: None,
+        belief: None,
+        counts: Counts::default(),
+        last_action: NO_CONFLICT_ACTION,
     };
-    let memory = MemoryStore::open_read_only(&a.memory)
-        .and_then(|store| store.load(retrieval))
-        .map_err(|e| {
-            ServiceError::Setup(format!(
-                "memory {}: {e} (train one with `actor-reasoner train`)",
-                a.memory.display()
-            ))
-        })?;
-    let cache = model_fetch::default_cache_dir();
-    // The embedder for experience texts, and the intent model to read the human's words
-    // itself: retrieval must not wait for the Reasoner to know what was meant.
-    let understanding = intent::Understanding::load_default(&cache, None).map_err(|e| {
-        ServiceError::Setup(format!(
-            "embedder or intent model in {}: {e} (run `actor-reasoner models fetch`)",
-            cache.display()
-        ))
-    })?;
-    let embedder = &understanding.embedder;
-    let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
     let mut supervision = Supervision::new("actor");
     supervision.ready(&format!(
         "{} memories from {}",
@@ -67,146 +84,159 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         a.memory.display()
     ));
     let max_scene_age_ns = a.max_scene_age_ms * 1_000_000;
-    let verdict_timeout_ns = a.verdict_timeout_ms * 1_000_000;
-    let mut latest_verdict: Option<(ReasonerVerdict, u64)> = None;
-    let mut said: HashMap<u32, (String, Option<intent::InstructionReading>)> = HashMap::new();
-    let mut words_generation = 0u64;
-    let mut belief: Option<(BeliefKey, Experience, DrivingStyle, HvIntent)> = None;
-    let (mut acted, mut stale, mut fallbacks, mut guarded) = (0u64, 0u64, 0u64, 0u64);
-    let guard = a.guard.then(actor::GuardConfig::default);
-    let mut last_action = NO_CONFLICT_ACTION;
     while !ipc.termination_requested() {
         let woken = scenes.wait(supervision.max_sleep())?;
         // The scene first: its arrival time is the hop's end.
         let received_ns = monotonic_ns();
         let scene = if woken { scenes.latest()? } else { None };
         if let Some(v) = verdicts.latest()? {
-            latest_verdict = Some((v, monotonic_ns()));
+            tick.latest_verdict = Some((v, monotonic_ns()));
         }
-        instructions.drain(|i| {
-            if let Ok(text) = i.text.as_str() {
-                // Words said again (a re-sent V2V message) keep their reading: no second
-                // embedding on the scene loop.
-                let known = said
-                    .get(&i.vehicle_id)
-                    .filter(|(t, _)| t == text)
-                    .map(|(_, r)| *r);
-                let reading =
-                    known.unwrap_or_else(|| understanding.model.read(embedder, text).ok());
-                said.insert(i.vehicle_id, (text.to_string(), reading));
-                words_generation += 1;
-            }
-        })?;
+        instructions.drain(|i| tick.hear(&i))?;
         if let Some(scene) = scene {
             if received_ns.saturating_sub(scene.header.stamp_ns) > max_scene_age_ns {
-                stale += 1;
+                tick.counts.stale += 1;
             } else {
-                let mut command = match world_model::opponent_of(&scene) {
-                    None => ActorCommand::new(
-                        scene.header.sequence,
-                        NO_CONFLICT_ACTION,
-                        DrivingStyle::General,
-                    ),
-                    Some((index, hv)) => {
-                        // The belief changes only with a new verdict or new words: rebuilt
-                        // then, not on every 100 Hz scene (no allocation on the hot path).
-                        let verdict_about_hv = latest_verdict
-                            .as_ref()
-                            .filter(|(v, _)| v.hv_vehicle_id == hv)
-                            .map(|(v, _)| v);
-                        let key = BeliefKey {
-                            hv,
-                            verdict_sequence: verdict_about_hv.map(|v| v.header.sequence),
-                            words_generation,
-                        };
-                        if belief.as_ref().is_some_and(|(k, ..)| *k != key) {
-                            belief = None;
-                        }
-                        let (_, experience, style, intent) = belief.get_or_insert_with(|| {
-                            let heard = said.get(&hv);
-                            let words = heard.map(|(text, _)| text.as_str());
-                            let reading = heard.and_then(|(_, r)| r.as_ref());
-                            let known = verdict_about_hv.and_then(|v| {
-                                Some((
-                                    Experience {
-                                        intent: v.intent().ok()?,
-                                        style: v.style().ok()?,
-                                        instruction: words.unwrap_or_default().to_string(),
-                                        said_intent: actor::said_intent(reading),
-                                        ehmi: v.ehmi.as_str().ok()?.to_string(),
-                                    },
-                                    v.style().ok()?,
-                                    v.intent().ok()?,
-                                ))
-                            });
-                            let (experience, style, intent) = known.unwrap_or_else(|| {
-                                (
-                                    initial_experience(words, reading),
-                                    DrivingStyle::General,
-                                    HvIntent::Unknown,
-                                )
-                            });
-                            (key, experience, style, intent)
-                        });
-                        let (style, intent) = (*style, *intent);
-                        let decision = actor.decide(
-                            scene.scenario().unwrap_or(config.map.scenario),
-                            &scene,
-                            index,
-                            &Belief {
-                                experience,
-                                style,
-                                intent,
-                            },
-                            Some(embedder),
-                        );
-                        let action = match &guard {
-                            Some(g) => {
-                                let (action, changed) = actor::guard(&scene, decision.action, g);
-                                guarded += u64::from(changed.is_some());
-                                action
-                            }
-                            None => decision.action,
-                        };
-                        let mut c = ActorCommand::new(scene.header.sequence, action, style);
-                        c.set_fallback(decision.record_id.is_none());
-                        fallbacks += u64::from(decision.record_id.is_none());
-                        c.memory_record_id =
-                            decision.record_id.unwrap_or(ipc_schema::NO_MEMORY_RECORD);
-                        c.retrieval_time_ns = decision.retrieval_ns.unwrap_or(0);
-                        c
-                    }
-                };
-                last_action = command.meta_action().unwrap_or(NO_CONFLICT_ACTION);
+                let mut command = tick.command_for(&scene);
                 command.header.continue_from(
                     &scene.header,
                     (HopStage::ActorReceived, received_ns),
                     HopStage::CommandPublished,
                 );
                 commands.send(command)?;
-                acted += 1;
+                tick.counts.acted += 1;
             }
         }
         if supervision.tick() {
-            let now = monotonic_ns();
-            let reasoner = match &latest_verdict {
-                None => "no verdict yet: general block".to_string(),
-                Some((v, at)) if now.saturating_sub(*at) > verdict_timeout_ns => format!(
-                    "REASONER LOST ({:.1} s without a verdict): keeping style {}",
-                    now.saturating_sub(*at) as f64 / 1e9,
-                    v.style().map_or("general", |s| s.as_str())
-                ),
-                Some((v, at)) => format!(
-                    "verdict {:.1} s old: style {}",
-                    now.saturating_sub(*at) as f64 / 1e9,
-                    v.style().map_or("general", |s| s.as_str())
-                ),
-            };
-            supervision.status(&format!(
-                "{acted} commands ({fallbacks} fallback, {guarded} changed by the guard, {stale} stale scenes skipped), last {last_action}; {reasoner}"
-            ));
+            supervision.status(&tick.status(a.verdict_timeout_ms * 1_000_000));
         }
     }
     supervision.stopping();
     Ok(())
+}
+
+#[derive(Debug, Default)]
+struct Counts {
+    acted: u64,
+    stale: u64,
+    fallbacks: u64,
+    guarded: u64,
+}
+
+/// The belief about `hv` in `held`: rebuilt only with a new verdict or new words, not on every
+/// 100 Hz scene (no allocation on the hot path).
+fn belief_about<'b>(
+    held: &'b mut Option<(BeliefKey, HeldBelief)>,
+    heard: &HeardWords,
+    latest_verdict: Option<&ReasonerVerdict>,
+    hv: u32,
+) -> &'b HeldBelief {
+    let verdict = latest_verdict.filter(|v| v.hv_vehicle_id == hv);
+    let key = BeliefKey {
+        hv,
+        verdict_sequence: verdict.map(|v| v.header.sequence),
+        words_generation: heard.generation(),
+    };
+    if held.as_ref().is_some_and(|(k, _)| *k != key) {
+        *held = None;
+    }
+    let (_, belief) = held.get_or_insert_with(|| {
+        let (words, reading) = heard.of(hv);
+        (key, HeldBelief::of(verdict, words, reading))
+    });
+    belief
+}
+
+/// The Actor between scenes: what it heard, the newest verdict, the belief built from them.
+struct Tick<'m> {
+    actor: Actor<'m>,
+    understanding: &'m intent::Understanding,
+    guard: Option<actor::GuardConfig>,
+    default_scenario: ipc_schema::ScenarioKind,
+    heard: HeardWords,
+    /// The newest verdict and when it arrived (this host's monotonic clock).
+    latest_verdict: Option<(ReasonerVerdict, u64)>,
+    belief: Option<(BeliefKey, HeldBelief)>,
+    counts: Counts,
+    last_action: MetaAction,
+}
+
+impl Tick<'_> {
+    fn hear(&mut self, instruction: &HvInstruction) {
+        if let Ok(text) = instruction.text.as_str() {
+            let understanding = self.understanding;
+            self.heard.hear(instruction.vehicle_id, text, |words| {
+                understanding
+                    .model
+                    .read(&understanding.embedder, words)
+                    .ok()
+            });
+        }
+    }
+
+    /// The command for a fresh scene.
+    fn command_for(&mut self, scene: &SceneFrame) -> ActorCommand {
+        let command = match world_model::opponent_of(scene) {
+            None => ActorCommand::new(
+                scene.header.sequence,
+                NO_CONFLICT_ACTION,
+                DrivingStyle::General,
+            ),
+            Some((index, hv)) => self.retrieve(scene, index, hv),
+        };
+        self.last_action = command.meta_action().unwrap_or(NO_CONFLICT_ACTION);
+        command
+    }
+
+    fn retrieve(&mut self, scene: &SceneFrame, index: usize, hv: u32) -> ActorCommand {
+        let scenario = scene.scenario().unwrap_or(self.default_scenario);
+        let embedder = &self.understanding.embedder;
+        let belief = belief_about(
+            &mut self.belief,
+            &self.heard,
+            self.latest_verdict.as_ref().map(|(v, _)| v),
+            hv,
+        );
+        let decision =
+            self.actor
+                .decide(scenario, scene, index, &belief.as_belief(), Some(embedder));
+        let style = belief.style;
+        let action = match &self.guard {
+            Some(g) => {
+                let (action, changed) = actor::guard(scene, decision.action, g);
+                self.counts.guarded += u64::from(changed.is_some());
+                action
+            }
+            None => decision.action,
+        };
+        let mut c = ActorCommand::new(scene.header.sequence, action, style);
+        c.set_fallback(decision.record_id.is_none());
+        self.counts.fallbacks += u64::from(decision.record_id.is_none());
+        c.memory_record_id = decision.record_id.unwrap_or(ipc_schema::NO_MEMORY_RECORD);
+        c.retrieval_time_ns = decision.retrieval_ns.unwrap_or(0);
+        c
+    }
+
+    /// The status line: what was done, and how old the Reasoner's word is.
+    fn status(&self, verdict_timeout_ns: u64) -> String {
+        let now = monotonic_ns();
+        let reasoner = match &self.latest_verdict {
+            None => "no verdict yet: general block".to_string(),
+            Some((v, at)) if now.saturating_sub(*at) > verdict_timeout_ns => format!(
+                "REASONER LOST ({:.1} s without a verdict): keeping style {}",
+                now.saturating_sub(*at) as f64 / 1e9,
+                v.style().map_or("general", |s| s.as_str())
+            ),
+            Some((v, at)) => format!(
+                "verdict {:.1} s old: style {}",
+                now.saturating_sub(*at) as f64 / 1e9,
+                v.style().map_or("general", |s| s.as_str())
+            ),
+        };
+        let c = &self.counts;
+        format!(
+            "{} commands ({} fallback, {} changed by the guard, {} stale scenes skipped), last {}; {reasoner}",
+            c.acted, c.fallbacks, c.guarded, c.stale, self.last_action
+        )
+    }
 }

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 #[derive(Debug, thiserror::Error)]
-pub enum ObserverError {
+pub enum SubscriptionError {
     #[error("zenoh config {what}: {detail}")]
     Config { what: String, detail: String },
     #[error("opening the zenoh session: {0}")]
@@ -24,8 +24,8 @@ pub enum ObserverError {
     Receive(String),
 }
 
-fn config_error(what: &str, e: impl std::fmt::Display) -> ObserverError {
-    ObserverError::Config {
+fn config_error(what: &str, e: impl std::fmt::Display) -> SubscriptionError {
+    SubscriptionError::Config {
         what: what.to_string(),
         detail: e.to_string(),
     }
@@ -38,10 +38,10 @@ fn config_error(what: &str, e: impl std::fmt::Display) -> ObserverError {
 /// that listens nowhere, does not scout, and connects to `connect` (default the bridge on
 /// loopback), retrying for ever in the background, so the vehicle may start after the
 /// monitor and restart under it.
-pub fn observer_config(
+pub fn subscription_config(
     connect: Option<&str>,
     file: Option<&Path>,
-) -> Result<zenoh::Config, ObserverError> {
+) -> Result<zenoh::Config, SubscriptionError> {
     let mut config = match file {
         Some(path) => zenoh::Config::from_file(path)
             .map_err(|e| config_error(&path.display().to_string(), e))?,
@@ -79,24 +79,24 @@ pub fn observer_config(
 }
 
 /// A zenoh subscription to every topic of one vehicle, feeding a [`state::VehicleView`].
-pub struct Observer {
+pub struct VehicleSubscription {
     _session: zenoh::Session,
     subscriber:
         zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     pub view: state::VehicleView,
 }
 
-impl Observer {
-    pub fn open(config: zenoh::Config, vehicle: &str) -> Result<Self, ObserverError> {
+impl VehicleSubscription {
+    pub fn open(config: zenoh::Config, vehicle: &str) -> Result<Self, SubscriptionError> {
         let session = zenoh::open(config)
             .wait()
-            .map_err(|e| ObserverError::Open(e.to_string()))?;
+            .map_err(|e| SubscriptionError::Open(e.to_string()))?;
         let view = state::VehicleView::new(vehicle);
         let key = view.key_expr();
         let subscriber = session
             .declare_subscriber(key.clone())
             .wait()
-            .map_err(|e| ObserverError::Subscribe {
+            .map_err(|e| SubscriptionError::Subscribe {
                 key,
                 detail: e.to_string(),
             })?;
@@ -109,7 +109,7 @@ impl Observer {
 
     /// Takes what has arrived, waiting at most `wait` for the first sample; the number taken.
     /// Refused samples are counted in the view, not returned as errors.
-    pub fn pump(&mut self, wait: Duration) -> Result<usize, ObserverError> {
+    pub fn pump(&mut self, wait: Duration) -> Result<usize, SubscriptionError> {
         let deadline = Instant::now() + wait;
         let mut taken = 0;
         loop {
@@ -117,11 +117,11 @@ impl Observer {
                 let left = deadline.saturating_duration_since(Instant::now());
                 self.subscriber
                     .recv_timeout(left)
-                    .map_err(|e| ObserverError::Receive(e.to_string()))?
+                    .map_err(|e| SubscriptionError::Receive(e.to_string()))?
             } else {
                 self.subscriber
                     .try_recv()
-                    .map_err(|e| ObserverError::Receive(e.to_string()))?
+                    .map_err(|e| SubscriptionError::Receive(e.to_string()))?
             };
             let Some(sample) = sample else {
                 return Ok(taken);

@@ -3,7 +3,7 @@
 //! same endpoint.
 
 use ipc_schema::mirror::{BridgeHealthJson, JSON_SCHEMA_VERSION};
-use monitor::{Observer, observer_config};
+use monitor::{VehicleSubscription, subscription_config};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -42,7 +42,7 @@ fn heartbeat(uptime_s: f64) -> Vec<u8> {
 
 /// Publishes heartbeats until the observer has one with this uptime, or `limit` passes.
 fn until_seen(
-    observer: &mut Observer,
+    observer: &mut VehicleSubscription,
     session: &zenoh::Session,
     uptime_s: f64,
     limit: Duration,
@@ -71,8 +71,8 @@ fn the_monitor_follows_a_vehicle_that_starts_late_disappears_and_comes_back() {
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     // The monitor first: nothing listens on the port yet.
-    let mut observer = Observer::open(
-        observer_config(Some(&endpoint), None).expect("config"),
+    let mut observer = VehicleSubscription::open(
+        subscription_config(Some(&endpoint), None).expect("config"),
         "testcar",
     )
     .expect("the monitor starts without a vehicle");

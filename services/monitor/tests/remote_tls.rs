@@ -4,7 +4,7 @@
 //! the vehicle, cannot instruct it, an operator can, and a wrong password cannot log in.
 
 use ipc_schema::mirror::{BridgeHealthJson, JSON_SCHEMA_VERSION};
-use monitor::{Observer, observer_config};
+use monitor::{VehicleSubscription, subscription_config};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -141,8 +141,8 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
         "monitor-remote.json5",
         &[("change-me-monitor", "monitor-secret")],
     );
-    let mut observer = Observer::open(
-        observer_config(Some(&endpoint), Some(&monitor_file)).expect("monitor config"),
+    let mut observer = VehicleSubscription::open(
+        subscription_config(Some(&endpoint), Some(&monitor_file)).expect("monitor config"),
         "testcar",
     )
     .expect("the monitor logs in over TLS");

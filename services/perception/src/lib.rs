@@ -58,6 +58,72 @@ fn readable_within(socket: &UdpSocket, timeout: Duration) -> bool {
     ready > 0 && fd.revents & libc::POLLIN != 0
 }
 
+/// What comes in over the radio: the gate, the tracks it feeds, the instructions it passes on.
+struct Intake<'a> {
+    gate: &'a mut PacketGate,
+    perception: &'a mut Perception,
+    instructions: &'a mut stack::ipc::Outbox<HvInstruction>,
+    /// CAMs of stations on no route of the map.
+    off_map: u64,
+    last_dropped_log: Instant,
+}
+
+impl Intake<'_> {
+    /// Reads one datagram (if one is there) through the gate.
+    fn receive(&mut self, socket: &UdpSocket, buffer: &mut [u8]) -> Result<(), ServiceError> {
+        let len = match socket.recv_from(buffer) {
+            Ok((len, _from)) => len,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                return Ok(());
+            }
+            Err(e) => {
+                tracing::warn!("V2V socket: {e}");
+                return Ok(());
+            }
+        };
+        let received_ns = monotonic_ns();
+        match self.gate.admit(&buffer[..len], its_now_ms()) {
+            Ok(Packet::Cam(report)) => {
+                if let Err(e) = self.perception.ingest(&report, received_ns) {
+                    self.off_map += 1;
+                    tracing::debug!("{e}");
+                }
+            }
+            Ok(Packet::Instruction(message)) => {
+                let age_ms = its_now_ms().saturating_sub(message.spoken_at_its_ms);
+                let spoken_at_ns = received_ns.saturating_sub(age_ms * 1_000_000);
+                let mut instruction =
+                    HvInstruction::new(message.sender_station_id, spoken_at_ns, &message.text);
+                instruction.header.stamp_ns = received_ns;
+                instruction
+                    .header
+                    .trace
+                    .push(HopStage::V2vReceived, received_ns);
+                instruction
+                    .header
+                    .trace
+                    .push(HopStage::InstructionPublished, monotonic_ns());
+                self.instructions.send(instruction)?;
+            }
+            Err(dropped) => {
+                // One line a second at most: a flood must not flood the log.
+                if self.last_dropped_log.elapsed() >= Duration::from_secs(1) {
+                    tracing::warn!("dropped a V2V datagram: {dropped}");
+                    self.last_dropped_log = Instant::now();
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     v2v::install_quiet_decoder_panic_hook();
     let p = &config.perception;
@@ -91,62 +157,21 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     supervision.ready(&format!("listening on {}", p.listen));
     let mut buffer = vec![0u8; 65_536];
     let mut next_scene = Instant::now() + period;
-    let (mut published, mut off_map) = (0u64, 0u64);
-    let mut last_dropped_log = Instant::now() - Duration::from_secs(10);
+    let mut intake = Intake {
+        gate: &mut gate,
+        perception: &mut perception,
+        instructions: &mut instructions,
+        off_map: 0,
+        last_dropped_log: Instant::now() - Duration::from_secs(10),
+    };
+    let mut published = 0u64;
     while !ipc.termination_requested() {
         let now = Instant::now();
         if now < next_scene {
             // Sleep until the next datagram or the next scene is due. ppoll's timeout is a
             // high-resolution timer; SO_RCVTIMEO would round up to the next jiffy (4 ms).
-            if !readable_within(&socket, next_scene - now) {
-                continue;
-            }
-            match socket.recv_from(&mut buffer) {
-                Ok((len, _from)) => {
-                    let received_ns = monotonic_ns();
-                    match gate.admit(&buffer[..len], its_now_ms()) {
-                        Ok(Packet::Cam(report)) => {
-                            if let Err(e) = perception.ingest(&report, received_ns) {
-                                off_map += 1;
-                                tracing::debug!("{e}");
-                            }
-                        }
-                        Ok(Packet::Instruction(message)) => {
-                            let age_ms = its_now_ms().saturating_sub(message.spoken_at_its_ms);
-                            let spoken_at_ns = received_ns.saturating_sub(age_ms * 1_000_000);
-                            let mut instruction = HvInstruction::new(
-                                message.sender_station_id,
-                                spoken_at_ns,
-                                &message.text,
-                            );
-                            instruction.header.stamp_ns = received_ns;
-                            instruction
-                                .header
-                                .trace
-                                .push(HopStage::V2vReceived, received_ns);
-                            instruction
-                                .header
-                                .trace
-                                .push(HopStage::InstructionPublished, monotonic_ns());
-                            instructions.send(instruction)?;
-                        }
-                        Err(dropped) => {
-                            // One line a second at most: a flood must not flood the log.
-                            if last_dropped_log.elapsed() >= Duration::from_secs(1) {
-                                tracing::warn!("dropped a V2V datagram: {dropped}");
-                                last_dropped_log = Instant::now();
-                            }
-                        }
-                    }
-                }
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock
-                            | std::io::ErrorKind::TimedOut
-                            | std::io::ErrorKind::Interrupted
-                    ) => {}
-                Err(e) => tracing::warn!("V2V socket: {e}"),
+            if readable_within(&socket, next_scene - now) {
+                intake.receive(&socket, &mut buffer)?;
             }
             continue;
         }
@@ -156,8 +181,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             next_scene = now + period;
         }
         let now_ns = monotonic_ns();
-        if let Some(mut scene) = perception.scene(now_ns, scenes.next_sequence()) {
-            if let Some(received) = perception.last_received_ns() {
+        if let Some(mut scene) = intake.perception.scene(now_ns, scenes.next_sequence()) {
+            if let Some(received) = intake.perception.last_received_ns() {
                 scene.header.trace.push(HopStage::V2vReceived, received);
             }
             scene
@@ -168,17 +193,18 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             published += 1;
         }
         if supervision.tick() {
-            let c = gate.counters;
+            let c = intake.gate.counters;
             supervision.status(&format!(
-                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}), off map {off_map}",
-                perception.track_count(),
+                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}), off map {}",
+                intake.perception.track_count(),
                 c.cams,
                 c.instructions,
                 c.dropped(),
                 c.malformed,
                 c.oversized,
                 c.stale,
-                c.replayed
+                c.replayed,
+                intake.off_map
             ));
         }
     }

@@ -139,23 +139,25 @@ impl Radio {
     }
 }
 
+/// The opened inputs and outputs of a run, and its pace.
+struct Stage<'a> {
+    config: &'a StackConfig,
+    ipc: &'a Ipc,
+    actuation: stack::ipc::Reader<ActuationState>,
+    radio: Radio,
+    supervision: Supervision,
+    world_config: WorldConfig,
+    /// Wall-clock time of one simulated step.
+    step: Duration,
+}
+
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let w = &config.world;
     let ipc = Ipc::open("ar-world", &config.ipc_settings())?;
-    let actuation = ipc.reader::<ActuationState>()?;
     let socket = UdpSocket::bind(("127.0.0.1", 0))
         .map_err(ServiceError::io("binding the simulated radio"))?;
     let frame = LocalFrame::new(config.map.origin)
         .map_err(|e| ServiceError::Setup(format!("map origin: {e}")))?;
-    let mut radio = Radio {
-        socket,
-        target: w.v2v_target,
-        frame,
-        station_id_base: w.station_id_base,
-        last_lights: None,
-        instruction_sequence: 0,
-        gn_btp_headers: w.gn_btp_headers,
-    };
     let mut summary_file = match &w.summary {
         Some(path) => Some(
             std::fs::OpenOptions::new()
@@ -167,132 +169,32 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         None => None,
     };
     let world_config = WorldConfig::default();
-    let step = Duration::from_secs_f64(world_config.dt_s / w.speed);
-    let mut supervision = Supervision::new("world");
-    supervision.ready(&format!(
+    let mut stage = Stage {
+        config,
+        ipc: &ipc,
+        actuation: ipc.reader::<ActuationState>()?,
+        radio: Radio {
+            socket,
+            target: w.v2v_target,
+            frame,
+            station_id_base: w.station_id_base,
+            last_lights: None,
+            instruction_sequence: 0,
+            gn_btp_headers: w.gn_btp_headers,
+        },
+        supervision: Supervision::new("world"),
+        step: Duration::from_secs_f64(world_config.dt_s / w.speed),
+        world_config,
+    };
+    stage.supervision.ready(&format!(
         "{} episodes of {} with {} human(s), seed {}",
         w.episodes, config.map.scenario, w.hvs, w.seed
     ));
     for episode in 0..w.episodes {
-        let spec = EpisodeSpec::draw(
-            EpisodeKind {
-                scenario: config.map.scenario,
-                hv_count: w.hvs,
-                style: None,
-            },
-            episode_seed(w.seed, episode),
-        )
-        .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
-        let speech = Box::new(sim::speech::ReferenceSpeech::from_book(
-            world_config.phrase_book.as_ref(),
-        ));
-        let mut world = World::new(&spec, world_config.clone(), speech)
-            .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
-        // Frozen at t = 0, the world broadcasts until the stack follows fresh commands.
-        let waiting = Instant::now();
-        loop {
-            if ipc.termination_requested() {
-                supervision.stopping();
-                return Ok(());
-            }
-            radio.broadcast(&world)?;
-            let mut following = false;
-            actuation.drain(|a| {
-                following |= a.status() == Ok(ActuationStatus::Nominal) && a.command_sequence > 0;
-            })?;
-            if following {
-                break;
-            }
-            if waiting.elapsed().as_secs_f64() > w.start_timeout_s {
-                return Err(ServiceError::Setup(format!(
-                    "the stack did not follow within {} s (is every service running under ipc.prefix {:?}?)",
-                    w.start_timeout_s, config.ipc.prefix
-                )));
-            }
-            if supervision.tick() {
-                supervision.status(&format!(
-                    "episode {episode}: waiting for the stack ({:.0} s)",
-                    waiting.elapsed().as_secs_f64()
-                ));
-            }
-            ipc.sleep(step);
-        }
-        let started = Instant::now();
-        let mut monitor = sim::metrics::EpisodeMonitor::new(&world);
-        let mut instructions = Vec::new();
-        let mut ehmi_messages: Vec<String> = Vec::new();
-        let mut status_counts: BTreeMap<String, u64> = BTreeMap::new();
-        let mut steps_without_actuation = 0u32;
-        let mut applied_mps2 = 0.0;
-        let mut next_step = Instant::now() + step;
-        while world.step_count() < world_config.max_steps {
-            radio.broadcast(&world)?;
-            let now = Instant::now();
-            if next_step > now && !ipc.sleep(next_step - now) {
-                supervision.stopping();
-                return Ok(());
-            }
-            next_step += step;
-            let mut heard = false;
-            actuation.drain(|a| {
-                heard = true;
-                applied_mps2 = a.applied_acceleration_mps2;
-                if let Ok(status) = a.status() {
-                    *status_counts.entry(status.to_string()).or_default() += 1;
-                }
-                if let Ok(text) = a.ehmi.as_str()
-                    && !text.is_empty()
-                    && !ehmi_messages.iter().any(|m| m == text)
-                {
-                    ehmi_messages.push(text.to_string());
-                }
-            })?;
-            steps_without_actuation += u32::from(!heard);
-            world.step(AvCommand::Acceleration(applied_mps2));
-            monitor.observe(&world);
-            instructions.extend_from_slice(world.new_instructions());
-            if monitor.terminal() || (monitor.exited() && !monitor.pending_interactions(&world)) {
-                break;
-            }
-            if supervision.tick() {
-                let av = world.av();
-                supervision.status(&format!(
-                    "episode {episode}: t {:.1} s, AV {:.1} m/s at s {:.1} m, {:+.2} m/s2",
-                    world.time_s(),
-                    av.speed_mps,
-                    av.s_m,
-                    applied_mps2
-                ));
-            }
-        }
-        let metrics = monitor.finish(&world);
-        let summary = EpisodeSummary {
-            record: EpisodeRecord {
-                scenario: spec.scenario,
-                hv_count: w.hvs,
-                policy: "stack".into(),
-                episode,
-                seed: spec.seed,
-                spec: spec.clone(),
-                metrics,
-                instructions,
-            },
-            ehmi_messages,
-            actuation_status_counts: status_counts,
-            steps_without_actuation,
-            wall_s: started.elapsed().as_secs_f64(),
+        let Some(summary) = stage.play(episode)? else {
+            break;
         };
-        let m = &summary.record.metrics;
-        supervision.status(&format!(
-            "episode {episode}: {:?} after {:.1} s{}",
-            m.outcome,
-            m.steps as f64 * world_config.dt_s,
-            if m.collision.is_some() {
-                " COLLISION"
-            } else {
-                ""
-            }
-        ));
+        stage.report(episode, &summary);
         if let Some(file) = summary_file.as_mut() {
             let line = serde_json::to_string(&summary)
                 .map_err(|e| ServiceError::Setup(format!("summary: {e}")))?;
@@ -304,6 +206,154 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             break;
         }
     }
-    supervision.stopping();
+    stage.supervision.stopping();
     Ok(())
+}
+
+/// What one episode's steps saw of actuation.
+#[derive(Default)]
+struct Seen {
+    instructions: Vec<sim::world::InstructionEvent>,
+    ehmi_messages: Vec<String>,
+    status_counts: BTreeMap<String, u64>,
+    steps_without_actuation: u32,
+    applied_mps2: f64,
+}
+
+impl Stage<'_> {
+    /// One episode through the stack; `None` when the process is asked to stop.
+    fn play(&mut self, episode: u64) -> Result<Option<EpisodeSummary>, ServiceError> {
+        let w = &self.config.world;
+        let spec = EpisodeSpec::draw(
+            EpisodeKind {
+                scenario: self.config.map.scenario,
+                hv_count: w.hvs,
+                style: None,
+            },
+            episode_seed(w.seed, episode),
+        )
+        .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
+        let speech = Box::new(sim::speech::ReferenceSpeech::from_book(
+            self.world_config.phrase_book.as_ref(),
+        ));
+        let mut world = World::new(&spec, self.world_config.clone(), speech)
+            .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
+        if !self.wait_for_stack(episode, &world)? {
+            return Ok(None);
+        }
+        let started = Instant::now();
+        let mut monitor = sim::metrics::EpisodeMonitor::new(&world);
+        let mut seen = Seen::default();
+        let mut next_step = Instant::now() + self.step;
+        while world.step_count() < self.world_config.max_steps {
+            self.radio.broadcast(&world)?;
+            let now = Instant::now();
+            if next_step > now && !self.ipc.sleep(next_step - now) {
+                return Ok(None);
+            }
+            next_step += self.step;
+            self.take_actuation(&mut seen)?;
+            world.step(AvCommand::Acceleration(seen.applied_mps2));
+            monitor.observe(&world);
+            seen.instructions
+                .extend_from_slice(world.new_instructions());
+            if monitor.terminal() || (monitor.exited() && !monitor.pending_interactions(&world)) {
+                break;
+            }
+            if self.supervision.tick() {
+                let av = world.av();
+                self.supervision.status(&format!(
+                    "episode {episode}: t {:.1} s, AV {:.1} m/s at s {:.1} m, {:+.2} m/s2",
+                    world.time_s(),
+                    av.speed_mps,
+                    av.s_m,
+                    seen.applied_mps2
+                ));
+            }
+        }
+        let metrics = monitor.finish(&world);
+        Ok(Some(EpisodeSummary {
+            record: EpisodeRecord {
+                scenario: spec.scenario,
+                hv_count: w.hvs,
+                policy: "stack".into(),
+                episode,
+                seed: spec.seed,
+                spec: spec.clone(),
+                metrics,
+                instructions: seen.instructions,
+            },
+            ehmi_messages: seen.ehmi_messages,
+            actuation_status_counts: seen.status_counts,
+            steps_without_actuation: seen.steps_without_actuation,
+            wall_s: started.elapsed().as_secs_f64(),
+        }))
+    }
+
+    /// Frozen at t = 0, the world broadcasts until the stack follows fresh commands; false
+    /// when the process is asked to stop first.
+    fn wait_for_stack(&mut self, episode: u64, world: &World) -> Result<bool, ServiceError> {
+        let w = &self.config.world;
+        let waiting = Instant::now();
+        loop {
+            if self.ipc.termination_requested() {
+                return Ok(false);
+            }
+            self.radio.broadcast(world)?;
+            let mut following = false;
+            self.actuation.drain(|a| {
+                following |= a.status() == Ok(ActuationStatus::Nominal) && a.command_sequence > 0;
+            })?;
+            if following {
+                return Ok(true);
+            }
+            if waiting.elapsed().as_secs_f64() > w.start_timeout_s {
+                return Err(ServiceError::Setup(format!(
+                    "the stack did not follow within {} s (is every service running under ipc.prefix {:?}?)",
+                    w.start_timeout_s, self.config.ipc.prefix
+                )));
+            }
+            if self.supervision.tick() {
+                self.supervision.status(&format!(
+                    "episode {episode}: waiting for the stack ({:.0} s)",
+                    waiting.elapsed().as_secs_f64()
+                ));
+            }
+            self.ipc.sleep(self.step);
+        }
+    }
+
+    /// What actuation applied and showed since the last step.
+    fn take_actuation(&mut self, seen: &mut Seen) -> Result<(), ServiceError> {
+        let mut heard = false;
+        self.actuation.drain(|a| {
+            heard = true;
+            seen.applied_mps2 = a.applied_acceleration_mps2;
+            if let Ok(status) = a.status() {
+                *seen.status_counts.entry(status.to_string()).or_default() += 1;
+            }
+            if let Ok(text) = a.ehmi.as_str()
+                && !text.is_empty()
+                && !seen.ehmi_messages.iter().any(|m| m == text)
+            {
+                seen.ehmi_messages.push(text.to_string());
+            }
+        })?;
+        seen.steps_without_actuation += u32::from(!heard);
+        Ok(())
+    }
+
+    fn report(&mut self, episode: u64, summary: &EpisodeSummary) {
+        let m = &summary.record.metrics;
+        self.supervision.status(&format!(
+            "episode {episode}: {:?} after {:.1} s{}",
+            m.outcome,
+            m.steps as f64 * self.world_config.dt_s,
+            if m.collision.is_some() {
+                " COLLISION"
+            } else {
+                ""
+            }
+        ));
+    }
 }
