@@ -11,6 +11,7 @@
 //! - [`observer_eval`]: the style observer on seeded baseline episodes, with its ceiling;
 //!   [`reasoner_styles`]: the Reasoner asked beside it.
 //! - [`agent_runs`]: the Actor-Reasoner variants over seeded episodes, with what they measured.
+//! - [`intent_eval`]: the instruction intent model on the corpus's held-out split.
 //! - [`runner`]: `eval`'s engine over all of these; [`tables`]: what it prints.
 //! - [`run_file`]: the files `eval --results` keeps; [`report`] turns them into the paper's
 //!   tables and figures ([`plots`]).
@@ -18,6 +19,7 @@
 pub mod actor_reasoner;
 pub mod agent_runs;
 pub mod error;
+pub mod intent_eval;
 pub mod observer_eval;
 pub mod plots;
 pub mod reasoner_driver;

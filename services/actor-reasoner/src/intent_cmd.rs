@@ -3,9 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use embedder::Embedder;
-use intent::{
-    InstructionIntent, IntentModel, IntentScore, IntentTraining, LabelledPhrase, parse_corpus,
-};
+use intent::{InstructionIntent, IntentModel, IntentTraining, LabelledPhrase, parse_corpus};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -135,13 +133,6 @@ pub fn run(command: IntentCommand) -> Result<()> {
     }
 }
 
-fn cosine(a: &[f32], b: &[f32]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (*x as f64) * (*y as f64))
-        .sum()
-}
-
 fn eval(args: IntentEvalArgs) -> Result<()> {
     let phrases = corpus(&args.corpus)?;
     let embedder = embedder()?;
@@ -151,101 +142,14 @@ fn eval(args: IntentEvalArgs) -> Result<()> {
         None => IntentModel::train(&embedder, &phrases, &args.corpus.training())?,
     };
     let train_s = t.elapsed().as_secs_f64();
-    let held: Vec<&LabelledPhrase> = phrases.iter().filter(|p| p.held_out).collect();
-    let texts: Vec<&str> = held.iter().map(|p| p.text.as_str()).collect();
-    let t = Instant::now();
-    let embeddings = embedder.embed(&texts)?;
-    let embed_ms = t.elapsed().as_secs_f64() * 1e3 / held.len().max(1) as f64;
-    // Baseline: the nearest of the reference's ten sentences (rush or yield, never unclear).
-    let reference: Vec<(&str, InstructionIntent)> = sim::speech::REFERENCE_RUSH_PHRASES
-        .iter()
-        .map(|s| (*s, InstructionIntent::Rush))
-        .chain(
-            sim::speech::REFERENCE_YIELD_PHRASES
-                .iter()
-                .map(|s| (*s, InstructionIntent::Yield)),
-        )
-        .collect();
-    let reference_embeddings =
-        embedder.embed(&reference.iter().map(|(s, _)| *s).collect::<Vec<_>>())?;
-    let mut ours = IntentScore::default();
-    let mut nearest = IntentScore::default();
-    let mut calibration = [(0usize, 0usize, 0.0f64); 5];
-    let t = Instant::now();
-    let readings: Vec<_> = embeddings
-        .iter()
-        .zip(&texts)
-        .map(|(e, t)| model.read_embedded(e, t))
-        .collect();
-    let classify_us = t.elapsed().as_secs_f64() * 1e6 / held.len().max(1) as f64;
-    for ((phrase, embedding), reading) in held.iter().zip(&embeddings).zip(&readings) {
-        ours.add(phrase.intent, reading.intent);
-        let best = reference_embeddings
-            .iter()
-            .enumerate()
-            .max_by(|a, b| cosine(embedding, a.1).total_cmp(&cosine(embedding, b.1)))
-            .map_or(InstructionIntent::Unclear, |(k, _)| reference[k].1);
-        nearest.add(phrase.intent, best);
-        // Reliability of the top-class probability (before the threshold).
-        let (k, p) = reading
-            .probabilities
-            .iter()
-            .enumerate()
-            .fold((0, 0.0), |b, (k, &p)| if p > b.1 { (k, p) } else { b });
-        let bin = ((p * 5.0) as usize).min(4);
-        calibration[bin].0 += 1;
-        calibration[bin].1 += usize::from(InstructionIntent::ALL[k] == phrase.intent);
-        calibration[bin].2 += p;
-        if args.verbose {
-            println!(
-                "{:<8} {:<8} {:.2} {}",
-                phrase.intent.as_str(),
-                reading.intent.as_str(),
-                reading.confidence,
-                phrase.text
-            );
-        }
-    }
-    let ece: f64 = calibration
-        .iter()
-        .filter(|b| b.0 > 0)
-        .map(|b| (b.1 as f64 - b.2).abs())
-        .sum::<f64>()
-        / held.len().max(1) as f64;
-    println!(
-        "held-out phrases: {} (training split {}, cross-validated accuracy there {:.1}%, {} reversed); model trained in {train_s:.1} s, temperature {:.2}, threshold {:.2}",
-        held.len(),
-        phrases.len() - held.len(),
-        100.0 * model.cross_validated_accuracy,
-        model.cross_validated_reversals,
-        model.temperature,
-        model.threshold
-    );
-    println!("| reader | accuracy | rush<->yield reversed | answered unclear |");
-    println!("|---|---|---|---|");
-    for (name, s) in [
-        ("intent model (MiniLM + calibrated linear)", &ours),
-        ("nearest reference sentence (MiniLM cosine)", &nearest),
-    ] {
-        let unclear: usize = (0..3).map(|t| s.confusion[t][2]).sum();
-        println!(
-            "| {name} | {}/{} ({:.1}%) | {} | {} |",
-            s.correct,
-            s.total,
-            100.0 * s.accuracy(),
-            s.reversed,
-            unclear
-        );
-    }
-    println!("\nconfusion of the intent model (rows truth, columns answer: rush, yield, unclear):");
-    for (t, row) in ours.confusion.iter().enumerate() {
-        println!("  {:<8} {:?}", InstructionIntent::ALL[t].as_str(), row);
-    }
-    println!("expected calibration error of the top-class probability: {ece:.3}");
-    println!(
-        "cost per instruction: embedding {embed_ms:.1} ms (batched over the held-out set), classification {classify_us:.1} us"
-    );
-    Ok(())
+    Ok(evaluation::intent_eval::evaluate(
+        &model,
+        &embedder,
+        &phrases,
+        train_s,
+        args.verbose,
+        &mut std::io::stdout(),
+    )?)
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq, Eq)]
