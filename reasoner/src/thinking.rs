@@ -110,7 +110,6 @@ impl Reasoner {
         previous: Option<&Verdict>,
     ) -> Result<Verdict, String> {
         let llm = &model.llm;
-        let err = |e: LlmError| format!("model error: {e}");
         let mut v = self.evidence_verdict(evidence, instruction, reading, previous);
         let action = v.action;
         v.model_tag = llm.tag();
@@ -122,8 +121,8 @@ impl Reasoner {
         let t0 = Instant::now();
         let kind = MessageKind::of(v.intent, action);
         let turn = prompt::message_turn(llm.template(), evidence.scenario, kind);
-        let ids = llm.encode(&turn).map_err(err)?;
-        let cached = model.message(kind).map_err(err)?;
+        let ids = llm.encode(&turn).map_err(model_error)?;
+        let cached = model.message(kind).map_err(model_error)?;
         v.latency.prompt_ns = t0.elapsed().as_nanos() as u64;
         let drafts = self.drafts_for(v.intent, v.style, action);
         let (mut c, fed) = model.open(cached, &ids, self.config.reuse_prefix);
@@ -135,7 +134,7 @@ impl Reasoner {
                 Stop::EndOfSentence,
                 &drafts,
             )
-            .map_err(err)?;
+            .map_err(model_error)?;
         // The prompt's pass also checks the first draft: it counts as prefill.
         v.latency.prefill_ns = drafted.prompt_pass_ns;
         v.latency.decode_ns =
