@@ -180,8 +180,7 @@ impl AgentSetup {
             policy = policy.with_guard(config);
         }
         let mut records = Vec::new();
-        let (mut correct, mut total) = ([0u64; 3], [0u64; 3]);
-        let (mut intent_correct, mut intent_total) = ([0u64; 3], [0u64; 3]);
+        let mut score = VerdictScore::default();
         for episode in 0..episodes {
             let kind = EpisodeKind {
                 scenario,
@@ -209,42 +208,70 @@ impl AgentSetup {
                     speech,
                 },
             )?;
-            for (k, at) in [1.0, 2.0, 3.0].iter().enumerate() {
-                let Some((_, id, style, intent)) = policy
-                    .stats
-                    .verdicts
-                    .iter()
-                    .rfind(|(t, _, _, _)| *t <= at + 1e-9)
-                else {
-                    continue;
-                };
-                if let Some((_, truth)) =
-                    (*id as usize).checked_sub(1).and_then(|i| spec.hvs.get(i))
-                {
-                    total[k] += 1;
-                    correct[k] += u64::from(style == truth);
-                }
-                let went_first = run
-                    .record
-                    .metrics
-                    .interactions
-                    .iter()
-                    .find(|i| i.hv_id == *id)
-                    .map(|i| i.first_through);
-                let truth = match went_first {
-                    Some(sim::metrics::FirstThrough::Hv) => ipc_schema::HvIntent::Rush,
-                    Some(sim::metrics::FirstThrough::Av) => ipc_schema::HvIntent::Yield,
-                    _ => continue,
-                };
-                intent_total[k] += 1;
-                intent_correct[k] += u64::from(*intent == truth);
-            }
+            score.add(&policy.stats.verdicts, &spec, &run.record);
             records.push(run.record);
             on_episode();
         }
-        let stats = &policy.stats;
+        let report = AgentReport::of(scenario, variant, episodes, &policy.stats, &score);
+        Ok((records, report))
+    }
+}
+
+/// Accuracy of the latest landed verdict at 1, 2 and 3 s after an episode began: style
+/// against the simulator's, intent against who went through the conflict first.
+#[derive(Debug, Default)]
+struct VerdictScore {
+    style_correct: [u64; 3],
+    style_total: [u64; 3],
+    intent_correct: [u64; 3],
+    intent_total: [u64; 3],
+}
+
+impl VerdictScore {
+    /// Scores one episode's `verdicts` (time, human, style, intent, as they landed).
+    fn add(
+        &mut self,
+        verdicts: &[(f64, u32, ipc_schema::DrivingStyle, ipc_schema::HvIntent)],
+        spec: &EpisodeSpec,
+        record: &EpisodeRecord,
+    ) {
+        for (k, at) in [1.0, 2.0, 3.0].iter().enumerate() {
+            let Some((_, id, style, intent)) =
+                verdicts.iter().rfind(|(t, _, _, _)| *t <= at + 1e-9)
+            else {
+                continue;
+            };
+            if let Some((_, truth)) = (*id as usize).checked_sub(1).and_then(|i| spec.hvs.get(i)) {
+                self.style_total[k] += 1;
+                self.style_correct[k] += u64::from(style == truth);
+            }
+            let went_first = record
+                .metrics
+                .interactions
+                .iter()
+                .find(|i| i.hv_id == *id)
+                .map(|i| i.first_through);
+            let truth = match went_first {
+                Some(sim::metrics::FirstThrough::Hv) => ipc_schema::HvIntent::Rush,
+                Some(sim::metrics::FirstThrough::Av) => ipc_schema::HvIntent::Yield,
+                _ => continue,
+            };
+            self.intent_total[k] += 1;
+            self.intent_correct[k] += u64::from(*intent == truth);
+        }
+    }
+}
+
+impl AgentReport {
+    fn of(
+        scenario: ScenarioKind,
+        variant: Variant,
+        episodes: u64,
+        stats: &crate::ActorStats,
+        score: &VerdictScore,
+    ) -> Self {
         let retrieval_us: Vec<f64> = stats.retrieval_ns.iter().map(|n| *n as f64 / 1e3).collect();
-        let report = AgentReport {
+        AgentReport {
             scenario,
             policy: variant.as_str().to_string(),
             episodes,
@@ -257,14 +284,13 @@ impl AgentSetup {
             retrieval_p99_us: quantile(retrieval_us, 0.99),
             retrievals: stats.retrievals,
             fallbacks: stats.fallbacks,
-            style_correct: correct,
-            style_total: total,
-            intent_correct,
-            intent_total,
+            style_correct: score.style_correct,
+            style_total: score.style_total,
+            intent_correct: score.intent_correct,
+            intent_total: score.intent_total,
             guard_overrides: stats.guard_overrides,
             words_read: stats.words_read,
-        };
-        Ok((records, report))
+        }
     }
 }
 
