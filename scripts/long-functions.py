@@ -4,8 +4,10 @@
     scripts/long-functions.py
 
 The layout's rule: no non-test source file over about 600 lines and no function over about
-80 without a reason written above it. Functions are found by a brace counter, good enough for
-rustfmt-formatted code; a test module starts at the file's first `#[cfg(test)]`.
+80 without a reason written above it: a `// Kept whole: ...` comment among the lines above the
+`fn` (its doc comment and attributes) says why, and the function is not listed. Functions are
+found by a brace counter, good enough for rustfmt-formatted code; a test module starts at the
+file's first `#[cfg(test)]`.
 """
 import pathlib
 import re
@@ -19,6 +21,16 @@ def sources():
     out = subprocess.run(["git", "ls-files", "*.rs"], cwd=ROOT, check=True,
                          capture_output=True, text=True).stdout.split()
     return [f for f in out if "/tests/" not in f and not f.startswith("tests/")]
+
+
+def has_reason(lines, fn_line):
+    """A `// Kept whole:` comment in the block of comments and attributes above the fn."""
+    k = fn_line - 1
+    while k >= 0 and lines[k].strip().startswith(("//", "#[")):
+        if lines[k].strip().startswith("// Kept whole:"):
+            return True
+        k -= 1
+    return False
 
 
 def long_items(path):
@@ -39,7 +51,7 @@ def long_items(path):
             if started and depth <= 0:
                 break
             j += 1
-        if j - i + 1 > 80:
+        if j - i + 1 > 80 and not has_reason(lines, i):
             yield j - i + 1, f"{path}:{i + 1} {m.group(5)}: {j - i + 1} lines"
         i = j + 1
 

@@ -2,7 +2,7 @@
 
 use crate::Result;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// What `bench embedder` measures.
@@ -70,7 +70,7 @@ pub fn run_embedder(args: &EmbedderOptions, out: &mut dyn Write) -> Result<()> {
 }
 
 pub fn run_llm(args: &LlmOptions, out: &mut dyn Write) -> Result<()> {
-    use llm::{Llm, WeightFormat};
+    use llm::WeightFormat;
     let path = args
         .model
         .clone()
@@ -94,46 +94,68 @@ pub fn run_llm(args: &LlmOptions, out: &mut dyn Write) -> Result<()> {
         ("as shipped (Q4_1)", WeightFormat::AsShipped),
         ("re-quantized to Q8_0 at load", WeightFormat::Q8_0),
     ] {
-        let t = Instant::now();
-        let llm = Llm::load_with(&path, format)?;
-        let load_s = t.elapsed().as_secs_f64();
-        let prompt = llm.template().prompt(
-            "You are the reasoning module of an autonomous vehicle.",
-            &long_user,
-        );
-        let ids = llm.encode(&prompt)?;
-        let mut prefill = Vec::new();
-        for _ in 0..3 {
-            let t = Instant::now();
-            llm.prefill(&ids)?;
-            prefill.push(t.elapsed().as_secs_f64());
-        }
-        prefill.sort_by(f64::total_cmp);
-        let short = llm.template().prompt(
-            "You are a careful driver.",
-            "A car on your right says: I will go first. What do you do?",
-        );
-        let t = Instant::now();
-        let answer = llm.generate(&short, args.decode_tokens)?;
-        let total = t.elapsed().as_secs_f64();
-        let produced = llm.encode(&answer)?.len().max(1);
-        // Decode rate net of the short prompt's prefill, measured separately.
-        let short_ids_vec = llm.encode(&short)?;
-        let t = Instant::now();
-        llm.prefill(&short_ids_vec)?;
-        let short_prefill = t.elapsed().as_secs_f64();
-        let decode_rate = produced as f64 / (total - short_prefill).max(1e-6);
-        writeln!(
-            out,
-            "| {label} | {load_s:.2} | {} | {:.2} | {:.0} | {decode_rate:.0} | {:?} |",
-            ids.len(),
-            prefill[1],
-            ids.len() as f64 / prefill[1],
-            answer.replace('\n', " ")
-        )?;
+        write_format_row(&path, label, format, &long_user, args.decode_tokens, out)?;
     }
+    write_prefix_cache_timing(&path, scene, out)
+}
+
+/// Loads the model in `format`, times a long prompt's prefill (median of 3) and a short
+/// greedy answer of up to `decode_tokens`, and writes the table row for it.
+fn write_format_row(
+    path: &Path,
+    label: &str,
+    format: llm::WeightFormat,
+    long_user: &str,
+    decode_tokens: usize,
+    out: &mut dyn Write,
+) -> Result<()> {
+    use llm::Llm;
+    let t = Instant::now();
+    let llm = Llm::load_with(path, format)?;
+    let load_s = t.elapsed().as_secs_f64();
+    let prompt = llm.template().prompt(
+        "You are the reasoning module of an autonomous vehicle.",
+        long_user,
+    );
+    let ids = llm.encode(&prompt)?;
+    let mut prefill = Vec::new();
+    for _ in 0..3 {
+        let t = Instant::now();
+        llm.prefill(&ids)?;
+        prefill.push(t.elapsed().as_secs_f64());
+    }
+    prefill.sort_by(f64::total_cmp);
+    let short = llm.template().prompt(
+        "You are a careful driver.",
+        "A car on your right says: I will go first. What do you do?",
+    );
+    let t = Instant::now();
+    let answer = llm.generate(&short, decode_tokens)?;
+    let total = t.elapsed().as_secs_f64();
+    let produced = llm.encode(&answer)?.len().max(1);
+    // Decode rate net of the short prompt's prefill, measured separately.
+    let short_ids_vec = llm.encode(&short)?;
+    let t = Instant::now();
+    llm.prefill(&short_ids_vec)?;
+    let short_prefill = t.elapsed().as_secs_f64();
+    let decode_rate = produced as f64 / (total - short_prefill).max(1e-6);
+    writeln!(
+        out,
+        "| {label} | {load_s:.2} | {} | {:.2} | {:.0} | {decode_rate:.0} | {:?} |",
+        ids.len(),
+        prefill[1],
+        ids.len() as f64 / prefill[1],
+        answer.replace('\n', " ")
+    )?;
+    Ok(())
+}
+
+/// Times a question on a cached instructions prefix against the whole prompt (Q8_0, medians
+/// of 5) and writes the comparison line.
+fn write_prefix_cache_timing(path: &Path, scene: &str, out: &mut dyn Write) -> Result<()> {
+    use llm::{Llm, WeightFormat};
     // The Reasoner's fixed instructions are a prefix: computed once, reused per question.
-    let llm = Llm::load_with(&path, WeightFormat::Q8_0)?;
+    let llm = Llm::load_with(path, WeightFormat::Q8_0)?;
     let system = format!(
         "You are the reasoning module of an autonomous vehicle. {scene} {scene} {scene} {scene} {scene}"
     );

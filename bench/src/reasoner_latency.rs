@@ -103,6 +103,19 @@ struct Speedups {
     draft_messages: bool,
 }
 
+const FAST: Speedups = Speedups {
+    reuse_prefix: true,
+    draft_messages: true,
+};
+const UNDRAFTED: Speedups = Speedups {
+    reuse_prefix: true,
+    draft_messages: false,
+};
+const NAIVE: Speedups = Speedups {
+    reuse_prefix: false,
+    draft_messages: false,
+};
+
 /// One configuration of `bench reasoner`.
 struct ReasonerBenchConfig {
     mode: reasoner::ReasonerMode,
@@ -112,6 +125,38 @@ struct ReasonerBenchConfig {
     slow: bool,
     /// Also measured as the deployed stream.
     stream: bool,
+}
+
+fn write_row(
+    out: &mut dyn Write,
+    c: &ReasonerBenchConfig,
+    label: &str,
+    run: &mut ReasonerRun,
+) -> Result<()> {
+    let n = run.latencies_ms.len();
+    let on_off = |on: bool| if on { "reused" } else { "none (naive)" };
+    writeln!(
+        out,
+        "| {:?} | {:?} | {} | {} | {label} | {n} | {} | {} | {:.0} | {:.0} | {:.1} | {}/{} | {} | {} |",
+        c.mode,
+        c.weights,
+        on_off(c.speedups.reuse_prefix),
+        if c.speedups.draft_messages {
+            "checked"
+        } else {
+            "none"
+        },
+        readable_ms(quantile(&mut run.latencies_ms, 0.5)),
+        readable_ms(quantile(&mut run.latencies_ms, 0.95)),
+        run.prompt_tokens as f64 / run.prefill_s.max(1e-9),
+        run.decode_s * 1e3 / run.messages_written.max(1) as f64,
+        run.message_passes as f64 / run.messages_written.max(1) as f64,
+        run.drafted_tokens,
+        run.decoded_tokens,
+        run.reused,
+        run.fallbacks,
+    )?;
+    Ok(())
 }
 
 pub fn run_reasoner(args: &ReasonerOptions, out: &mut dyn Write) -> Result<()> {
@@ -142,18 +187,8 @@ pub fn run_reasoner(args: &ReasonerOptions, out: &mut dyn Write) -> Result<()> {
         out,
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
-    let fast = Speedups {
-        reuse_prefix: true,
-        draft_messages: true,
-    };
-    let undrafted = Speedups {
-        reuse_prefix: true,
-        draft_messages: false,
-    };
-    let naive = Speedups {
-        reuse_prefix: false,
-        draft_messages: false,
-    };
+    use ReasonerMode::{Deployment, Training};
+    use WeightChoice::{AsShipped, F32, Q8_0};
     let config = |mode, weights, speedups, slow, stream| ReasonerBenchConfig {
         mode,
         weights,
@@ -161,57 +196,16 @@ pub fn run_reasoner(args: &ReasonerOptions, out: &mut dyn Write) -> Result<()> {
         slow,
         stream,
     };
+    // The deployed path first, then what each speed-up is worth, then training mode.
     let configs = [
-        config(
-            ReasonerMode::Deployment,
-            WeightChoice::Q8_0,
-            fast,
-            false,
-            true,
-        ),
-        config(
-            ReasonerMode::Deployment,
-            WeightChoice::F32,
-            fast,
-            false,
-            true,
-        ),
-        config(
-            ReasonerMode::Deployment,
-            WeightChoice::Q8_0,
-            undrafted,
-            false,
-            false,
-        ),
-        config(
-            ReasonerMode::Deployment,
-            WeightChoice::F32,
-            undrafted,
-            false,
-            false,
-        ),
-        config(
-            ReasonerMode::Deployment,
-            WeightChoice::Q8_0,
-            naive,
-            true,
-            false,
-        ),
-        config(
-            ReasonerMode::Deployment,
-            WeightChoice::AsShipped,
-            naive,
-            true,
-            false,
-        ),
-        config(
-            ReasonerMode::Training,
-            WeightChoice::Q8_0,
-            fast,
-            true,
-            false,
-        ),
-        config(ReasonerMode::Training, WeightChoice::F32, fast, true, false),
+        config(Deployment, Q8_0, FAST, false, true),
+        config(Deployment, F32, FAST, false, true),
+        config(Deployment, Q8_0, UNDRAFTED, false, false),
+        config(Deployment, F32, UNDRAFTED, false, false),
+        config(Deployment, Q8_0, NAIVE, true, false),
+        config(Deployment, AsShipped, NAIVE, true, false),
+        config(Training, Q8_0, FAST, true, false),
+        config(Training, F32, FAST, true, false),
     ];
     for c in configs {
         let (mode, weights) = (c.mode, c.weights);
@@ -237,27 +231,7 @@ pub fn run_reasoner(args: &ReasonerOptions, out: &mut dyn Write) -> Result<()> {
             ));
         }
         for (label, mut run) in measurements {
-            let n = run.latencies_ms.len();
-            let on_off = |on: bool| if on { "reused" } else { "none (naive)" };
-            writeln!(
-                out,
-                "| {mode:?} | {weights:?} | {} | {} | {label} | {n} | {} | {} | {:.0} | {:.0} | {:.1} | {}/{} | {} | {} |",
-                on_off(c.speedups.reuse_prefix),
-                if c.speedups.draft_messages {
-                    "checked"
-                } else {
-                    "none"
-                },
-                readable_ms(quantile(&mut run.latencies_ms, 0.5)),
-                readable_ms(quantile(&mut run.latencies_ms, 0.95)),
-                run.prompt_tokens as f64 / run.prefill_s.max(1e-9),
-                run.decode_s * 1e3 / run.messages_written.max(1) as f64,
-                run.message_passes as f64 / run.messages_written.max(1) as f64,
-                run.drafted_tokens,
-                run.decoded_tokens,
-                run.reused,
-                run.fallbacks,
-            )?;
+            write_row(out, &c, label, &mut run)?;
         }
     }
     Ok(())

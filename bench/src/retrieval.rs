@@ -134,15 +134,12 @@ pub(crate) fn percentile_us(samples: &mut [f64], q: f64) -> f64 {
     sim::metrics::quantile(samples, q) * 1e6
 }
 
-pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()> {
-    use memory_index::{Query, RetrievalMode};
-    let start = Instant::now();
-    let pool = feature_pool(args.seed)?;
-    // Distinct experience texts: what the memory really holds few of; embeddings are random
-    // unit vectors (the cost of layer 2 does not depend on their values).
-    let mut g = Synthetic {
-        next: args.seed ^ 0xE3,
-    };
+/// Distinct experience texts: what the memory really holds few of; embeddings are random unit
+/// vectors (the cost of layer 2 does not depend on their values).
+fn synthetic_experiences(
+    g: &mut Synthetic,
+    dim: usize,
+) -> Vec<(memory_index::Experience, Vec<f32>)> {
     let mut experiences = Vec::new();
     for intent in ipc_schema::HvIntent::ALL {
         for style in ipc_schema::DrivingStyle::ALL {
@@ -152,7 +149,7 @@ pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()>
                 .chain(&[""])
             {
                 for ehmi in ["I will go first", "I will yield"] {
-                    let mut e: Vec<f32> = (0..args.dim).map(|_| g.unit() - 0.5).collect();
+                    let mut e: Vec<f32> = (0..dim).map(|_| g.unit() - 0.5).collect();
                     memory_index::record::normalise(&mut e);
                     experiences.push((
                         memory_index::Experience {
@@ -168,6 +165,133 @@ pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()>
             }
         }
     }
+    experiences
+}
+
+/// What one batch of timed queries measured.
+struct QueryTiming {
+    seconds: Vec<f64>,
+    candidates: u64,
+    fallbacks: u64,
+}
+
+/// Which measurement a [`QueryTiming`] is.
+struct RowKey {
+    records_per_block: usize,
+    label: &'static str,
+    partitioned: bool,
+    records: usize,
+    search: &'static str,
+}
+
+impl QueryTiming {
+    /// Its table row, written to `out`, and the same figures for the JSON file.
+    fn report(
+        mut self,
+        key: &RowKey,
+        out: &mut dyn Write,
+    ) -> Result<evaluation::run_file::RetrievalRow> {
+        let queries = self.seconds.len();
+        let median = percentile_us(&mut self.seconds, 0.5);
+        let p99 = percentile_us(&mut self.seconds, 0.99);
+        writeln!(
+            out,
+            "| {} | {} ({}) | {} | {queries} | {:.2} | {:.2} | {:.1} | {:.1}% |",
+            key.records_per_block,
+            key.label,
+            key.records,
+            key.search,
+            median,
+            p99,
+            self.candidates as f64 / queries as f64,
+            100.0 * self.fallbacks as f64 / queries as f64
+        )?;
+        Ok(evaluation::run_file::RetrievalRow {
+            records_per_block: key.records_per_block,
+            partitioned: key.partitioned,
+            records_searched: key.records,
+            search: key.search.to_string(),
+            queries,
+            p50_us: median,
+            p99_us: p99,
+        })
+    }
+}
+
+fn time_queries(
+    memory: &memory_index::Memory,
+    pool: &[memory_index::ScenarioFeatures],
+    experiences: &[(memory_index::Experience, Vec<f32>)],
+    mode: memory_index::RetrievalMode,
+    linear: bool,
+    queries: usize,
+    g: &mut Synthetic,
+) -> Result<QueryTiming> {
+    let mut timing = QueryTiming {
+        seconds: Vec::with_capacity(queries),
+        candidates: 0,
+        fallbacks: 0,
+    };
+    for q in 0..queries {
+        let features = pool[(g.u64() % pool.len() as u64) as usize];
+        let (_, embedding) = &experiences[q % experiences.len()];
+        let query = memory_index::Query {
+            scenario: ipc_schema::ScenarioKind::Intersection,
+            style: ipc_schema::DrivingStyle::ALL[q % 3],
+            features,
+            experience_embedding: embedding,
+        };
+        let t = Instant::now();
+        let r = memory.retrieve(&query, mode, linear)?;
+        timing.seconds.push(t.elapsed().as_secs_f64());
+        timing.candidates += r.candidates as u64;
+        timing.fallbacks += u64::from(r.is_fallback());
+    }
+    Ok(timing)
+}
+
+/// Seconds to write one block of `n` records to a fresh SQLite file, and to open, check, load
+/// and index it again.
+fn store_round_trip(memory: &memory_index::Memory, n: usize, dim: usize) -> Result<(f64, f64)> {
+    let dir = std::env::temp_dir().join(format!("ar-bench-retrieval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(format!("memory-{n}.sqlite"));
+    let _ = std::fs::remove_file(&path);
+    let t = Instant::now();
+    let mut store = MemoryStore::create(&path, dim)?;
+    let block: Vec<memory_index::NewRecord> = memory
+        .records()
+        .iter()
+        .take(n)
+        .map(|r| memory.to_new_record(r))
+        .collect();
+    for batch in block.chunks(10_000) {
+        store.append(batch)?;
+    }
+    let write_s = t.elapsed().as_secs_f64();
+    drop(store);
+    let t = Instant::now();
+    let loaded =
+        MemoryStore::open_read_only(&path)?.load(memory_index::RetrievalConfig::default())?;
+    let load_s = t.elapsed().as_secs_f64();
+    if loaded.len() != n {
+        return Err(EvalError::invalid(format!(
+            "loaded {} of {n} records",
+            loaded.len()
+        )));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok((write_s, load_s))
+}
+
+pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()> {
+    use memory_index::RetrievalMode;
+    let start = Instant::now();
+    let pool = feature_pool(args.seed)?;
+    let mut g = Synthetic {
+        next: args.seed ^ 0xE3,
+    };
+    let experiences = synthetic_experiences(&mut g, args.dim);
     writeln!(
         out,
         "retrieval benchmark: {} scenario vectors from simulated IDM episodes, {} distinct experiences, {}-d embeddings, 1 thread (prepared in {:.1} s)",
@@ -207,78 +331,24 @@ pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()>
                 } else {
                     args.queries
                 };
-                let mut times = Vec::with_capacity(queries);
-                let (mut candidates, mut fallbacks) = (0u64, 0u64);
-                for q in 0..queries {
-                    let features = pool[(g.u64() % pool.len() as u64) as usize];
-                    let (_, embedding) = &experiences[q % experiences.len()];
-                    let query = Query {
-                        scenario: ipc_schema::ScenarioKind::Intersection,
-                        style: ipc_schema::DrivingStyle::ALL[q % 3],
-                        features,
-                        experience_embedding: embedding,
-                    };
-                    let t = Instant::now();
-                    let r = memory.retrieve(&query, mode, linear)?;
-                    times.push(t.elapsed().as_secs_f64());
-                    candidates += r.candidates as u64;
-                    fallbacks += u64::from(r.is_fallback());
-                }
-                let median = percentile_us(&mut times, 0.5);
-                let p99 = percentile_us(&mut times, 0.99);
-                if !linear {
-                    p50[m] = median;
-                }
-                let search = if linear { "linear scan" } else { "k-d tree" };
-                json_rows.push(evaluation::run_file::RetrievalRow {
+                let timing =
+                    time_queries(&memory, &pool, &experiences, mode, linear, queries, &mut g)?;
+                let key = RowKey {
                     records_per_block: n,
+                    label,
                     partitioned: mode == RetrievalMode::TwoLayer,
-                    records_searched: records,
-                    search: search.to_string(),
-                    queries,
-                    p50_us: median,
-                    p99_us: p99,
-                });
-                writeln!(
-                    out,
-                    "| {n} | {label} ({records}) | {search} | {queries} | {:.2} | {:.2} | {:.1} | {:.1}% |",
-                    median,
-                    p99,
-                    candidates as f64 / queries as f64,
-                    100.0 * fallbacks as f64 / queries as f64
-                )?;
+                    records,
+                    search: if linear { "linear scan" } else { "k-d tree" },
+                };
+                let row = timing.report(&key, out)?;
+                if !linear {
+                    p50[m] = row.p50_us;
+                }
+                json_rows.push(row);
             }
         }
         let (write_s, load_s) = if n <= args.store_up_to {
-            let dir =
-                std::env::temp_dir().join(format!("ar-bench-retrieval-{}", std::process::id()));
-            std::fs::create_dir_all(&dir)?;
-            let path = dir.join(format!("memory-{n}.sqlite"));
-            let _ = std::fs::remove_file(&path);
-            let t = Instant::now();
-            let mut store = MemoryStore::create(&path, args.dim)?;
-            let block: Vec<memory_index::NewRecord> = memory
-                .records()
-                .iter()
-                .take(n)
-                .map(|r| memory.to_new_record(r))
-                .collect();
-            for batch in block.chunks(10_000) {
-                store.append(batch)?;
-            }
-            let write_s = t.elapsed().as_secs_f64();
-            drop(store);
-            let t = Instant::now();
-            let loaded = MemoryStore::open_read_only(&path)?
-                .load(memory_index::RetrievalConfig::default())?;
-            let load_s = t.elapsed().as_secs_f64();
-            if loaded.len() != n {
-                return Err(EvalError::invalid(format!(
-                    "loaded {} of {n} records",
-                    loaded.len()
-                )));
-            }
-            let _ = std::fs::remove_dir_all(&dir);
+            let (write_s, load_s) = store_round_trip(&memory, n, args.dim)?;
             (Some(write_s), Some(load_s))
         } else {
             (None, None)
@@ -286,23 +356,39 @@ pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()>
         build_rows.push((n, build_s, write_s, load_s, p50));
     }
     if let Some(path) = &args.json {
-        let path = evaluation::prepare_output(path)?;
-        let bench = evaluation::run_file::RetrievalBench {
-            machine: evaluation::run_file::machine(),
-            command: args.command.clone(),
-            rows: json_rows,
-        };
-        std::fs::write(&path, serde_json::to_string_pretty(&bench)?)
-            .map_err(EvalError::io(&path))?;
-        writeln!(out, "retrieval rows written to {}", path.display())?;
+        write_rows_json(path, &args.command, json_rows, out)?;
     }
     hnsw_comparison(args, &pool, &experiences, out)?;
+    write_build_rows(&build_rows, out)
+}
+
+/// One memory size's build and storage costs, and the p50 of each retrieval mode.
+type BuildRow = (usize, f64, Option<f64>, Option<f64>, [f64; 2]);
+
+fn write_rows_json(
+    path: &std::path::Path,
+    command: &str,
+    rows: Vec<evaluation::run_file::RetrievalRow>,
+    out: &mut dyn Write,
+) -> Result<()> {
+    let path = evaluation::prepare_output(path)?;
+    let bench = evaluation::run_file::RetrievalBench {
+        machine: evaluation::run_file::machine(),
+        command: command.to_string(),
+        rows,
+    };
+    std::fs::write(&path, serde_json::to_string_pretty(&bench)?).map_err(EvalError::io(&path))?;
+    writeln!(out, "retrieval rows written to {}", path.display())?;
+    Ok(())
+}
+
+fn write_build_rows(build_rows: &[BuildRow], out: &mut dyn Write) -> Result<()> {
     writeln!(
         out,
         "\n| records per block | index build, all blocks (s) | SQLite write of one block (s) | SQLite open + check + load + index (s) | partition speed-up at p50 |"
     )?;
     writeln!(out, "|---|---|---|---|---|")?;
-    for (n, build_s, write_s, load_s, p50) in build_rows {
+    for &(n, build_s, write_s, load_s, p50) in build_rows {
         let fmt = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
         writeln!(
             out,
@@ -323,7 +409,7 @@ fn hnsw_comparison(
     out: &mut dyn Write,
 ) -> Result<()> {
     use hnsw_rs::prelude::{DistL1, Hnsw};
-    use memory_index::kdtree::{Candidates, KdTree};
+    use memory_index::kdtree::KdTree;
     let config = memory_index::RetrievalConfig::default();
     writeln!(
         out,
@@ -351,47 +437,11 @@ fn hnsw_comparison(
             owned.iter().enumerate().map(|(i, p)| (p, i)).collect();
         hnsw.parallel_insert(&batch);
         let hnsw_build = t.elapsed().as_secs_f64();
-        let mut g = Synthetic {
-            next: args.seed ^ 0x4E5,
-        };
-        let queries = args.queries.min(5000);
-        let (mut tree_times, mut hnsw_times) =
-            (Vec::with_capacity(queries), Vec::with_capacity(queries));
-        let (mut found, mut expected) = (0usize, 0usize);
-        for _ in 0..queries {
-            let q = pool[(g.u64() % pool.len() as u64) as usize].weighted(&config.weights);
-            let mut exact = Candidates::new(config.max_candidates);
-            let t = Instant::now();
-            tree.nearest_within(&q, config.radius, &mut exact);
-            tree_times.push(t.elapsed().as_secs_f64());
-            let t = Instant::now();
-            let approx: Vec<usize> = hnsw
-                .search(&q, config.max_candidates, 64)
-                .into_iter()
-                .filter(|nb| nb.distance < config.radius)
-                .map(|nb| nb.d_id)
-                .collect();
-            hnsw_times.push(t.elapsed().as_secs_f64());
-            // Recall by distance: ties make ids ambiguous, so count exact candidates whose
-            // distance HNSW also reached.
-            let exact_d: Vec<f32> = exact.as_slice().iter().map(|(d, _)| *d).collect();
-            let mut approx_d: Vec<f32> = approx
-                .iter()
-                .map(|&i| points[i].iter().zip(&q).map(|(a, b)| (a - b).abs()).sum())
-                .collect();
-            approx_d.sort_by(f32::total_cmp);
-            expected += exact_d.len();
-            found += exact_d
-                .iter()
-                .zip(&approx_d)
-                .filter(|(e, a)| (**a - **e).abs() < 1e-4)
-                .count();
-        }
-        let recall = if expected == 0 {
-            1.0
-        } else {
-            found as f64 / expected as f64
-        };
+        let LayerOneRun {
+            mut tree_times,
+            mut hnsw_times,
+            recall,
+        } = run_layer_one_queries(args, pool, &config, &points, &tree, &hnsw);
         writeln!(
             out,
             "| {n} | exact k-d tree | {tree_build:.2} | {:.2} | {:.2} | 1.000 |",
@@ -407,4 +457,71 @@ fn hnsw_comparison(
         )?;
     }
     Ok(())
+}
+
+/// Layer-1 latencies of one block's exact k-d tree and HNSW index, in seconds per query.
+struct LayerOneRun {
+    tree_times: Vec<f64>,
+    hnsw_times: Vec<f64>,
+    /// Share of the exact candidates (by distance) that HNSW also found.
+    recall: f64,
+}
+
+/// Runs the same random pool queries (at most 5000) on the exact k-d tree and on HNSW over
+/// `points`, timing each and counting how much of the exact candidate set HNSW reaches.
+fn run_layer_one_queries(
+    args: &RetrievalOptions,
+    pool: &[memory_index::ScenarioFeatures],
+    config: &memory_index::RetrievalConfig,
+    points: &[[f32; 5]],
+    tree: &memory_index::kdtree::KdTree,
+    hnsw: &hnsw_rs::prelude::Hnsw<'_, f32, hnsw_rs::prelude::DistL1>,
+) -> LayerOneRun {
+    use memory_index::kdtree::Candidates;
+    let mut g = Synthetic {
+        next: args.seed ^ 0x4E5,
+    };
+    let queries = args.queries.min(5000);
+    let (mut tree_times, mut hnsw_times) =
+        (Vec::with_capacity(queries), Vec::with_capacity(queries));
+    let (mut found, mut expected) = (0usize, 0usize);
+    for _ in 0..queries {
+        let q = pool[(g.u64() % pool.len() as u64) as usize].weighted(&config.weights);
+        let mut exact = Candidates::new(config.max_candidates);
+        let t = Instant::now();
+        tree.nearest_within(&q, config.radius, &mut exact);
+        tree_times.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        let approx: Vec<usize> = hnsw
+            .search(&q, config.max_candidates, 64)
+            .into_iter()
+            .filter(|nb| nb.distance < config.radius)
+            .map(|nb| nb.d_id)
+            .collect();
+        hnsw_times.push(t.elapsed().as_secs_f64());
+        // Recall by distance: ties make ids ambiguous, so count exact candidates whose
+        // distance HNSW also reached.
+        let exact_d: Vec<f32> = exact.as_slice().iter().map(|(d, _)| *d).collect();
+        let mut approx_d: Vec<f32> = approx
+            .iter()
+            .map(|&i| points[i].iter().zip(&q).map(|(a, b)| (a - b).abs()).sum())
+            .collect();
+        approx_d.sort_by(f32::total_cmp);
+        expected += exact_d.len();
+        found += exact_d
+            .iter()
+            .zip(&approx_d)
+            .filter(|(e, a)| (**a - **e).abs() < 1e-4)
+            .count();
+    }
+    let recall = if expected == 0 {
+        1.0
+    } else {
+        found as f64 / expected as f64
+    };
+    LayerOneRun {
+        tree_times,
+        hnsw_times,
+        recall,
+    }
 }

@@ -29,18 +29,7 @@ pub fn evaluate(
     let t = Instant::now();
     let embeddings = embedder.embed(&texts)?;
     let embed_ms = t.elapsed().as_secs_f64() * 1e3 / held.len().max(1) as f64;
-    // Baseline: the nearest of the reference's ten sentences (rush or yield, never unclear).
-    let reference: Vec<(&str, InstructionIntent)> = sim::speech::REFERENCE_RUSH_PHRASES
-        .iter()
-        .map(|s| (*s, InstructionIntent::Rush))
-        .chain(
-            sim::speech::REFERENCE_YIELD_PHRASES
-                .iter()
-                .map(|s| (*s, InstructionIntent::Yield)),
-        )
-        .collect();
-    let reference_embeddings =
-        embedder.embed(&reference.iter().map(|(s, _)| *s).collect::<Vec<_>>())?;
+    let (reference, reference_embeddings) = reference_sentences(embedder)?;
     let mut ours = IntentScore::default();
     let mut nearest = IntentScore::default();
     let mut calibration = [(0usize, 0usize, 0.0f64); 5];
@@ -86,11 +75,68 @@ pub fn evaluate(
         .map(|b| (b.1 as f64 - b.2).abs())
         .sum::<f64>()
         / held.len().max(1) as f64;
+    let scores = HeldOutScores {
+        held_out: held.len(),
+        training_split: phrases.len() - held.len(),
+        train_s,
+        ours,
+        nearest,
+        ece,
+        embed_ms,
+        classify_us,
+    };
+    write_summary(out, model, &scores)
+}
+
+/// What `evaluate` measured on the held-out split.
+struct HeldOutScores {
+    held_out: usize,
+    training_split: usize,
+    train_s: f64,
+    ours: IntentScore,
+    nearest: IntentScore,
+    /// Expected calibration error of the top-class probability.
+    ece: f64,
+    embed_ms: f64,
+    classify_us: f64,
+}
+
+/// The reference's sentences with the intent each was spoken for.
+type LabelledSentences = Vec<(&'static str, InstructionIntent)>;
+
+/// The baseline's sentences: the reference's ten (rush or yield, never unclear), embedded.
+fn reference_sentences(
+    embedder: &embedder::Embedder,
+) -> Result<(LabelledSentences, Vec<Vec<f32>>)> {
+    let reference: Vec<(&str, InstructionIntent)> = sim::speech::REFERENCE_RUSH_PHRASES
+        .iter()
+        .map(|s| (*s, InstructionIntent::Rush))
+        .chain(
+            sim::speech::REFERENCE_YIELD_PHRASES
+                .iter()
+                .map(|s| (*s, InstructionIntent::Yield)),
+        )
+        .collect();
+    let embeddings = embedder.embed(&reference.iter().map(|(s, _)| *s).collect::<Vec<_>>())?;
+    Ok((reference, embeddings))
+}
+
+fn write_summary(out: &mut dyn Write, model: &IntentModel, scores: &HeldOutScores) -> Result<()> {
+    let HeldOutScores {
+        held_out,
+        training_split,
+        train_s,
+        ours,
+        nearest,
+        ece,
+        embed_ms,
+        classify_us,
+    } = scores;
     writeln!(
         out,
         "held-out phrases: {} (training split {}, cross-validated accuracy there {:.1}%, {} reversed); model trained in {train_s:.1} s, temperature {:.2}, threshold {:.2}",
-        held.len(),
-        phrases.len() - held.len(),
+        held_out,
+        training_split,
         100.0 * model.cross_validated_accuracy,
         model.cross_validated_reversals,
         model.temperature,
@@ -102,8 +148,8 @@ pub fn evaluate(
     )?;
     writeln!(out, "|---|---|---|---|")?;
     for (name, s) in [
-        ("intent model (MiniLM + calibrated linear)", &ours),
-        ("nearest reference sentence (MiniLM cosine)", &nearest),
+        ("intent model (MiniLM + calibrated linear)", ours),
+        ("nearest reference sentence (MiniLM cosine)", nearest),
     ] {
         let unclear: usize = (0..3).map(|t| s.confusion[t][2]).sum();
         writeln!(

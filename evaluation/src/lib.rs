@@ -11,16 +11,21 @@
 //! - [`observer_eval`]: the style observer on seeded baseline episodes, with its ceiling;
 //!   [`reasoner_styles`]: the Reasoner asked beside it.
 //! - [`agent_runs`]: the Actor-Reasoner variants over seeded episodes, with what they measured.
-//! - [`intent_eval`]: the instruction intent model on the corpus's held-out split.
+//! - [`intent_eval`]: the instruction intent model on the corpus's held-out split;
+//!   [`label_agreement`]: each verdict source against hand-labelled scenes.
+//! - [`calibration_runs`]: IRL of the humans' parameters from recorded trajectories.
 //! - [`runner`]: `eval`'s engine over all of these; [`tables`]: what it prints.
 //! - [`run_file`]: the files `eval --results` keeps; [`report`] turns them into the paper's
 //!   tables and figures ([`plots`]).
 
 pub mod actor_reasoner;
 pub mod agent_runs;
+pub mod calibration_runs;
 pub mod error;
 pub mod intent_eval;
+pub mod label_agreement;
 pub mod observer_eval;
+pub mod phrases;
 pub mod plots;
 pub mod reasoner_driver;
 pub mod reasoner_styles;

@@ -1,12 +1,16 @@
 //! Running style observers alongside simulated episodes and scoring them against the
 //! simulator's ground truth.
 
-use ipc_schema::{DrivingStyle, HvIntent, SceneFrame};
+use ipc_schema::{ConflictData, DrivingStyle, HvIntent, SceneFrame, VehicleState};
 use reasoner::observer::{Observation, ObserverConfig, StyleBelief, StyleObserver};
 use serde::{Deserialize, Serialize};
 use sim::World;
 use sim::metrics::{EpisodeRecord, FirstThrough};
 use world_model::kinematics::VEHICLE_LENGTH_M;
+
+/// A scene, each human's distance to its stop line and whether it was following a vehicle
+/// in its lane then.
+type PreviousScene = (SceneFrame, Vec<Option<f64>>, Vec<bool>);
 
 /// One observer per human, fed from scene frames as the Reasoner process would be.
 pub struct ObserverRun {
@@ -15,7 +19,7 @@ pub struct ObserverRun {
     observers: Vec<(u32, StyleObserver)>,
     /// The previous scene, each human's distance to its stop line and whether it was
     /// following a vehicle in its lane then.
-    previous: Option<(SceneFrame, Vec<Option<f64>>, Vec<bool>)>,
+    previous: Option<PreviousScene>,
     /// (human id, time since the interaction began, belief after that step)
     pub beliefs: Vec<(u32, f64, StyleBelief)>,
     started_at: Vec<(u32, f64)>,
@@ -97,64 +101,11 @@ impl ObserverRun {
         }
         let scene = world.scene_frame(world.step_count() as u64);
         let time_s = world.time_s();
-        if let Some((previous, to_line, following)) = self.previous.take()
-            && let (Ok(others), Ok(conflicts)) = (previous.others(), previous.conflicts())
+        if let Some(previous) = self.previous.take()
+            && let (Ok(others), Ok(conflicts)) = (previous.0.others(), previous.0.conflicts())
         {
             for (i, hv) in others.iter().enumerate() {
-                let Some(now) = world
-                    .vehicles()
-                    .iter()
-                    .find(|v| v.id == hv.vehicle_id && v.active)
-                else {
-                    continue;
-                };
-                let Ok(Some(obs)) =
-                    Observation::from_scene(&previous, i, now.accel_mps2, to_line[i])
-                else {
-                    continue;
-                };
-                // The interaction begins when the human first has a conflict with the AV.
-                if conflicts[i]
-                    .kind()
-                    .is_ok_and(|k| k != ipc_schema::ConflictKind::None)
-                    && !self.started_at.iter().any(|(id, _)| *id == hv.vehicle_id)
-                {
-                    self.started_at
-                        .push((hv.vehicle_id, time_s - world.config().dt_s));
-                }
-                let Some(start) = self
-                    .started_at
-                    .iter()
-                    .find(|(id, _)| *id == hv.vehicle_id)
-                    .map(|(_, t)| *t)
-                else {
-                    continue;
-                };
-                if let Some(steps) = self.recorded.as_mut() {
-                    let truth = world
-                        .vehicles()
-                        .iter()
-                        .find(|v| v.id == hv.vehicle_id)
-                        .and_then(|v| v.style);
-                    let t = time_s - world.config().dt_s;
-                    if let Ok(mut step) = reasoner::calibration::TrajectoryStep::new(
-                        &obs,
-                        t,
-                        truth,
-                        world.av().accel_mps2,
-                    ) {
-                        step.following = following.get(i).copied().unwrap_or(false);
-                        steps.push(step);
-                    }
-                }
-                if let Some((_, observer)) = self
-                    .observers
-                    .iter_mut()
-                    .find(|(id, _)| *id == hv.vehicle_id)
-                {
-                    let belief = observer.update(&obs);
-                    self.beliefs.push((hv.vehicle_id, time_s - start, belief));
-                }
+                self.observe_human(world, &previous, i, hv, conflicts, time_s);
             }
         }
         // The simulator knows the map: each human's distance from its front to its stop line,
@@ -179,6 +130,70 @@ impl ObserverRun {
             })
             .unwrap_or_default();
         self.previous = Some((scene, to_line, following));
+    }
+
+    /// Feeds human `i` of the previous scene (`hv`) to its observer, and to the recording,
+    /// once its interaction with the AV has begun (noting when it does); nothing when it has
+    /// left the world or the scene gives no observation of it.
+    fn observe_human(
+        &mut self,
+        world: &World,
+        previous: &PreviousScene,
+        i: usize,
+        hv: &VehicleState,
+        conflicts: &[ConflictData],
+        time_s: f64,
+    ) {
+        let (scene, to_line, following) = previous;
+        let Some(now) = world
+            .vehicles()
+            .iter()
+            .find(|v| v.id == hv.vehicle_id && v.active)
+        else {
+            return;
+        };
+        let Ok(Some(obs)) = Observation::from_scene(scene, i, now.accel_mps2, to_line[i]) else {
+            return;
+        };
+        // The interaction begins when the human first has a conflict with the AV.
+        if conflicts[i]
+            .kind()
+            .is_ok_and(|k| k != ipc_schema::ConflictKind::None)
+            && !self.started_at.iter().any(|(id, _)| *id == hv.vehicle_id)
+        {
+            self.started_at
+                .push((hv.vehicle_id, time_s - world.config().dt_s));
+        }
+        let Some(start) = self
+            .started_at
+            .iter()
+            .find(|(id, _)| *id == hv.vehicle_id)
+            .map(|(_, t)| *t)
+        else {
+            return;
+        };
+        if let Some(steps) = self.recorded.as_mut() {
+            let truth = world
+                .vehicles()
+                .iter()
+                .find(|v| v.id == hv.vehicle_id)
+                .and_then(|v| v.style);
+            let t = time_s - world.config().dt_s;
+            if let Ok(mut step) =
+                reasoner::calibration::TrajectoryStep::new(&obs, t, truth, world.av().accel_mps2)
+            {
+                step.following = following.get(i).copied().unwrap_or(false);
+                steps.push(step);
+            }
+        }
+        if let Some((_, observer)) = self
+            .observers
+            .iter_mut()
+            .find(|(id, _)| *id == hv.vehicle_id)
+        {
+            let belief = observer.update(&obs);
+            self.beliefs.push((hv.vehicle_id, time_s - start, belief));
+        }
     }
 }
 

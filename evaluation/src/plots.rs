@@ -162,39 +162,50 @@ fn vehicle_label(id: u32, style: Option<DrivingStyle>) -> String {
 }
 
 fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
+    let mut ids: Vec<u32> = run.trajectory.iter().map(|p| p.vehicle_id).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let root = SVGBackend::new(path, (1200, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let (left, right) = root.split_horizontally(580);
+    episode_map(&left, run, &ids)?;
+    episode_speeds(&right, run, &ids)?;
+    root.present().map_err(plot_err)?;
+    Ok(())
+}
+
+type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+
+/// The human's style by vehicle id (none for the AV).
+fn style_of(run: &EpisodeRun, id: u32) -> Option<DrivingStyle> {
+    if id == 0 {
+        None
+    } else {
+        run.record.spec.hvs.get(id as usize - 1).map(|(_, s)| *s)
+    }
+}
+
+/// One vehicle's points while it was in the world.
+fn trace(run: &EpisodeRun, id: u32) -> Vec<&TrajectoryPoint> {
+    run.trajectory
+        .iter()
+        .filter(|p| p.vehicle_id == id && p.active)
+        .collect()
+}
+
+/// The left panel: the map with each vehicle's path.
+fn episode_map(left: &Panel<'_>, run: &EpisodeRun, ids: &[u32]) -> Result<()> {
     let record = &run.record;
     let scenario = Scenario::get(record.scenario);
-    let ids: Vec<u32> = {
-        let mut ids: Vec<u32> = run.trajectory.iter().map(|p| p.vehicle_id).collect();
-        ids.sort_unstable();
-        ids.dedup();
-        ids
-    };
-    let style_of = |id: u32| -> Option<DrivingStyle> {
-        if id == 0 {
-            None
-        } else {
-            record.spec.hvs.get(id as usize - 1).map(|(_, s)| *s)
-        }
-    };
-    let trace = |id: u32| -> Vec<&TrajectoryPoint> {
-        run.trajectory
-            .iter()
-            .filter(|p| p.vehicle_id == id && p.active)
-            .collect()
-    };
     let (x_range, y_range) = match record.scenario {
         ScenarioKind::Merge => (0.0..160.0, -30.0..30.0),
         _ => (-70.0..70.0, -70.0..70.0),
     };
-    let root = SVGBackend::new(path, (1200, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err)?;
-    let (left, right) = root.split_horizontally(580);
     let title = format!(
         "{} episode {} under {}: {:?}",
         record.scenario, record.episode, record.policy, record.metrics.outcome
     );
-    let mut map = ChartBuilder::on(&left)
+    let mut map = ChartBuilder::on(left)
         .caption(title, ("sans-serif", 18))
         .margin(10)
         .x_label_area_size(35)
@@ -213,10 +224,10 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
         ))
         .map_err(plot_err)?;
     }
-    for &id in &ids {
-        let colour = style_colour(style_of(id));
-        let points = trace(id);
-        let name = vehicle_label(id, style_of(id));
+    for &id in ids {
+        let colour = style_colour(style_of(run, id));
+        let points = trace(run, id);
+        let name = vehicle_label(id, style_of(run, id));
         map.draw_series(LineSeries::new(
             points.iter().map(|p| (p.x_m, p.y_m)),
             colour.stroke_width(2),
@@ -238,6 +249,12 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
         .background_style(WHITE.mix(0.85))
         .draw()
         .map_err(plot_err)?;
+    Ok(())
+}
+
+/// The right panel: speeds over time, with what the humans said.
+fn episode_speeds(right: &Panel<'_>, run: &EpisodeRun, ids: &[u32]) -> Result<()> {
+    let record = &run.record;
     let t_max = run.trajectory.last().map_or(1.0, |p| p.time_s).max(1.0);
     let v_max = run
         .trajectory
@@ -245,7 +262,7 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
         .map(|p| p.speed_mps)
         .fold(1.0, f64::max)
         * 1.1;
-    let mut speed = ChartBuilder::on(&right)
+    let mut speed = ChartBuilder::on(right)
         .caption("speed over time (dots: one per second)", ("sans-serif", 18))
         .margin(10)
         .x_label_area_size(35)
@@ -258,15 +275,15 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
         .y_desc("speed (m/s)")
         .draw()
         .map_err(plot_err)?;
-    for &id in &ids {
-        let colour = style_colour(style_of(id));
+    for &id in ids {
+        let colour = style_colour(style_of(run, id));
         speed
             .draw_series(LineSeries::new(
-                trace(id).iter().map(|p| (p.time_s, p.speed_mps)),
+                trace(run, id).iter().map(|p| (p.time_s, p.speed_mps)),
                 colour.stroke_width(2),
             ))
             .map_err(plot_err)?
-            .label(vehicle_label(id, style_of(id)))
+            .label(vehicle_label(id, style_of(run, id)))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
             });
@@ -286,7 +303,6 @@ fn episode_plot(path: &Path, run: &EpisodeRun) -> Result<()> {
         .background_style(WHITE.mix(0.85))
         .draw()
         .map_err(plot_err)?;
-    root.present().map_err(plot_err)?;
     Ok(())
 }
 

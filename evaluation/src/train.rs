@@ -5,7 +5,7 @@
 
 use crate::reasoner_driver::{DriverStats, ReasonerDriver};
 use ipc_schema::ScenarioKind;
-use memory_index::{InsertionPolicy, MemoryStore, RetrievalConfig, StoreError};
+use memory_index::{InsertionPolicy, Memory, MemoryStore, RetrievalConfig, StoreError};
 use reasoner::Reasoner;
 use serde::{Deserialize, Serialize};
 use sim::{EpisodeKind, EpisodeSpec, RunOptions, WorldConfig, episode_seed, run_episode};
@@ -141,21 +141,17 @@ fn write_progress(path: &Path, p: &ProgressFile) -> Result<(), TrainError> {
     std::fs::rename(&tmp, path).map_err(|e| bad(e.to_string()))
 }
 
-/// Trains into `store`, resuming from its progress file; `on_episode` is called after each
-/// episode (progress bars).
-pub fn train(
-    store: &mut MemoryStore,
-    reasoner: &mut Reasoner,
+/// The progress file's state, checked against this run's settings, or a fresh one.
+fn resumed_progress(
+    progress_file: &Path,
     options: &TrainOptions,
-    mut on_episode: impl FnMut(&TrainProgress),
-) -> Result<u64, TrainError> {
-    let _lock = TrainLock::acquire(store.path())?;
-    let progress_file = progress_path(store.path());
-    let mut progress = match read_progress(&progress_file)? {
+    reasoner: &Reasoner,
+) -> Result<ProgressFile, TrainError> {
+    Ok(match read_progress(progress_file)? {
         Some(p) => {
             if p.seed != options.seed || p.reason_every_steps != options.reason_every_steps {
                 return Err(TrainError::Progress {
-                    path: progress_file,
+                    path: progress_file.to_path_buf(),
                     detail: format!(
                         "this memory was trained with --seed {} and a Reasoner call every {} steps; \
                          resume with the same settings or train into a new file",
@@ -171,10 +167,12 @@ pub fn train(
             model_tag: reasoner.model_tag(),
             done: BTreeMap::new(),
         },
-    };
-    let mut memory = store.load(options.retrieval)?;
-    // A crash after the records were written but before the progress file was: the records
-    // name their episode, so that episode counts as done.
+    })
+}
+
+/// A crash after the records were written but before the progress file was: the records name
+/// their episode, so that episode counts as done.
+fn count_written_episodes(progress: &mut ProgressFile, memory: &Memory, options: &TrainOptions) {
     for scenario in &options.scenarios {
         let key = scenario.as_str().to_string();
         let mut done = progress.done.get(&key).copied().unwrap_or(0);
@@ -191,6 +189,61 @@ pub fn train(
         }
         progress.done.insert(key, done);
     }
+}
+
+/// One training episode: the records the insertion filter kept, and the driver's counts.
+fn train_episode(
+    reasoner: &mut Reasoner,
+    memory: &mut Memory,
+    options: &TrainOptions,
+    scenario: ScenarioKind,
+    episode: u64,
+) -> Result<(Vec<memory_index::NewRecord>, DriverStats), TrainError> {
+    let seed = episode_seed(options.seed, episode);
+    let kind = EpisodeKind {
+        scenario,
+        hv_count: 1,
+        style: None,
+    };
+    let spec = EpisodeSpec::draw(kind, seed).map_err(sim::EpisodeError::from)?;
+    let mut driver = ReasonerDriver::new(
+        reasoner,
+        memory,
+        options.insertion,
+        options.reason_every_steps,
+        seed,
+    );
+    run_episode(
+        &spec,
+        episode,
+        1,
+        &mut driver,
+        RunOptions {
+            on_step: None,
+            config: &options.world,
+            full_length: false,
+            record_trajectory: false,
+            speech: Box::new(sim::speech::ReferenceSpeech::from_book(
+                options.world.phrase_book.as_ref(),
+            )),
+        },
+    )?;
+    Ok((std::mem::take(&mut driver.kept), driver.stats.clone()))
+}
+
+/// Trains into `store`, resuming from its progress file; `on_episode` is called after each
+/// episode (progress bars).
+pub fn train(
+    store: &mut MemoryStore,
+    reasoner: &mut Reasoner,
+    options: &TrainOptions,
+    mut on_episode: impl FnMut(&TrainProgress),
+) -> Result<u64, TrainError> {
+    let _lock = TrainLock::acquire(store.path())?;
+    let progress_file = progress_path(store.path());
+    let mut progress = resumed_progress(&progress_file, options, reasoner)?;
+    let mut memory = store.load(options.retrieval)?;
+    count_written_episodes(&mut progress, &memory, options);
     // Written now, so that the settings are bound to this memory even before an episode ends.
     write_progress(&progress_file, &progress)?;
     // Only this run's scenarios count: a memory may hold others trained by earlier runs.
@@ -209,37 +262,8 @@ pub fn train(
         let key = scenario.as_str().to_string();
         let start = progress.done.get(&key).copied().unwrap_or(0);
         for episode in start..options.episodes {
-            let seed = episode_seed(options.seed, episode);
-            let kind = EpisodeKind {
-                scenario: *scenario,
-                hv_count: 1,
-                style: None,
-            };
-            let spec = EpisodeSpec::draw(kind, seed).map_err(sim::EpisodeError::from)?;
-            let mut driver = ReasonerDriver::new(
-                reasoner,
-                &mut memory,
-                options.insertion,
-                options.reason_every_steps,
-                seed,
-            );
-            run_episode(
-                &spec,
-                episode,
-                1,
-                &mut driver,
-                RunOptions {
-                    on_step: None,
-                    config: &options.world,
-                    full_length: false,
-                    record_trajectory: false,
-                    speech: Box::new(sim::speech::ReferenceSpeech::from_book(
-                        options.world.phrase_book.as_ref(),
-                    )),
-                },
-            )?;
-            let records = std::mem::take(&mut driver.kept);
-            let stats = driver.stats.clone();
+            let (records, stats) =
+                train_episode(reasoner, &mut memory, options, *scenario, episode)?;
             store.append(&records)?;
             progress.done.insert(key.clone(), episode + 1);
             write_progress(&progress_file, &progress)?;

@@ -80,6 +80,17 @@ setting_enum!(
     }
 );
 
+setting_enum!(
+    /// Which part of a labelled phrase corpus a command reads (`--phrases-split`): training
+    /// speaks the training split, evaluation the held-out one, so no phrasing is both learnt
+    /// and tested.
+    CorpusSplit, "corpus split", default HeldOut {
+        Train => "train",
+        HeldOut => "heldout" | "held-out",
+        All => "all",
+    }
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;

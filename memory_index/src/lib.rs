@@ -17,10 +17,13 @@ pub mod insertion;
 pub mod kdtree;
 pub mod memory;
 pub mod record;
+mod row_codec;
 pub mod store;
+pub mod transfer;
 
 pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 pub use insertion::{InsertionDecision, InsertionPolicy};
 pub use memory::{Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode};
 pub use record::{Experience, MemoryRecord, NewRecord, Provenance, RecordJson};
 pub use store::{MemoryStore, StoreError};
+pub use transfer::{TransferError, export_jsonl, import_jsonl};

@@ -15,6 +15,7 @@
 use crate::features::{SCENARIO_DIM, ScenarioFeatures};
 use crate::memory::{Memory, RetrievalConfig};
 use crate::record::{Experience, NewRecord, Provenance};
+use crate::row_codec::{RecordRow, bytes_f32, experience_crc, f32_bytes};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
 use rusqlite::{Connection, OpenFlags, params};
 use std::collections::HashMap;
@@ -94,69 +95,6 @@ pub struct MemoryStore {
     version: i32,
 }
 
-fn f32_bytes(values: &[f32]) -> Vec<u8> {
-    values.iter().flat_map(|v| v.to_le_bytes()).collect()
-}
-
-fn bytes_f32(bytes: &[u8]) -> Option<Vec<f32>> {
-    bytes.len().is_multiple_of(4).then(|| {
-        bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect()
-    })
-}
-
-fn experience_crc(text: &str, embedding: &[u8]) -> i64 {
-    let mut h = crc32fast::Hasher::new();
-    h.update(text.as_bytes());
-    h.update(&[0]);
-    h.update(embedding);
-    h.finalize() as i64
-}
-
-struct RecordRow<'a> {
-    scenario: u8,
-    block_style: u8,
-    features: &'a [u8],
-    experience_id: i64,
-    intent: u8,
-    style: u8,
-    instruction: &'a str,
-    ehmi: &'a str,
-    action: u8,
-    episode_seed: i64,
-    step: i64,
-    model_tag: &'a str,
-    /// `None`: a row without it (schema 1), whose checksum never covered it.
-    said_intent: Option<u8>,
-}
-
-impl RecordRow<'_> {
-    fn crc(&self) -> i64 {
-        let mut h = crc32fast::Hasher::new();
-        h.update(&[
-            self.scenario,
-            self.block_style,
-            self.intent,
-            self.style,
-            self.action,
-        ]);
-        h.update(self.features);
-        h.update(&self.experience_id.to_le_bytes());
-        for text in [self.instruction, self.ehmi, self.model_tag] {
-            h.update(text.as_bytes());
-            h.update(&[0]);
-        }
-        h.update(&self.episode_seed.to_le_bytes());
-        h.update(&self.step.to_le_bytes());
-        if let Some(code) = self.said_intent {
-            h.update(&[code]);
-        }
-        h.finalize() as i64
-    }
-}
-
 impl MemoryStore {
     fn sqlite(&self) -> impl Fn(rusqlite::Error) -> StoreError + '_ {
         |source| classify(&self.path, source)
@@ -226,6 +164,7 @@ impl MemoryStore {
         }
     }
 
+    // Kept whole: the open-time checks run in a fixed order (id, version, integrity, upgrade) before any use.
     fn open_with(path: &Path, flags: OpenFlags) -> Result<Self, StoreError> {
         if !path.exists() {
             return Err(StoreError::Missing {
@@ -336,6 +275,7 @@ impl MemoryStore {
         }
     }
 
+    // Kept whole: one transaction: checks, experience dedup and record inserts commit or fail together.
     /// Appends `records` in one transaction; returns their ids. Nothing is written when any
     /// record is invalid.
     pub fn append(&mut self, records: &[NewRecord]) -> Result<Vec<u64>, StoreError> {
@@ -438,36 +378,7 @@ impl MemoryStore {
 
     /// Reads every record, checks it, and builds the in-memory indexes.
     pub fn load(&self, config: RetrievalConfig) -> Result<Memory, StoreError> {
-        let corrupt = |detail: String| StoreError::Corrupt {
-            path: self.path.clone(),
-            detail,
-        };
-        let mut embeddings: HashMap<i64, Vec<f32>> = HashMap::new();
-        {
-            let mut stmt = self
-                .conn
-                .prepare("SELECT id, text, embedding, crc FROM experiences")
-                .map_err(self.sqlite())?;
-            let mut rows = stmt.query([]).map_err(self.sqlite())?;
-            while let Some(row) = rows.next().map_err(self.sqlite())? {
-                let id: i64 = row.get(0).map_err(self.sqlite())?;
-                let text: String = row.get(1).map_err(self.sqlite())?;
-                let blob: Vec<u8> = row.get(2).map_err(self.sqlite())?;
-                let crc: i64 = row.get(3).map_err(self.sqlite())?;
-                if experience_crc(&text, &blob) != crc {
-                    return Err(corrupt(format!("experience {id}: checksum mismatch")));
-                }
-                let e = bytes_f32(&blob)
-                    .filter(|e| e.len() == self.dim)
-                    .ok_or_else(|| {
-                        corrupt(format!(
-                            "experience {id}: embedding of {} bytes",
-                            blob.len()
-                        ))
-                    })?;
-                embeddings.insert(id, e);
-            }
-        }
+        let embeddings = self.load_embeddings()?;
         let mut memory = Memory::new(self.dim, config);
         let said_intent_column = if self.version >= 2 {
             "said_intent"
@@ -480,90 +391,139 @@ impl MemoryStore {
             .map_err(self.sqlite())?;
         let mut rows = stmt.query([]).map_err(self.sqlite())?;
         while let Some(row) = rows.next().map_err(self.sqlite())? {
-            let id: i64 = row.get(0).map_err(self.sqlite())?;
-            let get_u8 = |i: usize| -> Result<u8, StoreError> {
-                let v: i64 = row.get(i).map_err(self.sqlite())?;
-                u8::try_from(v).map_err(|_| corrupt(format!("record {id}: column {i} holds {v}")))
-            };
-            let (scenario, block_style, intent, style, action) =
-                (get_u8(1)?, get_u8(2)?, get_u8(5)?, get_u8(6)?, get_u8(9)?);
-            let features_blob: Vec<u8> = row.get(3).map_err(self.sqlite())?;
-            let experience_id: i64 = row.get(4).map_err(self.sqlite())?;
-            let instruction: String = row.get(7).map_err(self.sqlite())?;
-            let ehmi: String = row.get(8).map_err(self.sqlite())?;
-            let episode_seed: i64 = row.get(10).map_err(self.sqlite())?;
-            let step: i64 = row.get(11).map_err(self.sqlite())?;
-            let model_tag: String = row.get(12).map_err(self.sqlite())?;
-            let crc: i64 = row.get(13).map_err(self.sqlite())?;
-            let said_intent = match row.get::<_, Option<i64>>(14).map_err(self.sqlite())? {
-                None => None,
-                Some(v) => Some(
-                    u8::try_from(v)
-                        .map_err(|_| corrupt(format!("record {id}: said_intent holds {v}")))?,
-                ),
-            };
-            let check = RecordRow {
-                scenario,
-                block_style,
-                features: &features_blob,
-                experience_id,
-                intent,
-                style,
-                instruction: &instruction,
-                ehmi: &ehmi,
-                action,
-                episode_seed,
-                step,
-                model_tag: &model_tag,
-                said_intent,
-            };
-            if check.crc() != crc {
-                return Err(corrupt(format!("record {id}: checksum mismatch")));
-            }
-            let bad_code = |e: ipc_schema::SchemaError| corrupt(format!("record {id}: {e}"));
-            let features = bytes_f32(&features_blob)
-                .filter(|f| f.len() == SCENARIO_DIM)
-                .map(|f| ScenarioFeatures(std::array::from_fn(|k| f[k])))
-                .ok_or_else(|| {
-                    corrupt(format!(
-                        "record {id}: features of {} bytes",
-                        features_blob.len()
-                    ))
-                })?;
-            let embedding = embeddings.get(&experience_id).cloned().ok_or_else(|| {
-                corrupt(format!(
-                    "record {id}: experience {experience_id} is missing"
-                ))
-            })?;
-            let record = NewRecord {
-                block_style: DrivingStyle::try_from(block_style).map_err(bad_code)?,
-                features,
-                experience: Experience {
-                    intent: HvIntent::try_from(intent).map_err(bad_code)?,
-                    style: DrivingStyle::try_from(style).map_err(bad_code)?,
-                    instruction,
-                    ehmi,
-                    said_intent: said_intent
-                        .map(HvIntent::try_from)
-                        .transpose()
-                        .map_err(bad_code)?,
-                },
-                embedding,
-                action: MetaAction::try_from(action).map_err(bad_code)?,
-                provenance: Provenance {
-                    scenario: ScenarioKind::try_from(scenario).map_err(bad_code)?,
-                    episode_seed: episode_seed as u64,
-                    step: u32::try_from(step)
-                        .map_err(|_| corrupt(format!("record {id}: step {step}")))?,
-                    model_tag,
-                },
-            };
+            let (id, record) = self.record_of(row, &embeddings)?;
             memory
                 .push(id as u64, record)
-                .map_err(|e| corrupt(format!("record {id}: {e}")))?;
+                .map_err(|e| self.corrupt(format!("record {id}: {e}")))?;
         }
         memory.rebuild();
         Ok(memory)
+    }
+
+    fn corrupt(&self, detail: String) -> StoreError {
+        StoreError::Corrupt {
+            path: self.path.clone(),
+            detail,
+        }
+    }
+
+    /// Every experience's embedding by id, each checked against its checksum and dimension.
+    fn load_embeddings(&self) -> Result<HashMap<i64, Vec<f32>>, StoreError> {
+        let corrupt = |detail: String| self.corrupt(detail);
+        let mut embeddings: HashMap<i64, Vec<f32>> = HashMap::new();
+        let mut stmt = self
+            .conn
+            .prepare("SELECT id, text, embedding, crc FROM experiences")
+            .map_err(self.sqlite())?;
+        let mut rows = stmt.query([]).map_err(self.sqlite())?;
+        while let Some(row) = rows.next().map_err(self.sqlite())? {
+            let id: i64 = row.get(0).map_err(self.sqlite())?;
+            let text: String = row.get(1).map_err(self.sqlite())?;
+            let blob: Vec<u8> = row.get(2).map_err(self.sqlite())?;
+            let crc: i64 = row.get(3).map_err(self.sqlite())?;
+            if experience_crc(&text, &blob) != crc {
+                return Err(corrupt(format!("experience {id}: checksum mismatch")));
+            }
+            let e = bytes_f32(&blob)
+                .filter(|e| e.len() == self.dim)
+                .ok_or_else(|| {
+                    corrupt(format!(
+                        "experience {id}: embedding of {} bytes",
+                        blob.len()
+                    ))
+                })?;
+            embeddings.insert(id, e);
+        }
+        Ok(embeddings)
+    }
+
+    /// One row of `records` (columns in `load`'s order), checked, with its embedding.
+    // Kept whole: decodes one row's columns in the SELECT's order, then checks checksum and codes.
+    fn record_of(
+        &self,
+        row: &rusqlite::Row<'_>,
+        embeddings: &HashMap<i64, Vec<f32>>,
+    ) -> Result<(i64, NewRecord), StoreError> {
+        let corrupt = |detail: String| self.corrupt(detail);
+        let id: i64 = row.get(0).map_err(self.sqlite())?;
+        let get_u8 = |i: usize| -> Result<u8, StoreError> {
+            let v: i64 = row.get(i).map_err(self.sqlite())?;
+            u8::try_from(v).map_err(|_| corrupt(format!("record {id}: column {i} holds {v}")))
+        };
+        let (scenario, block_style, intent, style, action) =
+            (get_u8(1)?, get_u8(2)?, get_u8(5)?, get_u8(6)?, get_u8(9)?);
+        let features_blob: Vec<u8> = row.get(3).map_err(self.sqlite())?;
+        let experience_id: i64 = row.get(4).map_err(self.sqlite())?;
+        let instruction: String = row.get(7).map_err(self.sqlite())?;
+        let ehmi: String = row.get(8).map_err(self.sqlite())?;
+        let episode_seed: i64 = row.get(10).map_err(self.sqlite())?;
+        let step: i64 = row.get(11).map_err(self.sqlite())?;
+        let model_tag: String = row.get(12).map_err(self.sqlite())?;
+        let crc: i64 = row.get(13).map_err(self.sqlite())?;
+        let said_intent = match row.get::<_, Option<i64>>(14).map_err(self.sqlite())? {
+            None => None,
+            Some(v) => Some(
+                u8::try_from(v)
+                    .map_err(|_| corrupt(format!("record {id}: said_intent holds {v}")))?,
+            ),
+        };
+        let check = RecordRow {
+            scenario,
+            block_style,
+            features: &features_blob,
+            experience_id,
+            intent,
+            style,
+            instruction: &instruction,
+            ehmi: &ehmi,
+            action,
+            episode_seed,
+            step,
+            model_tag: &model_tag,
+            said_intent,
+        };
+        if check.crc() != crc {
+            return Err(corrupt(format!("record {id}: checksum mismatch")));
+        }
+        let bad_code = |e: ipc_schema::SchemaError| corrupt(format!("record {id}: {e}"));
+        let features = bytes_f32(&features_blob)
+            .filter(|f| f.len() == SCENARIO_DIM)
+            .map(|f| ScenarioFeatures(std::array::from_fn(|k| f[k])))
+            .ok_or_else(|| {
+                corrupt(format!(
+                    "record {id}: features of {} bytes",
+                    features_blob.len()
+                ))
+            })?;
+        let embedding = embeddings.get(&experience_id).cloned().ok_or_else(|| {
+            corrupt(format!(
+                "record {id}: experience {experience_id} is missing"
+            ))
+        })?;
+        let record = NewRecord {
+            block_style: DrivingStyle::try_from(block_style).map_err(bad_code)?,
+            features,
+            experience: Experience {
+                intent: HvIntent::try_from(intent).map_err(bad_code)?,
+                style: DrivingStyle::try_from(style).map_err(bad_code)?,
+                instruction,
+                ehmi,
+                said_intent: said_intent
+                    .map(HvIntent::try_from)
+                    .transpose()
+                    .map_err(bad_code)?,
+            },
+            embedding,
+            action: MetaAction::try_from(action).map_err(bad_code)?,
+            provenance: Provenance {
+                scenario: ScenarioKind::try_from(scenario).map_err(bad_code)?,
+                episode_seed: episode_seed as u64,
+                step: u32::try_from(step)
+                    .map_err(|_| corrupt(format!("record {id}: step {step}")))?,
+                model_tag,
+            },
+        };
+        Ok((id, record))
     }
 }
 

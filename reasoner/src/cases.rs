@@ -2,6 +2,7 @@
 //! scene frames the Reasoner would have seen, with a person's labels of intent and style.
 //! The labelled set (`data/reasoner/labelled_scenes.json`) measures what the model can do.
 
+use ipc_schema::mirror::SceneFrameJson;
 use ipc_schema::{
     ConflictData, ConflictKind, DrivingStyle, HvIntent, MetaAction, ScenarioKind, SceneFrame,
     TTCP_NEVER_S, VehicleRole, VehicleState,
@@ -53,6 +54,62 @@ pub enum CaseError {
     Invalid { id: String, detail: String },
     #[error("scene cases: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("neither a scene frame, a list of frames nor scene cases: {0}")]
+    NotAScene(serde_json::Error),
+    #[error("scene frame: {0}")]
+    Frame(#[from] ipc_schema::SchemaError),
+}
+
+/// One stream of frames to reason over: a scene file's frames or one case's reconstruction.
+#[derive(Clone, Debug)]
+pub struct SceneStream {
+    pub id: String,
+    /// Oldest first; the Reasoner is asked on the last.
+    pub frames: Vec<SceneFrame>,
+    pub instruction: Option<String>,
+    pub case: Option<SceneCase>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum SceneInput {
+    Cases(Vec<SceneCase>),
+    Case(Box<SceneCase>),
+    Frames(Vec<SceneFrameJson>),
+    Frame(Box<SceneFrameJson>),
+}
+
+/// The streams in a scene file: a scene frame (JSON mirror), a list of frames oldest first,
+/// one scene case or a list of them (cases through the checked parser, so bad values are named).
+pub fn read_scene_input(text: &str) -> Result<Vec<SceneStream>, CaseError> {
+    let input: SceneInput = serde_json::from_str(text).map_err(CaseError::NotAScene)?;
+    let frames = |list: Vec<SceneFrameJson>| -> Result<Vec<SceneFrame>, CaseError> {
+        Ok(list
+            .iter()
+            .map(SceneFrame::try_from)
+            .collect::<Result<_, _>>()?)
+    };
+    let of_frames = |frames: Vec<SceneFrame>| SceneStream {
+        id: "scene".into(),
+        frames,
+        instruction: None,
+        case: None,
+    };
+    let cases = match input {
+        SceneInput::Frame(f) => return Ok(vec![of_frames(frames(vec![*f])?)]),
+        SceneInput::Frames(list) => return Ok(vec![of_frames(frames(list)?)]),
+        SceneInput::Case(c) => vec![*c],
+        SceneInput::Cases(cases) => cases,
+    };
+    Ok(parse_cases(&serde_json::to_string(&cases)?)?
+        .into_iter()
+        .map(|c| SceneStream {
+            id: c.id.clone(),
+            frames: c.frames(),
+            instruction: c.instruction.clone(),
+            case: Some(c),
+        })
+        .collect())
 }
 
 pub fn parse_cases(text: &str) -> Result<Vec<SceneCase>, CaseError> {

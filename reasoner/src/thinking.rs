@@ -156,6 +156,7 @@ impl Reasoner {
         Ok(v)
     }
 
+    // Kept whole: one decode on one cursor: the fields are asked in chain order and timed as one pass.
     /// The chain of thought, field by field, into one continuation of the cached prefix:
     /// the (training) reasoning line, then intention, style, action, each scored over its
     /// options and pooled with the evidence before it is written into the chain, then the

@@ -75,39 +75,7 @@ impl EpisodeSpec {
             kind.scenario.code() as u64,
             kind.hv_count as u64,
         ]));
-        let n_routes = scenario.routes.len();
-        let conflicts = |a: usize, b: usize| !scenario.pair(a, b).conflicts.is_empty();
-        // Rejection sampling: routes on distinct entries, at least one conflict with the AV.
-        let mut draws = 0;
-        let routes: Vec<usize> = loop {
-            draws += 1;
-            if draws > MAX_ROUTE_DRAWS {
-                return Err(SpecError::NoConflictingRoutes {
-                    scenario: kind.scenario,
-                    hv_count: kind.hv_count,
-                });
-            }
-            let av = rng.below(n_routes);
-            let mut chosen = vec![av];
-            let mut ok = true;
-            for _ in 0..kind.hv_count {
-                let free: Vec<usize> = (0..n_routes)
-                    .filter(|&r| {
-                        chosen
-                            .iter()
-                            .all(|&c| scenario.routes[c].entry != scenario.routes[r].entry)
-                    })
-                    .collect();
-                if free.is_empty() {
-                    ok = false;
-                    break;
-                }
-                chosen.push(*rng.choose(&free));
-            }
-            if ok && chosen[1..].iter().any(|&hv| conflicts(av, hv)) {
-                break chosen;
-            }
-        };
+        let routes = draw_routes(&scenario, kind, &mut rng)?;
         let vehicle = |route: usize, rng: &mut Rng| {
             let start_s_m = match kind.scenario {
                 ScenarioKind::Merge => 0.0,
@@ -139,6 +107,48 @@ impl EpisodeSpec {
             av,
             hvs,
         })
+    }
+}
+
+/// Rejection sampling of the routes, the AV's first: every vehicle on its own entry and at
+/// least one human in conflict with the AV.
+fn draw_routes(
+    scenario: &Scenario,
+    kind: EpisodeKind,
+    rng: &mut Rng,
+) -> Result<Vec<usize>, SpecError> {
+    let n_routes = scenario.routes.len();
+    let conflicts = |a: usize, b: usize| !scenario.pair(a, b).conflicts.is_empty();
+    // Rejection sampling: routes on distinct entries, at least one conflict with the AV.
+    let mut draws = 0;
+    loop {
+        draws += 1;
+        if draws > MAX_ROUTE_DRAWS {
+            return Err(SpecError::NoConflictingRoutes {
+                scenario: kind.scenario,
+                hv_count: kind.hv_count,
+            });
+        }
+        let av = rng.below(n_routes);
+        let mut chosen = vec![av];
+        let mut ok = true;
+        for _ in 0..kind.hv_count {
+            let free: Vec<usize> = (0..n_routes)
+                .filter(|&r| {
+                    chosen
+                        .iter()
+                        .all(|&c| scenario.routes[c].entry != scenario.routes[r].entry)
+                })
+                .collect();
+            if free.is_empty() {
+                ok = false;
+                break;
+            }
+            chosen.push(*rng.choose(&free));
+        }
+        if ok && chosen[1..].iter().any(|&hv| conflicts(av, hv)) {
+            return Ok(chosen);
+        }
     }
 }
 

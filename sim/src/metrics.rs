@@ -212,6 +212,24 @@ impl EpisodeMonitor {
                 self.hv_hv_collisions += 1;
             }
         }
+        self.observe_zones(world, t_prev, dt);
+        self.observe_conflicts(world, dt);
+        if let Some((gap, v_leader)) = world.leader_of(0) {
+            let closing = av.speed_mps - v_leader;
+            if closing > 1e-6 {
+                self.min_ttc = self.min_ttc.min(gap.max(0.0) / closing);
+            }
+        }
+        for (i, v) in vehicles.iter().enumerate() {
+            self.prev_s[i] = v.s_m;
+        }
+    }
+
+    /// Entry and exit of each conflict zone, and whether its second vehicle came dangerously
+    /// close when the first left.
+    fn observe_zones(&mut self, world: &World, t_prev: f64, dt: f64) {
+        let vehicles = world.vehicles();
+        let av = &vehicles[0];
         for z in &mut self.zones {
             let (sa0, sa1) = (self.prev_s[0], av.s_m);
             let (sh0, sh1) = (self.prev_s[z.hv], vehicles[z.hv].s_m);
@@ -269,7 +287,12 @@ impl EpisodeMonitor {
                 }
             }
         }
-        // Minimum TTC and standstill over unresolved conflicts.
+    }
+
+    /// Standstill (deadlock) and the minimum TTC over the conflicts still unresolved.
+    fn observe_conflicts(&mut self, world: &World, dt: f64) {
+        let vehicles = world.vehicles();
+        let av = &vehicles[0];
         for (hv, h) in vehicles.iter().enumerate().skip(1) {
             let Some(conflict) = world.active_conflict(0, hv) else {
                 self.standstill_s[hv] = 0.0;
@@ -306,15 +329,6 @@ impl EpisodeMonitor {
             {
                 self.min_ttc = self.min_ttc.min(ain.max(hin));
             }
-        }
-        if let Some((gap, v_leader)) = world.leader_of(0) {
-            let closing = av.speed_mps - v_leader;
-            if closing > 1e-6 {
-                self.min_ttc = self.min_ttc.min(gap.max(0.0) / closing);
-            }
-        }
-        for (i, v) in vehicles.iter().enumerate() {
-            self.prev_s[i] = v.s_m;
         }
     }
 

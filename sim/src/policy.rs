@@ -112,6 +112,7 @@ impl Policy for PriorityIdm {
         self.standoff_s = 0.0;
     }
 
+    // Kept whole: the go/yield rule for each human reads top to bottom on AV state computed once.
     fn act(&mut self, world: &World) -> AvCommand {
         if self.committed.len() != world.vehicles().len() {
             self.reset(world);

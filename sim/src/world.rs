@@ -113,6 +113,58 @@ pub struct World {
     counterfactual_accels_mps2: Option<Vec<[f64; 3]>>,
 }
 
+/// Vehicle `index` (the AV when `style` is `None`) at its start on its route, after checking
+/// the route exists in the scenario `kind` and the initial state is finite and non-negative.
+fn initial_vehicle(
+    scenario: &Scenario,
+    kind: ScenarioKind,
+    config: &WorldConfig,
+    index: usize,
+    vspec: &VehicleSpec,
+    style: Option<DrivingStyle>,
+) -> Result<Vehicle, SimError> {
+    let route = scenario
+        .route_index(&vspec.route)
+        .ok_or_else(|| SimError::UnknownRoute {
+            scenario: kind,
+            route: vspec.route.clone(),
+        })?;
+    for (what, value) in [
+        ("start_s_m", vspec.start_s_m),
+        ("start_speed_mps", vspec.start_speed_mps),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(SimError::BadInitialState {
+                vehicle: index,
+                what,
+                value,
+            });
+        }
+    }
+    let speed_limit_mps = match style {
+        None => config.av_speed_limit_mps,
+        Some(style) => config.game.style(style).target_speed_mps,
+    };
+    Ok(Vehicle {
+        id: index as u32,
+        role: if style.is_none() {
+            VehicleRole::Av
+        } else {
+            VehicleRole::Hv
+        },
+        style,
+        route,
+        s_m: vspec.start_s_m,
+        // Drawn speeds reach 9 m/s (the reference's range); nobody starts above
+        // their own limit (8 m/s for the AV and conservative humans).
+        speed_mps: vspec.start_speed_mps.min(speed_limit_mps),
+        accel_mps2: 0.0,
+        speed_limit_mps,
+        pose: scenario.routes[route].path.pose_at(vspec.start_s_m),
+        active: true,
+    })
+}
+
 impl World {
     pub fn new(
         spec: &EpisodeSpec,
@@ -136,47 +188,14 @@ impl World {
         let all =
             std::iter::once((&spec.av, None)).chain(spec.hvs.iter().map(|(v, s)| (v, Some(*s))));
         for (index, (vspec, style)) in all.enumerate() {
-            let route =
-                scenario
-                    .route_index(&vspec.route)
-                    .ok_or_else(|| SimError::UnknownRoute {
-                        scenario: spec.scenario,
-                        route: vspec.route.clone(),
-                    })?;
-            for (what, value) in [
-                ("start_s_m", vspec.start_s_m),
-                ("start_speed_mps", vspec.start_speed_mps),
-            ] {
-                if !(value.is_finite() && value >= 0.0) {
-                    return Err(SimError::BadInitialState {
-                        vehicle: index,
-                        what,
-                        value,
-                    });
-                }
-            }
-            let speed_limit_mps = match style {
-                None => config.av_speed_limit_mps,
-                Some(style) => config.game.style(style).target_speed_mps,
-            };
-            vehicles.push(Vehicle {
-                id: index as u32,
-                role: if style.is_none() {
-                    VehicleRole::Av
-                } else {
-                    VehicleRole::Hv
-                },
+            vehicles.push(initial_vehicle(
+                &scenario,
+                spec.scenario,
+                &config,
+                index,
+                vspec,
                 style,
-                route,
-                s_m: vspec.start_s_m,
-                // Drawn speeds reach 9 m/s (the reference's range); nobody starts above
-                // their own limit (8 m/s for the AV and conservative humans).
-                speed_mps: vspec.start_speed_mps.min(speed_limit_mps),
-                accel_mps2: 0.0,
-                speed_limit_mps,
-                pose: scenario.routes[route].path.pose_at(vspec.start_s_m),
-                active: true,
-            });
+            )?);
         }
         let n = vehicles.len();
         let counterfactual_accels_mps2 = config.keep_counterfactuals.then(|| vec![[0.0; 3]; n]);

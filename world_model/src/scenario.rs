@@ -212,14 +212,15 @@ impl Scenario {
 
 /// Shared lanes and crossing points of two paths.
 fn relate(first: &Path, second: &Path) -> RoutePair {
-    let mut pair = RoutePair::default();
-    // Shared stretches: runs of samples of `first` lying on `second`, in the same direction.
-    let samples: Vec<f64> = {
-        let n = (first.length_m() / SHARED_SAMPLE_STEP_M).ceil() as usize;
-        (0..=n)
-            .map(|k| (k as f64 * SHARED_SAMPLE_STEP_M).min(first.length_m()))
-            .collect()
-    };
+    let (shared, mut conflicts) = shared_sections(first, second);
+    conflicts.extend(crossings(first, second, &shared));
+    conflicts.sort_by(|a, b| a.s_first.total_cmp(&b.s_first));
+    RoutePair { conflicts, shared }
+}
+
+/// Runs of sample indices of `first` lying on `second` in the same direction, as inclusive
+/// `(start, end)` index pairs into `samples`.
+fn runs_on_second(first: &Path, second: &Path, samples: &[f64]) -> Vec<(usize, usize)> {
     let mut run_start: Option<usize> = None;
     let mut runs = Vec::new();
     for (i, &s1) in samples.iter().enumerate() {
@@ -239,7 +240,22 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
     if let Some(start) = run_start {
         runs.push((start, samples.len() - 1));
     }
-    for (start, end) in runs {
+    runs
+}
+
+/// The stretches `first` shares with `second` (same lane, same direction), in order along
+/// `first`, with the merging conflict at the start of each one that is not a common entry.
+fn shared_sections(first: &Path, second: &Path) -> (Vec<SharedSection>, Vec<ConflictPoint>) {
+    let mut shared = Vec::new();
+    let mut merges = Vec::new();
+    // Shared stretches: runs of samples of `first` lying on `second`, in the same direction.
+    let samples: Vec<f64> = {
+        let n = (first.length_m() / SHARED_SAMPLE_STEP_M).ceil() as usize;
+        (0..=n)
+            .map(|k| (k as f64 * SHARED_SAMPLE_STEP_M).min(first.length_m()))
+            .collect()
+    };
+    for (start, end) in runs_on_second(first, second, &samples) {
         let (s1_start, s1_end) = (samples[start], samples[end]);
         if s1_end - s1_start < MIN_SHARED_LENGTH_M {
             continue;
@@ -259,7 +275,7 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
             // where they come within a vehicle width of each other.
             let s_first = converge_point(first, second, section.s_first_start);
             let s_second = converge_point(second, first, section.s_second_start);
-            pair.conflicts.push(ConflictPoint {
+            merges.push(ConflictPoint {
                 kind: ConflictKind::Merging,
                 point: first.pose_at(s_first).position,
                 point_on_second: second.pose_at(s_second).position,
@@ -267,11 +283,16 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
                 s_second,
             });
         }
-        pair.shared.push(section);
+        shared.push(section);
     }
-    // Crossings: proper segment intersections away from the shared stretches.
+    (shared, merges)
+}
+
+/// Crossings of `first` and `second`: proper segment intersections away from the `shared`
+/// stretches, in segment order, skipping any within a metre (along `first`) of one found.
+fn crossings(first: &Path, second: &Path, shared: &[SharedSection]) -> Vec<ConflictPoint> {
     let near_shared = |s1: f64| {
-        pair.shared
+        shared
             .iter()
             .any(|sec| s1 > sec.s_first_start - 2.0 && s1 < sec.s_first_end + 2.0)
     };
@@ -307,10 +328,7 @@ fn relate(first: &Path, second: &Path) -> RoutePair {
             });
         }
     }
-    pair.conflicts.extend(crossings);
-    pair.conflicts
-        .sort_by(|a, b| a.s_first.total_cmp(&b.s_first));
-    pair
+    crossings
 }
 
 /// Walking back along `path` from `s_joined`, the last arc length still within one vehicle

@@ -35,75 +35,101 @@ pub(super) fn accuracy(
     )?;
     let mut lines: Vec<(String, [Option<f64>; 3])> = Vec::new();
     for run in runs.iter().filter(|r| r.is_nominal()) {
-        for a in &run.agent {
-            writeln!(
-                md,
-                "| {} | {} | Reasoner verdict ({}) | {} | {} | {} | {} | {} | {} | `{}` |",
-                a.scenario,
-                run.hvs,
-                a.policy,
-                accuracy_cell(a.style_correct[0], a.style_total[0]),
-                accuracy_cell(a.style_correct[1], a.style_total[1]),
-                accuracy_cell(a.style_correct[2], a.style_total[2]),
-                accuracy_cell(a.intent_correct[0], a.intent_total[0]),
-                accuracy_cell(a.intent_correct[1], a.intent_total[1]),
-                accuracy_cell(a.intent_correct[2], a.intent_total[2]),
-                run.name
-            )?;
-            let label = format!("{} Reasoner verdict", a.scenario);
-            // One line per scenario: the first run (by name) of the full method.
-            if a.policy == "actor-reasoner"
-                && run.hvs == 1
-                && !lines.iter().any(|(l, _)| *l == label)
-            {
-                let share = |k: usize| {
-                    (a.style_total[k] > 0)
-                        .then(|| a.style_correct[k] as f64 / a.style_total[k] as f64)
-                };
-                lines.push((label, [share(0), share(1), share(2)]));
-            }
+        agent_rows(md, run, &mut lines)?;
+        observer_rows(md, run)?;
+    }
+    reasoner_style_rows(md, runs)?;
+    words_section(md, runs)?;
+    if !lines.is_empty() {
+        let name = "style_accuracy_over_time.svg";
+        crate::plots::accuracy_over_time(&plot_dir.join(name), &lines)?;
+        writeln!(md, "\n![style accuracy over time]({plot_link}/{name})")?;
+    }
+    writeln!(md)?;
+    Ok(())
+}
+
+/// The Actor-Reasoner runs' verdicts over time; the full method's first run per scenario also
+/// becomes a line of the plot.
+fn agent_rows(
+    md: &mut String,
+    run: &RunFile,
+    lines: &mut Vec<(String, [Option<f64>; 3])>,
+) -> Result<()> {
+    for a in &run.agent {
+        writeln!(
+            md,
+            "| {} | {} | Reasoner verdict ({}) | {} | {} | {} | {} | {} | {} | `{}` |",
+            a.scenario,
+            run.hvs,
+            a.policy,
+            accuracy_cell(a.style_correct[0], a.style_total[0]),
+            accuracy_cell(a.style_correct[1], a.style_total[1]),
+            accuracy_cell(a.style_correct[2], a.style_total[2]),
+            accuracy_cell(a.intent_correct[0], a.intent_total[0]),
+            accuracy_cell(a.intent_correct[1], a.intent_total[1]),
+            accuracy_cell(a.intent_correct[2], a.intent_total[2]),
+            run.name
+        )?;
+        let label = format!("{} Reasoner verdict", a.scenario);
+        // One line per scenario: the first run (by name) of the full method.
+        if a.policy == "actor-reasoner" && run.hvs == 1 && !lines.iter().any(|(l, _)| *l == label) {
+            let share = |k: usize| {
+                (a.style_total[k] > 0).then(|| a.style_correct[k] as f64 / a.style_total[k] as f64)
+            };
+            lines.push((label, [share(0), share(1), share(2)]));
         }
-        for o in run.observer.iter().filter(|o| o.true_style.is_none()) {
-            let s = &o.score;
-            let cell = |k: usize, correct: &[usize], total: &[usize]| {
-                accuracy_cell(
-                    correct.get(k).copied().unwrap_or(0) as u64,
-                    total.get(k).copied().unwrap_or(0) as u64,
-                )
+    }
+    Ok(())
+}
+
+/// The motion observer on baseline runs, and the ceiling where the run measured it.
+fn observer_rows(md: &mut String, run: &RunFile) -> Result<()> {
+    for o in run.observer.iter().filter(|o| o.true_style.is_none()) {
+        let s = &o.score;
+        let cell = |k: usize, correct: &[usize], total: &[usize]| {
+            accuracy_cell(
+                correct.get(k).copied().unwrap_or(0) as u64,
+                total.get(k).copied().unwrap_or(0) as u64,
+            )
+        };
+        writeln!(
+            md,
+            "| {} | {} | motion observer ({} runs) | {} | {} | {} | {} | {} | {} | `{}` |",
+            o.scenario,
+            run.hvs,
+            o.policy,
+            cell(0, &s.style_correct, &s.style_total),
+            cell(1, &s.style_correct, &s.style_total),
+            cell(2, &s.style_correct, &s.style_total),
+            cell(0, &s.intent_correct, &s.intent_total),
+            cell(1, &s.intent_correct, &s.intent_total),
+            cell(2, &s.intent_correct, &s.intent_total),
+            run.name
+        )?;
+        if s.best_style_share(0).is_some() {
+            let ceiling = |k: usize| {
+                s.best_style_share(k)
+                    .map_or("-".into(), |x| format!("{:.0} %", 100.0 * x))
             };
             writeln!(
                 md,
-                "| {} | {} | motion observer ({} runs) | {} | {} | {} | {} | {} | {} | `{}` |",
+                "| {} | {} | ceiling: perfect observer of motion ({} runs) | {} | {} | {} | - | - | - | `{}` |",
                 o.scenario,
                 run.hvs,
                 o.policy,
-                cell(0, &s.style_correct, &s.style_total),
-                cell(1, &s.style_correct, &s.style_total),
-                cell(2, &s.style_correct, &s.style_total),
-                cell(0, &s.intent_correct, &s.intent_total),
-                cell(1, &s.intent_correct, &s.intent_total),
-                cell(2, &s.intent_correct, &s.intent_total),
+                ceiling(0),
+                ceiling(1),
+                ceiling(2),
                 run.name
             )?;
-            if s.best_style_share(0).is_some() {
-                let ceiling = |k: usize| {
-                    s.best_style_share(k)
-                        .map_or("-".into(), |x| format!("{:.0} %", 100.0 * x))
-                };
-                writeln!(
-                    md,
-                    "| {} | {} | ceiling: perfect observer of motion ({} runs) | {} | {} | {} | - | - | - | `{}` |",
-                    o.scenario,
-                    run.hvs,
-                    o.policy,
-                    ceiling(0),
-                    ceiling(1),
-                    ceiling(2),
-                    run.name
-                )?;
-            }
         }
     }
+    Ok(())
+}
+
+/// The Reasoner asked beside the observer: the fused verdict and the LLM's own answer.
+fn reasoner_style_rows(md: &mut String, runs: &[RunFile]) -> Result<()> {
     for run in runs.iter().filter(|r| r.is_nominal()) {
         for row in &run.reasoner_styles {
             let score = &row.score;
@@ -131,6 +157,11 @@ pub(super) fn accuracy(
             }
         }
     }
+    Ok(())
+}
+
+/// Every spoken instruction as the intent model understood it.
+fn words_section(md: &mut String, runs: &[RunFile]) -> Result<()> {
     let heard: Vec<(&RunFile, &crate::agent_runs::AgentReport)> = runs
         .iter()
         .flat_map(|run| run.agent.iter().map(move |a| (run, a)))
@@ -156,12 +187,6 @@ pub(super) fn accuracy(
             )?;
         }
     }
-    if !lines.is_empty() {
-        let name = "style_accuracy_over_time.svg";
-        crate::plots::accuracy_over_time(&plot_dir.join(name), &lines)?;
-        writeln!(md, "\n![style accuracy over time]({plot_link}/{name})")?;
-    }
-    writeln!(md)?;
     Ok(())
 }
 
@@ -210,6 +235,11 @@ pub(super) fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBenc
             }
         )?;
     }
+    retrieval_against_memory_size(md, bench)
+}
+
+/// The retrieval benchmark's rows, partitioned beside unpartitioned, per memory size.
+fn retrieval_against_memory_size(md: &mut String, bench: Option<&RetrievalBench>) -> Result<()> {
     writeln!(md, "\n## Retrieval time against memory size\n")?;
     match bench {
         None => writeln!(

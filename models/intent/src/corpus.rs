@@ -9,6 +9,16 @@ pub struct LabelledPhrase {
     pub text: String,
 }
 
+impl LabelledPhrase {
+    pub fn in_split(&self, split: ipc_schema::CorpusSplit) -> bool {
+        match split {
+            ipc_schema::CorpusSplit::Train => !self.held_out,
+            ipc_schema::CorpusSplit::HeldOut => self.held_out,
+            ipc_schema::CorpusSplit::All => true,
+        }
+    }
+}
+
 /// Parses the corpus: one phrase per line, `intent<TAB>split<TAB>text`, split `train` or
 /// `heldout`; `#` starts a comment line.
 pub fn parse_corpus(text: &str) -> Result<Vec<LabelledPhrase>, IntentError> {

@@ -358,6 +358,45 @@ fn fit_temperature(held: &[([f64; 3], usize, usize)]) -> f64 {
     (0.5 * (lo + hi)).exp()
 }
 
+/// The indices `0..n` in the order of a shuffle seeded by `seed` (xorshift, Fisher-Yates).
+fn shuffled_order(n: usize, seed: u64) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    for i in (1..order.len()).rev() {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        order.swap(i, (state % (i as u64 + 1)) as usize);
+    }
+    order
+}
+
+/// `(logits, class, index)` of each example, by the model fitted on the other (shuffled) folds.
+fn cross_validated_logits(
+    embeddings: &[Vec<(u32, f32)>],
+    ys: &[usize],
+    dim: usize,
+    training: &IntentTraining,
+) -> Vec<([f64; 3], usize, usize)> {
+    let order = shuffled_order(embeddings.len(), training.seed);
+    let folds = training.folds.clamp(2, embeddings.len().max(2));
+    let mut held = Vec::with_capacity(embeddings.len());
+    for fold in 0..folds {
+        let (mut xs, mut fold_ys, mut test) = (Vec::new(), Vec::new(), Vec::new());
+        for (rank, &i) in order.iter().enumerate() {
+            if rank % folds == fold {
+                test.push(i);
+            } else {
+                xs.push(embeddings[i].as_slice());
+                fold_ys.push(ys[i]);
+            }
+        }
+        let w = fit(&xs, &fold_ys, dim, training);
+        held.extend(test.iter().map(|&i| (logits(&w, &embeddings[i]), ys[i], i)));
+    }
+    held
+}
+
 /// The file name under which the model of the shipped corpus trained with `training` is kept:
 /// it changes whenever the corpus or the settings do.
 pub fn default_model_file_name(training: &IntentTraining) -> String {
@@ -410,31 +449,7 @@ impl IntentModel {
             .map(|(e, t)| features(e, t, training))
             .collect();
         let dim = embedding_dim + training.extra_dims();
-        // Folds by a seeded shuffle, for the cross-validated temperature.
-        let mut order: Vec<usize> = (0..embeddings.len()).collect();
-        let mut state = training.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        for i in (1..order.len()).rev() {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            order.swap(i, (state % (i as u64 + 1)) as usize);
-        }
-        let folds = training.folds.clamp(2, embeddings.len().max(2));
-        let mut held = Vec::with_capacity(embeddings.len());
-        for fold in 0..folds {
-            let (mut xs, mut fold_ys) = (Vec::new(), Vec::new());
-            let mut test = Vec::new();
-            for (rank, &i) in order.iter().enumerate() {
-                if rank % folds == fold {
-                    test.push(i);
-                } else {
-                    xs.push(embeddings[i].as_slice());
-                    fold_ys.push(ys[i]);
-                }
-            }
-            let w = fit(&xs, &fold_ys, dim, training);
-            held.extend(test.iter().map(|&i| (logits(&w, &embeddings[i]), ys[i], i)));
-        }
+        let held = cross_validated_logits(&embeddings, ys, dim, training);
         let temperature = fit_temperature(&held);
         // The threshold below which the answer is unclear, chosen like the temperature: on the
         // cross-validated answers, maximising correct answers minus REVERSAL_COST for each rush

@@ -76,6 +76,7 @@ fn party(word: &str) -> Option<Party> {
     }
 }
 
+// Kept whole: two vocabulary lists, one word a line; splitting them would only scatter the lists.
 /// A word of going (Some(true)) or of waiting (Some(false)).
 fn motion(word: &str) -> Option<bool> {
     const GOING: &[&str] = &[
@@ -270,6 +271,7 @@ pub fn roles(text: &str) -> Roles {
     roles
 }
 
+// Kept whole: a left-to-right parser over one clause; its constructions share the cursor and state.
 /// Reads one clause; returns its subject, if it named one.
 fn read_clause(w: &[String], inherited: Option<Party>, roles: &mut Roles) -> Option<Party> {
     let at = |i: usize| w.get(i).map(String::as_str).unwrap_or("");

@@ -111,6 +111,69 @@ impl PrefixCache {
     }
 }
 
+/// The file's chat template, after checking that it is a llama-architecture model whose
+/// template is one the crate knows.
+fn checked_template(content: &gguf_file::Content, path: &Path) -> Result<ChatTemplate, LlmError> {
+    let architecture = content
+        .metadata
+        .get("general.architecture")
+        .and_then(|v| v.to_string().ok())
+        .cloned()
+        .unwrap_or_default();
+    if architecture != "llama" {
+        return Err(LlmError::Architecture {
+            path: path.to_path_buf(),
+            found: architecture,
+        });
+    }
+    let declared = content
+        .metadata
+        .get("tokenizer.chat_template")
+        .and_then(|v| v.to_string().ok())
+        .cloned();
+    ChatTemplate::detect(declared.as_deref()).ok_or_else(|| LlmError::BadModel {
+        path: path.to_path_buf(),
+        detail: "its chat template is neither ChatML nor Llama 3".into(),
+    })
+}
+
+/// The model's weights on the CPU in `format`: as the file stores them, or re-quantized
+/// through an in-memory GGUF image.
+fn load_weights(
+    content: &gguf_file::Content,
+    file: &mut std::fs::File,
+    path: &Path,
+    format: WeightFormat,
+) -> Result<Llama, LlmError> {
+    let device = Device::Cpu;
+    let bad = |e: candle_core::Error| LlmError::BadModel {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let model = match format {
+        WeightFormat::AsShipped => Llama::from_gguf(content, file, &device).map_err(bad)?,
+        WeightFormat::Q8_0 | WeightFormat::F32 => {
+            let target = match format {
+                WeightFormat::F32 => candle_core::quantized::GgmlDType::F32,
+                _ => candle_core::quantized::GgmlDType::Q8_0,
+            };
+            let image = requantize(content, file, path, target)?;
+            let mut reader = std::io::Cursor::new(image);
+            let converted = gguf_file::Content::read(&mut reader).map_err(bad)?;
+            Llama::from_gguf(&converted, &mut reader, &device).map_err(bad)?
+        }
+    };
+    Ok(model)
+}
+
+/// The ids, in order, of the vocabulary's tokens (added ones included) whose text satisfies
+/// `keep`.
+fn tokens_where(tokenizer: &Tokenizer, keep: impl Fn(&str) -> bool) -> Vec<u32> {
+    (0..tokenizer.get_vocab_size(true) as u32)
+        .filter(|id| tokenizer.id_to_token(*id).is_some_and(|t| keep(&t)))
+        .collect()
+}
+
 /// A loaded model ready to continue text.
 pub struct Llm {
     model: Llama,
@@ -197,28 +260,7 @@ impl Llm {
             path: path.to_path_buf(),
             detail: e.to_string(),
         })?;
-        let architecture = content
-            .metadata
-            .get("general.architecture")
-            .and_then(|v| v.to_string().ok())
-            .cloned()
-            .unwrap_or_default();
-        if architecture != "llama" {
-            return Err(LlmError::Architecture {
-                path: path.to_path_buf(),
-                found: architecture,
-            });
-        }
-        let declared = content
-            .metadata
-            .get("tokenizer.chat_template")
-            .and_then(|v| v.to_string().ok())
-            .cloned();
-        let template =
-            ChatTemplate::detect(declared.as_deref()).ok_or_else(|| LlmError::BadModel {
-                path: path.to_path_buf(),
-                detail: "its chat template is neither ChatML nor Llama 3".into(),
-            })?;
+        let template = checked_template(&content, path)?;
         let tokenizer = tokenizer_from_gguf(&content, path)?;
         let name = content
             .metadata
@@ -241,40 +283,10 @@ impl Llm {
                 path: path.to_path_buf(),
                 detail: format!("no {} token", template.end_of_turn()),
             })?;
-        let device = Device::Cpu;
-        let bad = |e: candle_core::Error| LlmError::BadModel {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
-        };
-        let model = match format {
-            WeightFormat::AsShipped => {
-                Llama::from_gguf(&content, &mut file, &device).map_err(bad)?
-            }
-            WeightFormat::Q8_0 | WeightFormat::F32 => {
-                let target = match format {
-                    WeightFormat::F32 => candle_core::quantized::GgmlDType::F32,
-                    _ => candle_core::quantized::GgmlDType::Q8_0,
-                };
-                let image = requantize(&content, &mut file, path, target)?;
-                let mut reader = std::io::Cursor::new(image);
-                let converted = gguf_file::Content::read(&mut reader).map_err(bad)?;
-                Llama::from_gguf(&converted, &mut reader, &device).map_err(bad)?
-            }
-        };
-        let newline_tokens = (0..tokenizer.get_vocab_size(true) as u32)
-            .filter(|id| {
-                tokenizer
-                    .id_to_token(*id)
-                    .is_some_and(|t| t.contains('\u{010a}') || t.contains('\n'))
-            })
-            .collect();
-        let sentence_end_tokens = (0..tokenizer.get_vocab_size(true) as u32)
-            .filter(|id| {
-                tokenizer
-                    .id_to_token(*id)
-                    .is_some_and(|t| t.ends_with(['.', '!', '?']))
-            })
-            .collect();
+        let model = load_weights(&content, &mut file, path, format)?;
+        let newline_tokens =
+            tokens_where(&tokenizer, |t| t.contains('\u{010a}') || t.contains('\n'));
+        let sentence_end_tokens = tokens_where(&tokenizer, |t| t.ends_with(['.', '!', '?']));
         Ok(Self {
             model,
             sentence_end_tokens,

@@ -85,13 +85,10 @@ fn metadata_u32(content: &gguf_file::Content, key: &str) -> Result<usize> {
     }
 }
 
-impl Llama {
-    /// Reads the weights of a `llama` GGUF (any of candle's tensor formats).
-    pub fn from_gguf<R: std::io::Seek + std::io::Read>(
-        content: &gguf_file::Content,
-        reader: &mut R,
-        device: &Device,
-    ) -> Result<Self> {
+impl LlamaConfig {
+    /// The hyper-parameters a `llama` GGUF declares, refusing mixture-of-experts files,
+    /// inconsistent head counts and partial rotary embeddings.
+    fn from_metadata(content: &gguf_file::Content) -> Result<Self> {
         if metadata_u32(content, "llama.expert_count").unwrap_or(0) > 1 {
             candle_core::bail!("mixture-of-experts llama files are not supported");
         }
@@ -127,7 +124,7 @@ impl Llama {
         let context = metadata_u32(content, "llama.context_length")
             .unwrap_or(4096)
             .clamp(256, 8192);
-        let config = LlamaConfig {
+        Ok(LlamaConfig {
             layers: layers_n,
             width,
             heads,
@@ -136,7 +133,19 @@ impl Llama {
             rms_eps,
             rope_base,
             context,
-        };
+        })
+    }
+}
+
+impl Llama {
+    /// Reads the weights of a `llama` GGUF (any of candle's tensor formats).
+    pub fn from_gguf<R: std::io::Seek + std::io::Read>(
+        content: &gguf_file::Content,
+        reader: &mut R,
+        device: &Device,
+    ) -> Result<Self> {
+        let config = LlamaConfig::from_metadata(content)?;
+        let layers_n = config.layers;
         let mut tensor = |name: &str| content.tensor(reader, name, device);
         let embedding_q = tensor("token_embd.weight")?;
         let embedding = embedding_q.dequantize(device)?;

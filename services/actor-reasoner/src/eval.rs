@@ -259,7 +259,7 @@ fn plan_of(args: &EvalArgs) -> Result<EvalPlan> {
     }
     let mut world = WorldConfig {
         human_rationality: args.human_rationality,
-        phrase_book: args.phrases.book(crate::intent_cmd::SplitArg::Heldout)?,
+        phrase_book: args.phrases.book(ipc_schema::CorpusSplit::HeldOut)?,
         ..WorldConfig::default()
     };
     for style in &mut world.game.styles {
@@ -311,7 +311,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             hvs: plan.hv_count,
             hv_caution_scale: args.hv_caution_scale,
             human_rationality: args.human_rationality,
-            phrases: args.phrases.describe(crate::intent_cmd::SplitArg::Heldout),
+            phrases: args.phrases.describe(ipc_schema::CorpusSplit::HeldOut),
             reasoner_latency_ms: args.agent.reasoner_latency_ms,
             empty_layer: args.agent.empty_layer.to_string(),
             guard: args.agent.guard,

@@ -3,7 +3,8 @@
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use embedder::Embedder;
-use intent::{InstructionIntent, IntentModel, IntentTraining, LabelledPhrase, parse_corpus};
+use intent::{IntentModel, IntentTraining, LabelledPhrase, parse_corpus};
+use ipc_schema::CorpusSplit;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -152,13 +153,6 @@ fn eval(args: IntentEvalArgs) -> Result<()> {
     )?)
 }
 
-#[derive(Clone, Copy, Debug, clap::ValueEnum, PartialEq, Eq)]
-pub enum SplitArg {
-    Train,
-    Heldout,
-    All,
-}
-
 /// What simulated humans say: phrasings from a corpus (`default` is the shipped one).
 #[derive(Args, Debug, Clone)]
 pub struct PhraseArgs {
@@ -166,53 +160,28 @@ pub struct PhraseArgs {
     /// data/instructions/phrases.tsv) instead of the reference's ten sentences.
     #[arg(long)]
     pub phrases: Option<String>,
-    /// Which split's phrasings to speak (training should use train, evaluation heldout).
-    #[arg(long, value_enum)]
-    pub phrases_split: Option<SplitArg>,
+    /// Which split's phrasings to speak: train, heldout or all (training should use train,
+    /// evaluation heldout; the default).
+    #[arg(long)]
+    pub phrases_split: Option<CorpusSplit>,
 }
 
 impl PhraseArgs {
     /// What the humans speak, for a report.
-    pub fn describe(&self, default_split: SplitArg) -> String {
-        match &self.phrases {
-            None => "reference sentences".into(),
-            Some(source) => format!(
-                "{source} corpus, {} split",
-                format!("{:?}", self.phrases_split.unwrap_or(default_split)).to_lowercase()
-            ),
-        }
+    pub fn describe(&self, default_split: CorpusSplit) -> String {
+        evaluation::phrases::describe(
+            self.phrases.as_deref(),
+            self.phrases_split.unwrap_or(default_split),
+        )
     }
 
     /// The phrase book, `default_split` applying when none was given.
-    pub fn book(&self, default_split: SplitArg) -> Result<Option<sim::speech::PhraseBook>> {
-        let Some(source) = &self.phrases else {
-            return Ok(None);
-        };
-        let text = if source == "default" {
-            intent::DEFAULT_CORPUS.to_string()
-        } else {
-            std::fs::read_to_string(source).with_context(|| format!("reading {source}"))?
-        };
+    pub fn book(&self, default_split: CorpusSplit) -> Result<Option<sim::speech::PhraseBook>> {
         let split = self.phrases_split.unwrap_or(default_split);
-        let phrases = parse_corpus(&text).with_context(|| format!("phrase corpus {source}"))?;
-        let pick = |intent: InstructionIntent| -> Vec<String> {
-            phrases
-                .iter()
-                .filter(|p| p.intent == intent)
-                .filter(|p| match split {
-                    SplitArg::Train => !p.held_out,
-                    SplitArg::Heldout => p.held_out,
-                    SplitArg::All => true,
-                })
-                .map(|p| p.text.clone())
-                .collect()
-        };
-        sim::speech::PhraseBook::new(
-            pick(InstructionIntent::Rush),
-            pick(InstructionIntent::Yield),
-        )
-        .map(Some)
-        .with_context(|| format!("{source}: the {split:?} split lacks rush or yield phrasings"))
+        Ok(match &self.phrases {
+            None => None,
+            Some(source) => Some(evaluation::phrases::phrase_book(source, split)?),
+        })
     }
 }
 

@@ -1,11 +1,11 @@
 //! `actor-reasoner memory {stats,inspect,export,import}`: look after a memory file.
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::{Args, Subcommand};
 use ipc_schema::{DrivingStyle, MetaAction, ScenarioKind};
-use memory_index::{MemoryStore, NewRecord, RecordJson, RetrievalConfig};
+use memory_index::{MemoryStore, RetrievalConfig};
 use std::collections::BTreeMap;
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
@@ -125,76 +125,18 @@ fn inspect(file: &std::path::Path, limit: usize) -> Result<()> {
 }
 
 fn export(file: &std::path::Path, out: &std::path::Path) -> Result<()> {
-    let store = MemoryStore::open_read_only(file)?;
-    let memory = store.load(RetrievalConfig::default())?;
     let out_path = crate::prepare_output(out)?;
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(&out_path)
-            .with_context(|| format!("cannot create {}", out_path.display()))?,
-    );
-    for r in memory.records() {
-        let line = RecordJson {
-            id: Some(r.id),
-            record: memory.to_new_record(r),
-        };
-        serde_json::to_writer(&mut w, &line)?;
-        w.write_all(b"\n")?;
-    }
-    w.flush()?;
-    println!(
-        "{} records exported to {}",
-        memory.len(),
-        out_path.display()
-    );
+    let n = memory_index::export_jsonl(file, &out_path)?;
+    println!("{n} records exported to {}", out_path.display());
     Ok(())
 }
 
 fn import(args: &ImportArgs) -> Result<()> {
-    let input = std::fs::File::open(&args.from)
-        .with_context(|| format!("cannot open {}", args.from.display()))?;
-    let mut store: Option<MemoryStore> = if args.file.exists() {
-        Some(MemoryStore::open(&args.file)?)
-    } else {
-        None
-    };
-    let mut batch: Vec<NewRecord> = Vec::with_capacity(args.batch as usize);
-    let mut committed = 0u64;
-    let mut flush = |store: &mut Option<MemoryStore>, batch: &mut Vec<NewRecord>| -> Result<()> {
-        if batch.is_empty() {
-            return Ok(());
-        }
-        let s = match store {
-            Some(s) => s,
-            None => store.insert(MemoryStore::create(&args.file, batch[0].embedding.len())?),
-        };
-        s.append(batch)?;
-        committed += batch.len() as u64;
-        batch.clear();
+    let mut stdout = std::io::stdout();
+    memory_index::import_jsonl(&args.from, &args.file, args.batch as usize, |committed| {
         // One line per committed batch: a progress report, and what survives an interruption.
         println!("committed {committed} records");
-        std::io::stdout().flush()?;
-        Ok(())
-    };
-    for (line_no, line) in std::io::BufReader::new(input).lines().enumerate() {
-        let line = line.with_context(|| {
-            format!("{}: cannot read line {}", args.from.display(), line_no + 1)
-        })?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let record: RecordJson = match serde_json::from_str(&line) {
-            Ok(r) => r,
-            Err(e) => bail!(
-                "{} line {}: not a memory record: {e}",
-                args.from.display(),
-                line_no + 1
-            ),
-        };
-        batch.push(record.record);
-        if batch.len() as u64 >= args.batch {
-            flush(&mut store, &mut batch)?;
-        }
-    }
-    flush(&mut store, &mut batch)?;
+        let _ = stdout.flush();
+    })?;
     Ok(())
 }

@@ -2,14 +2,12 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use ipc_schema::SceneFrame;
+use evaluation::label_agreement::LabelAgreement;
 use ipc_schema::WeightChoice;
-use ipc_schema::mirror::SceneFrameJson;
-use reasoner::cases::SceneCase;
+use reasoner::cases::{SceneCase, read_scene_input};
 use reasoner::loader::ReasonerSpec;
 use reasoner::{ReasonerMode, Verdict};
-use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// What every command that runs a Reasoner takes.
 #[derive(Args, Debug, Clone)]
@@ -71,62 +69,12 @@ pub struct ReasonArgs {
     pub reasoner: ReasonerArgs,
 }
 
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum SceneInput {
-    Cases(Vec<SceneCase>),
-    Case(Box<SceneCase>),
-    Frames(Vec<SceneFrameJson>),
-    Frame(Box<SceneFrameJson>),
-}
-
-/// (id, frames oldest first, instruction, case) for each scene in the file.
-type Stream = (String, Vec<SceneFrame>, Option<String>, Option<SceneCase>);
-
-fn read_streams(path: &Path) -> Result<Vec<Stream>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let input: SceneInput = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{}: neither a scene frame, a list of frames nor scene cases",
-            path.display()
-        )
-    })?;
-    let frames = |list: Vec<SceneFrameJson>| -> Result<Vec<SceneFrame>> {
-        list.iter()
-            .map(|f| SceneFrame::try_from(f).map_err(anyhow::Error::from))
-            .collect()
-    };
-    Ok(match input {
-        SceneInput::Frame(f) => vec![("scene".into(), frames(vec![*f])?, None, None)],
-        SceneInput::Frames(list) => vec![("scene".into(), frames(list)?, None, None)],
-        SceneInput::Case(c) => checked_cases(vec![*c])?,
-        SceneInput::Cases(cases) => checked_cases(cases)?,
-    })
-}
-
-/// Cases through the checked parser, so that bad values are named.
-fn checked_cases(cases: Vec<SceneCase>) -> Result<Vec<Stream>> {
-    let text = serde_json::to_string(&cases)?;
-    Ok(reasoner::cases::parse_cases(&text)?
-        .into_iter()
-        .map(|c| (c.id.clone(), c.frames(), c.instruction.clone(), Some(c)))
-        .collect())
-}
-
-/// Agreement of one source with the labels: (intent agreed, style agreed, action agreed).
-#[derive(Default)]
-struct Agreement {
-    cases: usize,
-    intent: [usize; 4],
-    style: [usize; 4],
-    action: [usize; 2],
-}
-
 pub fn run(args: ReasonArgs) -> Result<()> {
-    let mut streams = read_streams(&args.scene)?;
+    let text = std::fs::read_to_string(&args.scene)
+        .with_context(|| format!("reading {}", args.scene.display()))?;
+    let mut streams = read_scene_input(&text).with_context(|| args.scene.display().to_string())?;
     if let Some(id) = &args.case {
-        streams.retain(|s| &s.0 == id);
+        streams.retain(|s| &s.id == id);
         if streams.is_empty() {
             bail!("no case {id:?} in {}", args.scene.display());
         }
@@ -144,74 +92,33 @@ pub fn run(args: ReasonArgs) -> Result<()> {
         );
         println!("|---|---|---|---|---|---|---|---|---|");
     }
-    let mut agreement = Agreement::default();
-    for (id, frames, case_instruction, case) in streams {
+    let mut agreement = LabelAgreement::default();
+    for stream in streams {
         reasoner.reset();
-        let Some((last, history)) = frames.split_last() else {
-            bail!("{id}: no frames");
+        let Some((last, history)) = stream.frames.split_last() else {
+            bail!("{}: no frames", stream.id);
         };
         for f in history {
             reasoner.observe(f)?;
         }
-        let instruction = args.instruction.clone().or(case_instruction);
+        let instruction = args.instruction.clone().or(stream.instruction);
         let verdict = reasoner.reason_on(last, args.hv, instruction.as_deref(), None)?;
-        if let Some(label) = case.as_ref().and_then(|c| c.label.as_ref()) {
-            agreement.cases += 1;
-            let llm = verdict.llm.as_ref();
-            let motion = verdict.evidence.motion.as_ref();
-            let words = verdict.instruction_reading.map(|r| r.intent.to_hv_intent());
-            let hits_intent = [
-                verdict.intent == label.intent,
-                llm.is_some_and(|l| l.intent == label.intent),
-                motion.is_some_and(|m| m.intent == label.intent),
-                words == Some(label.intent),
-            ];
-            let hits_style = [
-                verdict.style == label.style,
-                llm.is_some_and(|l| l.style == label.style),
-                motion.is_some_and(|m| m.style == label.style),
-                false,
-            ];
-            for k in 0..4 {
-                agreement.intent[k] += usize::from(hits_intent[k]);
-                agreement.style[k] += usize::from(hits_style[k]);
-            }
-            agreement.action[0] += usize::from(verdict.action == label.action);
-            agreement.action[1] += usize::from(llm.is_some_and(|l| l.action == label.action));
+        if let Some(label) = stream.case.as_ref().and_then(|c| c.label.as_ref()) {
+            agreement.add(&verdict, label);
         }
         if args.json {
             println!("{}", serde_json::to_string(&verdict)?);
         } else {
-            print_row(&id, instruction.as_deref(), &verdict, case.as_ref());
+            print_row(
+                &stream.id,
+                instruction.as_deref(),
+                &verdict,
+                stream.case.as_ref(),
+            );
         }
     }
-    if agreement.cases > 0 && !args.json {
-        let n = agreement.cases;
-        let pct = |k: usize| format!("{k}/{n} ({:.0}%)", 100.0 * k as f64 / n as f64);
-        println!("\nAgreement with the hand labels over {n} scenes:");
-        println!("| source | intent | style | action |");
-        println!("|---|---|---|---|");
-        println!(
-            "| verdict (fused) | {} | {} | {} |",
-            pct(agreement.intent[0]),
-            pct(agreement.style[0]),
-            pct(agreement.action[0])
-        );
-        println!(
-            "| LLM alone | {} | {} | {} |",
-            pct(agreement.intent[1]),
-            pct(agreement.style[1]),
-            pct(agreement.action[1])
-        );
-        println!(
-            "| observer alone (motion) | {} | {} | - |",
-            pct(agreement.intent[2]),
-            pct(agreement.style[2])
-        );
-        println!(
-            "| instruction model alone (words) | {} | - | - |",
-            pct(agreement.intent[3])
-        );
+    if agreement.scenes > 0 && !args.json {
+        print!("\n{}", agreement.table());
     }
     Ok(())
 }

@@ -39,7 +39,7 @@ pub struct TrainArgs {
 pub fn run(mut args: TrainArgs) -> Result<()> {
     // Training asks the model for its reasoning and scores every field.
     args.reasoner.mode = reasoner::ReasonerMode::Training;
-    let phrase_book = args.phrases.book(crate::intent_cmd::SplitArg::Train)?;
+    let phrase_book = args.phrases.book(ipc_schema::CorpusSplit::Train)?;
     crate::prepare_output(&args.memory)?;
     // Refused now rather than after loading the models if another trainer holds this memory
     // (`train` itself holds the lock for the whole run).

@@ -237,7 +237,7 @@ fn trajectories_feed_calibration() {
         .output()
         .expect("runs");
     assert!(
-        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("bad.jsonl line 1")
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("bad.jsonl: line 1")
     );
 }
 

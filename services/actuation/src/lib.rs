@@ -88,6 +88,7 @@ impl Controller {
     }
 }
 
+// Kept whole: the service's event loop: its inputs, state and outputs are named in one place.
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     stack::service::set_realtime("actuation", config.scheduling.actuation);
     let ipc = Ipc::open("ar-actuation", &config.ipc_settings())?;

@@ -192,6 +192,7 @@ impl VehicleView {
         result
     }
 
+    // Kept whole: one match arm per topic, so each topic's parse, checks and latency hops read side by side.
     fn ingest_inner(&mut self, key: &str, payload: &[u8], now: Instant) -> Result<(), IngestError> {
         let prefix = format!("av/{}/", self.vehicle);
         let Some(topic) = key.strip_prefix(&prefix) else {

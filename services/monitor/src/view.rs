@@ -3,16 +3,17 @@
 //! latency sparklines and the health of each service, each with the age of what it shows.
 
 use crate::state::{Latency, Received, Staleness, VehicleView};
-use ipc_schema::mirror::VehicleStateJson;
+use ipc_schema::mirror::{SceneFrameJson, VehicleStateJson};
 use ipc_schema::{ActuationStatus, DrivingStyle, ScenarioKind};
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::canvas::{Canvas, Circle, Line as CanvasLine};
+use ratatui::widgets::canvas::{Canvas, Circle, Context, Line as CanvasLine};
 use ratatui::widgets::{Block, Paragraph, Sparkline, Wrap};
 use std::time::{Duration, Instant};
+use world_model::scenario::Scenario;
 
 /// The colour of a human by the style the Reasoner inferred (grey: nothing said yet).
 pub fn style_colour(style: Option<DrivingStyle>) -> Color {
@@ -179,6 +180,79 @@ fn vehicle_strokes(v: &VehicleStateJson, colour: Color) -> Vec<CanvasLine> {
         .collect()
 }
 
+/// The map's title: scenario, scene sequence number and the scene's age (red when stale).
+fn map_title(
+    scene: &Received<SceneFrameJson>,
+    staleness: &Staleness,
+    now: Instant,
+) -> Line<'static> {
+    let message = &scene.message;
+    let mut title = vec![Span::raw(format!(
+        " {} · scene #{} · ",
+        message.scenario, message.header.sequence
+    ))];
+    title.push(age_span(scene, staleness.stream_after, now));
+    title.push(Span::raw(" "));
+    Line::from(title)
+}
+
+/// Paints the scene onto the map canvas: the scenario's lanes, then the opponent's conflict
+/// point and the vehicles' outlines, then their labels (`others`: state, colour, whether it
+/// is the opponent).
+fn paint_scene(
+    ctx: &mut Context,
+    scenario: &Scenario,
+    conflict: Option<(f64, f64)>,
+    ego: &VehicleStateJson,
+    others: &[(VehicleStateJson, Color, bool)],
+) {
+    for route in &scenario.routes {
+        for w in route.path.points().windows(2) {
+            ctx.draw(&CanvasLine {
+                x1: w[0].x,
+                y1: w[0].y,
+                x2: w[1].x,
+                y2: w[1].y,
+                color: Color::DarkGray,
+            });
+        }
+    }
+    ctx.layer();
+    if let Some((x, y)) = conflict {
+        ctx.draw(&Circle {
+            x,
+            y,
+            radius: 1.5,
+            color: Color::Magenta,
+        });
+    }
+    for stroke in vehicle_strokes(ego, Color::Cyan) {
+        ctx.draw(&stroke);
+    }
+    for (v, colour, _) in others {
+        for stroke in vehicle_strokes(v, *colour) {
+            ctx.draw(&stroke);
+        }
+    }
+    ctx.layer();
+    ctx.print(
+        ego.position_x_m + 3.0,
+        ego.position_y_m + 3.0,
+        Line::styled(format!("AV {:.1} m/s", ego.speed_mps), Color::Cyan),
+    );
+    for (v, colour, is_opponent) in others {
+        let mark = if *is_opponent { "◆ " } else { "" };
+        ctx.print(
+            v.position_x_m + 3.0,
+            v.position_y_m + 3.0,
+            Line::styled(
+                format!("{mark}HV {} {:.1} m/s", v.vehicle_id, v.speed_mps),
+                *colour,
+            ),
+        );
+    }
+}
+
 fn draw_map(
     frame: &mut Frame,
     area: Rect,
@@ -194,18 +268,13 @@ fn draw_map(
         return;
     };
     let message = &scene.message;
-    let mut title = vec![Span::raw(format!(
-        " {} · scene #{} · ",
-        message.scenario, message.header.sequence
-    ))];
-    title.push(age_span(scene, staleness.stream_after, now));
-    title.push(Span::raw(" "));
+    let title = map_title(scene, staleness, now);
     let positions: Vec<(f64, f64)> = std::iter::once(&message.ego)
         .chain(message.others.iter().map(|o| &o.vehicle))
         .map(|v| (v.position_x_m, v.position_y_m))
         .collect();
     let (x_bounds, y_bounds) = bounds_for(message.scenario, area, &positions);
-    let scenario = world_model::scenario::Scenario::get(message.scenario);
+    let scenario = Scenario::get(message.scenario);
     let opponent = view.opponent_id();
     let ego = message.ego.clone();
     let others: Vec<(VehicleStateJson, Color, bool)> = message
@@ -226,57 +295,11 @@ fn draw_map(
         .find(|o| Some(o.vehicle.vehicle_id) == opponent)
         .map(|o| (o.conflict.conflict_x_m, o.conflict.conflict_y_m));
     let canvas = Canvas::default()
-        .block(Block::bordered().title(Line::from(title)))
+        .block(Block::bordered().title(title))
         .marker(Marker::Braille)
         .x_bounds(x_bounds)
         .y_bounds(y_bounds)
-        .paint(move |ctx| {
-            for route in &scenario.routes {
-                for w in route.path.points().windows(2) {
-                    ctx.draw(&CanvasLine {
-                        x1: w[0].x,
-                        y1: w[0].y,
-                        x2: w[1].x,
-                        y2: w[1].y,
-                        color: Color::DarkGray,
-                    });
-                }
-            }
-            ctx.layer();
-            if let Some((x, y)) = conflict {
-                ctx.draw(&Circle {
-                    x,
-                    y,
-                    radius: 1.5,
-                    color: Color::Magenta,
-                });
-            }
-            for stroke in vehicle_strokes(&ego, Color::Cyan) {
-                ctx.draw(&stroke);
-            }
-            for (v, colour, _) in &others {
-                for stroke in vehicle_strokes(v, *colour) {
-                    ctx.draw(&stroke);
-                }
-            }
-            ctx.layer();
-            ctx.print(
-                ego.position_x_m + 3.0,
-                ego.position_y_m + 3.0,
-                Line::styled(format!("AV {:.1} m/s", ego.speed_mps), Color::Cyan),
-            );
-            for (v, colour, is_opponent) in &others {
-                let mark = if *is_opponent { "◆ " } else { "" };
-                ctx.print(
-                    v.position_x_m + 3.0,
-                    v.position_y_m + 3.0,
-                    Line::styled(
-                        format!("{mark}HV {} {:.1} m/s", v.vehicle_id, v.speed_mps),
-                        *colour,
-                    ),
-                );
-            }
-        });
+        .paint(move |ctx| paint_scene(ctx, &scenario, conflict, &ego, &others));
     frame.render_widget(canvas, area);
 }
 

@@ -124,6 +124,7 @@ impl Intake<'_> {
     }
 }
 
+// Kept whole: the service's event loop: its inputs, state and outputs are named in one place.
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     v2v::install_quiet_decoder_panic_hook();
     let p = &config.perception;

@@ -54,6 +54,7 @@ fn load(config: &StackConfig) -> Result<Reasoner, ServiceError> {
     Ok(reasoner)
 }
 
+// Kept whole: the service's event loop: its inputs, state and outputs are named in one place.
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let ipc = Ipc::open("ar-reasoner", &config.ipc_settings())?;
     // A reader: the Actor is the one process each scene wakes; the Reasoner looks every

@@ -359,6 +359,7 @@ impl StackConfig {
         Ok(config)
     }
 
+    // Kept whole: one list checking every bounded config key, each error naming its key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let ipc_name_ok = |s: &str| {
             !s.is_empty()

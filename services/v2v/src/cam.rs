@@ -62,6 +62,7 @@ fn clamp_round(value: f64, scale: f64, min: i64, max: i64) -> i64 {
     ((value * scale).round() as i64).clamp(min, max)
 }
 
+// Kept whole: builds the CAM's nested ASN.1 containers in the standard's field order, in one place.
 /// UPER bytes of a CAM without GeoNetworking/BTP headers.
 pub fn encode(report: &CamReport) -> Result<Vec<u8>, CamError> {
     let position = cdd::ReferencePosition::new(

@@ -1,0 +1,110 @@
+//! A memory as JSON lines (one [`RecordJson`] per line, embedding included): what `memory
+//! export` writes and `memory import` reads, to move records between files and versions.
+
+use crate::record::{NewRecord, RecordJson};
+use crate::store::{MemoryStore, StoreError};
+use crate::{Memory, RetrievalConfig};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TransferError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path} line {line}: not a memory record: {detail}")]
+    BadLine {
+        path: PathBuf,
+        line: usize,
+        detail: String,
+    },
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+/// Writes every record of the memory file `file` to `out`; returns how many.
+pub fn export_jsonl(file: &Path, out: &Path) -> Result<usize, TransferError> {
+    let memory = MemoryStore::open_read_only(file)?.load(RetrievalConfig::default())?;
+    let io = |source| TransferError::Io {
+        path: out.to_path_buf(),
+        source,
+    };
+    let mut w = std::io::BufWriter::new(std::fs::File::create(out).map_err(io)?);
+    write_records(&memory, &mut w).map_err(io)?;
+    w.flush().map_err(io)?;
+    Ok(memory.len())
+}
+
+fn write_records(memory: &Memory, w: &mut impl Write) -> std::io::Result<()> {
+    for r in memory.records() {
+        let line = RecordJson {
+            id: Some(r.id),
+            record: memory.to_new_record(r),
+        };
+        serde_json::to_writer(&mut *w, &line)?;
+        w.write_all(b"\n")?;
+    }
+    Ok(())
+}
+
+/// Appends the records of the JSON-lines file `from` to the memory file `file` (created with
+/// the first record's embedding size if missing), one transaction per `batch` records, so an
+/// interrupted import keeps every finished batch; `on_commit` hears the running total after
+/// each. Blank lines are skipped; a bad line stops the import with its number named.
+pub fn import_jsonl(
+    from: &Path,
+    file: &Path,
+    batch: usize,
+    mut on_commit: impl FnMut(u64),
+) -> Result<u64, TransferError> {
+    let io = |source| TransferError::Io {
+        path: from.to_path_buf(),
+        source,
+    };
+    let input = std::fs::File::open(from).map_err(io)?;
+    let mut store: Option<MemoryStore> = if file.exists() {
+        Some(MemoryStore::open(file)?)
+    } else {
+        None
+    };
+    let batch_size = batch.max(1);
+    let mut pending: Vec<NewRecord> = Vec::with_capacity(batch_size);
+    let mut committed = 0u64;
+    let mut flush = |store: &mut Option<MemoryStore>,
+                     pending: &mut Vec<NewRecord>|
+     -> Result<(), TransferError> {
+        if pending.is_empty() {
+            return Ok(());
+        }
+        let s = match store {
+            Some(s) => s,
+            None => store.insert(MemoryStore::create(file, pending[0].embedding.len())?),
+        };
+        s.append(pending)?;
+        committed += pending.len() as u64;
+        pending.clear();
+        on_commit(committed);
+        Ok(())
+    };
+    for (line_no, line) in std::io::BufReader::new(input).lines().enumerate() {
+        let line = line.map_err(io)?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let record: RecordJson =
+            serde_json::from_str(&line).map_err(|e| TransferError::BadLine {
+                path: from.to_path_buf(),
+                line: line_no + 1,
+                detail: e.to_string(),
+            })?;
+        pending.push(record.record);
+        if pending.len() >= batch_size {
+            flush(&mut store, &mut pending)?;
+        }
+    }
+    flush(&mut store, &mut pending)?;
+    Ok(committed)
+}
