@@ -49,6 +49,9 @@ pub struct RunFile {
     pub hvs: usize,
     pub hv_caution_scale: f64,
     pub human_rationality: Option<f64>,
+    /// The human population (absent from older files: the reference's).
+    #[serde(default)]
+    pub humans: ipc_schema::HumanPopulation,
     /// Which phrasings the humans spoke ("reference" for the paper's ten sentences).
     pub phrases: String,
     pub reasoner_latency_ms: Option<f64>,

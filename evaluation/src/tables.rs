@@ -4,6 +4,7 @@
 use crate::reasoner_styles::ReasonerStyleRow;
 use crate::run_file::ObserverRow;
 use sim::Summary;
+use sim::stats::{PairedOutcomes, rate_with_interval};
 use std::fmt::Write as _;
 
 /// The observer table, with the sentence that says what its columns mean.
@@ -72,12 +73,12 @@ pub fn summary_table(summaries: &[Summary]) -> String {
         "hvs",
         "policy",
         "episodes",
-        "success",
-        "collisions",
+        "success [95% CI]",
+        "collisions [95% CI]",
         "deadlocks",
         "timeouts",
         "interactions",
-        "dangerous",
+        "dangerous [95% CI]",
         "PET<1.5s",
         "PET p5/p50/p95 (s)",
         "min TTC p50 (s)",
@@ -92,12 +93,12 @@ pub fn summary_table(summaries: &[Summary]) -> String {
                 s.hv_count.to_string(),
                 s.policy.clone(),
                 s.episodes.to_string(),
-                pct(s.success_rate()),
-                s.collisions.to_string(),
+                rate_with_interval(s.successes, s.episodes),
+                rate_with_interval(s.collisions, s.episodes),
                 s.deadlocks.to_string(),
                 s.timeouts.to_string(),
                 s.interactions.to_string(),
-                pct(s.dangerous_rate()),
+                rate_with_interval(s.dangerous, s.interactions),
                 pct(s.risky_pet_rate()),
                 s.pet_quantiles_s
                     .map(|q| format!("{:.2}/{:.2}/{:.2}", q[0], q[2], q[4]))
@@ -135,4 +136,54 @@ pub fn summary_table(summaries: &[Summary]) -> String {
         table += &line(row);
     }
     table
+}
+
+/// Every pair of policies run on the same episodes of a (scenario, humans) cell, compared by
+/// McNemar's exact test on their successes; `None` when no cell has two such policies.
+pub fn paired_table(summaries: &[Summary]) -> Option<String> {
+    let mut out = String::from(
+        "paired comparison on the same episodes (McNemar's exact test on success; 'only A' counts episodes A succeeded in and B did not):\n\n\
+         | scenario | hvs | A | B | episodes | success A | success B | only A | only B | p-value |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut any = false;
+    for (i, a) in summaries.iter().enumerate() {
+        for b in &summaries[i + 1..] {
+            let same_cell = a.scenario == b.scenario && a.hv_count == b.hv_count;
+            let seeds = |s: &Summary| s.episode_successes.iter().map(|e| e.0).collect::<Vec<_>>();
+            if !same_cell || a.episode_successes.is_empty() || seeds(a) != seeds(b) {
+                continue;
+            }
+            let outcomes =
+                |s: &Summary| s.episode_successes.iter().map(|e| e.1).collect::<Vec<_>>();
+            let Some(paired) = PairedOutcomes::of(&outcomes(a), &outcomes(b)) else {
+                continue;
+            };
+            any = true;
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                a.scenario,
+                a.hv_count,
+                a.policy,
+                b.policy,
+                paired.pairs,
+                pct(a.success_rate()),
+                pct(b.success_rate()),
+                paired.only_first,
+                paired.only_second,
+                p_value(paired.p_value())
+            );
+        }
+    }
+    any.then_some(out)
+}
+
+/// A p-value as a reader scans it: small ones in scientific notation.
+pub fn p_value(p: f64) -> String {
+    if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
 }

@@ -91,6 +91,17 @@ setting_enum!(
     }
 );
 
+setting_enum!(
+    /// Who the simulated humans are (`--humans`, `[world] humans`).
+    HumanPopulation, "human population", default Reference {
+        /// The reference's three styles: every human of a style alike, speaking by its rule.
+        Reference => "reference",
+        /// Each human drawn from overlapping per-style distributions, boundedly rational, with
+        /// its own reaction time, and speaking early (or never) in corpus phrasings.
+        Mixed => "mixed",
+    }
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;

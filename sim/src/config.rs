@@ -1,5 +1,7 @@
 //! The simulator's settings. Defaults are the reference's.
 
+use crate::population::MixedPopulation;
+use ipc_schema::HumanPopulation;
 use serde::{Deserialize, Serialize};
 use world_model::game::{DEFAULT_GAME_HORIZON_S, GameParams};
 use world_model::kinematics::IdmParams;
@@ -33,6 +35,12 @@ pub struct WorldConfig {
     /// can be told from the others at all; triples the humans' decision cost).
     #[serde(default)]
     pub keep_counterfactuals: bool,
+    /// Who the humans are: the reference's (the default) or a mixed population.
+    #[serde(default)]
+    pub humans: HumanPopulation,
+    /// The spreads `humans = mixed` draws each human from.
+    #[serde(default)]
+    pub mixed_population: MixedPopulation,
 }
 
 impl Default for WorldConfig {
@@ -57,6 +65,8 @@ impl Default for WorldConfig {
             human_rationality: None,
             phrase_book: None,
             keep_counterfactuals: false,
+            humans: HumanPopulation::Reference,
+            mixed_population: MixedPopulation::standard(),
         }
     }
 }

@@ -3,7 +3,8 @@
 //!
 //! Human drivers of three styles playing the game of `world_model::game` and speaking their
 //! intention ([`speech`]); the world that steps them ([`world`]); the paper's metrics
-//! ([`metrics`]); baseline AV policies ([`policy`]); seeded episodes ([`episode`]).
+//! ([`metrics`]) with their intervals and paired tests ([`stats`]); baseline AV policies
+//! ([`policy`]); seeded episodes ([`episode`]).
 //!
 //! Everything is deterministic for a seed: no clocks, no hash maps, one spelled-out RNG.
 
@@ -13,8 +14,10 @@ pub mod config;
 pub mod episode;
 pub mod metrics;
 pub mod policy;
+pub mod population;
 pub mod rng;
 pub mod speech;
+pub mod stats;
 pub mod world;
 
 pub use config::WorldConfig;

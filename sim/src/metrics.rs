@@ -18,6 +18,7 @@
 //!   both vehicles would be in the conflict zone together at constant speeds (and for a
 //!   vehicle followed in the same lane, gap over closing speed); the minimum over the episode.
 
+use crate::stats::wilson_interval;
 use crate::world::{CollisionEvent, InstructionEvent, World};
 use ipc_schema::{ConflictKind, DrivingStyle, ScenarioKind};
 use serde::{Deserialize, Serialize};
@@ -431,9 +432,25 @@ pub struct Summary {
     pub speed_min_mps: f64,
     pub min_ttc_median_s: Option<f64>,
     pub time_to_exit_mean_s: Option<f64>,
+    /// 95 % Wilson intervals of the success rate (over episodes), the collision rate (over
+    /// episodes) and the dangerous-interaction rate (over interactions); absent from older
+    /// run files.
+    #[serde(default)]
+    pub success_ci95: Option<[f64; 2]>,
+    #[serde(default)]
+    pub collision_ci95: Option<[f64; 2]>,
+    #[serde(default)]
+    pub dangerous_ci95: Option<[f64; 2]>,
+    /// (episode seed, success) of every episode in episode order: what a paired test of two
+    /// policies on the same episodes reads.
+    #[serde(default)]
+    pub episode_successes: Vec<(u64, bool)>,
 }
 
 impl Summary {
+    pub fn collision_rate(&self) -> f64 {
+        ratio(self.collisions, self.episodes)
+    }
     pub fn success_rate(&self) -> f64 {
         ratio(self.successes, self.episodes)
     }
@@ -470,13 +487,20 @@ impl Summary {
             records.iter().map(|r| f(r)).sum::<f64>() / n as f64
         };
         let count = |f: &dyn Fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count();
+        let successes = count(&|r| r.metrics.success);
+        let collisions = count(&|r| r.metrics.collision.is_some());
+        let mut episode_successes: Vec<(u64, u64, bool)> = records
+            .iter()
+            .map(|r| (r.episode, r.seed, r.metrics.success))
+            .collect();
+        episode_successes.sort_unstable();
         Some(Summary {
             scenario: first.scenario,
             hv_count: first.hv_count,
             policy: first.policy.clone(),
             episodes: n,
-            successes: count(&|r| r.metrics.success),
-            collisions: count(&|r| r.metrics.collision.is_some()),
+            successes,
+            collisions,
             deadlocks: count(&|r| r.metrics.deadlock),
             timeouts: count(&|r| r.metrics.timeout),
             interactions,
@@ -491,6 +515,13 @@ impl Summary {
             min_ttc_median_s: (!ttcs.is_empty()).then(|| quantile(&ttcs, 0.5)),
             time_to_exit_mean_s: (!exits.is_empty())
                 .then(|| exits.iter().sum::<f64>() / exits.len() as f64),
+            success_ci95: wilson_interval(successes, n),
+            collision_ci95: wilson_interval(collisions, n),
+            dangerous_ci95: wilson_interval(dangerous, interactions),
+            episode_successes: episode_successes
+                .into_iter()
+                .map(|(_, seed, success)| (seed, success))
+                .collect(),
         })
     }
 }

@@ -21,6 +21,10 @@ pub trait InstructionSource: Send {
     fn intent(&self, situation: &SpeechSituation) -> Option<HvIntent>;
     /// A phrasing of `intent`.
     fn phrase(&mut self, intent: HvIntent, rng: &mut Rng) -> String;
+    /// False for humans who never speak, whatever their own rule for when to speak.
+    fn speaks(&self) -> bool {
+        true
+    }
 }
 
 /// The reference's sentences.
@@ -136,6 +140,9 @@ impl InstructionSource for Silent {
     }
     fn phrase(&mut self, _: HvIntent, _: &mut Rng) -> String {
         String::new()
+    }
+    fn speaks(&self) -> bool {
+        false
     }
 }
 

@@ -9,6 +9,7 @@ use crate::error::{EvalError, Result, prepare_output};
 use crate::run_file::{RETRIEVAL_BENCH_FILE, RetrievalBench, RunFile, read_runs, utc_date};
 use ipc_schema::ScenarioKind;
 use sim::Summary;
+use sim::stats::rate_with_interval;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -16,7 +17,9 @@ mod accuracy;
 mod sections;
 
 use accuracy::{accuracy, provenance, timing};
-use sections::{ablation, every_run, generalisation, targets, three_human_section};
+use sections::{
+    ablation, every_run, generalisation, paired_comparisons, targets, three_human_section,
+};
 
 /// Policies in the order the paper's figures list them.
 const POLICY_ORDER: [&str; 8] = [
@@ -74,6 +77,9 @@ impl Row<'_> {
         if is_agent(&self.summary.policy) && self.run.guard {
             notes.push("guarded".into());
         }
+        if self.run.humans != ipc_schema::HumanPopulation::Reference {
+            notes.push(format!("{} humans", self.run.humans));
+        }
         if self.run.phrases != "reference sentences" {
             notes.push(self.run.phrases.clone());
         }
@@ -101,8 +107,28 @@ fn pct(x: f64) -> String {
     format!("{:.1} %", 100.0 * x)
 }
 
+/// Success rate with its 95 % Wilson interval and the counts behind it.
 fn success_cell(s: &Summary) -> String {
-    format!("{} ({}/{})", pct(s.success_rate()), s.successes, s.episodes)
+    format!(
+        "{} ({}/{})",
+        rate_with_interval(s.successes, s.episodes),
+        s.successes,
+        s.episodes
+    )
+}
+
+/// Collisions per episode with its 95 % Wilson interval.
+fn collision_cell(s: &Summary) -> String {
+    format!(
+        "{} ({})",
+        rate_with_interval(s.collisions, s.episodes),
+        s.collisions
+    )
+}
+
+/// Dangerous interactions with its 95 % Wilson interval.
+fn dangerous_cell(s: &Summary) -> String {
+    rate_with_interval(s.dangerous, s.interactions)
 }
 
 fn speeds(s: &Summary) -> String {
@@ -225,6 +251,7 @@ pub fn render(
     if !three_humans.is_empty() {
         three_human_section(&mut md, &three_humans, plot_dir, plot_link)?;
     }
+    paired_comparisons(&mut md, &rows)?;
     generalisation(&mut md, &rows)?;
     every_run(&mut md, &rows)?;
     accuracy(&mut md, runs, plot_dir, plot_link)?;

@@ -2,6 +2,7 @@
 //! every run, and each shifted run beside the same policy unshifted.
 
 use super::*;
+use sim::stats::PairedOutcomes;
 
 /// The targets, each with where we stand.
 pub(super) fn targets(md: &mut String, rows: &[Row]) -> Result<()> {
@@ -59,7 +60,7 @@ pub(super) fn targets(md: &mut String, rows: &[Row]) -> Result<()> {
             md,
             "| 3-HV intersection ({}): dangerous < 1 % | {} of {} interactions | {} |",
             row.label(),
-            pct(s.dangerous_rate()),
+            dangerous_cell(s),
             s.interactions,
             yes_no(s.dangerous_rate() < 0.01)
         )?;
@@ -173,9 +174,9 @@ pub(super) fn three_human_section(
             r.label(),
             s.episodes,
             success_cell(s),
-            s.collisions,
+            collision_cell(s),
             s.interactions,
-            pct(s.dangerous_rate()),
+            dangerous_cell(s),
             pct(s.risky_pet_rate()),
             pet_cell(s),
             speeds(s),
@@ -191,6 +192,69 @@ pub(super) fn three_human_section(
             md,
             "\n![PET distribution, three humans]({plot_link}/{name})"
         )?;
+    }
+    writeln!(md)?;
+    Ok(())
+}
+
+/// Each policy against the first policy in the paper's order (the full method where it ran)
+/// on the same episodes of the same run conditions: McNemar's exact test on success, so that a
+/// difference is claimed only where the paired episodes support it.
+pub(super) fn paired_comparisons(md: &mut String, rows: &[Row]) -> Result<()> {
+    let seeds = |r: &Row| -> Vec<u64> { r.summary.episode_successes.iter().map(|e| e.0).collect() };
+    let outcomes =
+        |r: &Row| -> Vec<bool> { r.summary.episode_successes.iter().map(|e| e.1).collect() };
+    let mut lines = Vec::new();
+    for r in rows {
+        if r.summary.episode_successes.is_empty() {
+            continue;
+        }
+        // The reference of its group: same scenario, humans and episodes, lowest policy order.
+        let same_episodes = |b: &&Row| {
+            b.summary.scenario == r.summary.scenario
+                && b.summary.hv_count == r.summary.hv_count
+                && std::ptr::eq(b.run, r.run)
+                && seeds(b) == seeds(r)
+        };
+        let Some(reference) = rows.iter().filter(same_episodes).min_by_key(|b| b.order()) else {
+            continue;
+        };
+        if std::ptr::eq(reference.summary, r.summary) {
+            continue;
+        }
+        let Some(paired) = PairedOutcomes::of(&outcomes(reference), &outcomes(r)) else {
+            continue;
+        };
+        lines.push(format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | `{}` |",
+            r.summary.scenario,
+            r.summary.hv_count,
+            reference.label(),
+            r.label(),
+            paired.pairs,
+            paired.only_first,
+            paired.only_second,
+            crate::tables::p_value(paired.p_value()),
+            if paired.p_value() < 0.05 { "yes" } else { "no" },
+            r.run.name
+        ));
+    }
+    if lines.is_empty() {
+        return Ok(());
+    }
+    writeln!(
+        md,
+        "## Paired comparisons
+
+Each policy against the first of its run in the paper's order,          on the same episodes (same seeds): 'only A' counts the episodes A succeeded in and B did          not. p: McNemar's exact test; a difference counts at p < 0.05.
+"
+    )?;
+    writeln!(
+        md,
+        "| scenario | humans | A | B | episodes | only A | only B | p | differ | run |\n|---|---|---|---|---|---|---|---|---|---|"
+    )?;
+    for line in lines {
+        writeln!(md, "{line}")?;
     }
     writeln!(md)?;
     Ok(())
@@ -215,11 +279,11 @@ pub(super) fn every_run(md: &mut String, rows: &[Row]) -> Result<()> {
             s.hv_count,
             r.label(),
             s.episodes,
-            pct(s.success_rate()),
-            s.collisions,
+            success_cell(s),
+            collision_cell(s),
             s.deadlocks,
             s.timeouts,
-            pct(s.dangerous_rate()),
+            dangerous_cell(s),
             pet_cell(s),
             speeds(s),
             s.time_to_exit_mean_s
@@ -266,7 +330,7 @@ pub(super) fn generalisation(md: &mut String, rows: &[Row]) -> Result<()> {
         let (base_success, base_danger, change) = match base {
             Some(b) => (
                 success_cell(b.summary),
-                pct(b.summary.dangerous_rate()),
+                dangerous_cell(b.summary),
                 format!(
                     "{:+.1} / {:+.1}",
                     100.0 * (s.success_rate() - b.summary.success_rate()),
@@ -282,8 +346,8 @@ pub(super) fn generalisation(md: &mut String, rows: &[Row]) -> Result<()> {
             s.hv_count,
             r.label(),
             success_cell(s),
-            s.collisions,
-            pct(s.dangerous_rate()),
+            collision_cell(s),
+            dangerous_cell(s),
         )?;
     }
     writeln!(md)?;

@@ -124,7 +124,7 @@ pub struct EvalArgs {
     #[command(flatten)]
     pub agent: AgentArgs,
     #[command(flatten)]
-    pub phrases: crate::intent_cmd::PhraseArgs,
+    pub humans: crate::intent_cmd::HumanArgs,
     /// Episodes per scenario and policy.
     #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
@@ -259,7 +259,8 @@ fn plan_of(args: &EvalArgs) -> Result<EvalPlan> {
     }
     let mut world = WorldConfig {
         human_rationality: args.human_rationality,
-        phrase_book: args.phrases.book(ipc_schema::CorpusSplit::HeldOut)?,
+        phrase_book: args.humans.book(ipc_schema::CorpusSplit::HeldOut)?,
+        humans: args.humans.humans,
         ..WorldConfig::default()
     };
     for style in &mut world.game.styles {
@@ -311,7 +312,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
             hvs: plan.hv_count,
             hv_caution_scale: args.hv_caution_scale,
             human_rationality: args.human_rationality,
-            phrases: args.phrases.describe(ipc_schema::CorpusSplit::HeldOut),
+            humans: args.humans.humans,
+            phrases: args.humans.describe(ipc_schema::CorpusSplit::HeldOut),
             reasoner_latency_ms: args.agent.reasoner_latency_ms,
             empty_layer: args.agent.empty_layer.to_string(),
             guard: args.agent.guard,
@@ -345,6 +347,9 @@ fn print_tables(args: &EvalArgs, outcome: &EvalOutcome) {
         if hv_count == 1 { "" } else { "s" }
     );
     print!("{}", evaluation::tables::summary_table(&outcome.summaries));
+    if let Some(paired) = evaluation::tables::paired_table(&outcome.summaries) {
+        print!("\n{paired}");
+    }
     if !outcome.agent.is_empty() {
         print!("\n{}", evaluation::agent_runs::report_table(&outcome.agent));
     }
@@ -404,8 +409,12 @@ fn default_run_name(args: &EvalArgs) -> String {
         .to_possible_value()
         .map(|v| v.get_name().to_string())
         .unwrap_or_default();
+    let population = match args.humans.humans {
+        ipc_schema::HumanPopulation::Reference => String::new(),
+        other => format!("-{other}"),
+    };
     format!(
-        "{scenario}-{}hv-{}-s{}",
+        "{scenario}-{}hv{population}-{}-s{}",
         args.hvs,
         policies.join("_"),
         args.seed

@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use embedder::Embedder;
 use intent::{IntentModel, IntentTraining, LabelledPhrase, parse_corpus};
-use ipc_schema::CorpusSplit;
+use ipc_schema::{CorpusSplit, HumanPopulation};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -153,32 +153,44 @@ fn eval(args: IntentEvalArgs) -> Result<()> {
     )?)
 }
 
-/// What simulated humans say: phrasings from a corpus (`default` is the shipped one).
+/// Who the simulated humans are and what they say.
 #[derive(Args, Debug, Clone)]
-pub struct PhraseArgs {
+pub struct HumanArgs {
+    /// The human population: `reference` (the reference's humans, for reproducing the paper)
+    /// or `mixed` (each human drawn from overlapping per-style distributions, boundedly
+    /// rational, speaking early or never; see docs/SIMULATION.md).
+    #[arg(long, default_value_t = HumanPopulation::default())]
+    pub humans: HumanPopulation,
     /// Draw the humans' phrasings from this corpus TSV (`default`: the shipped
-    /// data/instructions/phrases.tsv) instead of the reference's ten sentences.
+    /// data/instructions/phrases.tsv) instead of the reference's ten sentences; `mixed`
+    /// humans speak the shipped corpus unless told otherwise.
     #[arg(long)]
     pub phrases: Option<String>,
-    /// Which split's phrasings to speak: train, heldout or all (training should use train,
-    /// evaluation heldout; the default).
+    /// Which split's phrasings to speak: train, heldout or all (training uses train,
+    /// evaluation heldout, by default).
     #[arg(long)]
     pub phrases_split: Option<CorpusSplit>,
 }
 
-impl PhraseArgs {
+impl HumanArgs {
+    /// The corpus the humans speak from, if any.
+    fn corpus(&self) -> Option<&str> {
+        match (&self.phrases, self.humans) {
+            (Some(source), _) => Some(source),
+            (None, HumanPopulation::Mixed) => Some(evaluation::phrases::SHIPPED_CORPUS),
+            (None, HumanPopulation::Reference) => None,
+        }
+    }
+
     /// What the humans speak, for a report.
     pub fn describe(&self, default_split: CorpusSplit) -> String {
-        evaluation::phrases::describe(
-            self.phrases.as_deref(),
-            self.phrases_split.unwrap_or(default_split),
-        )
+        evaluation::phrases::describe(self.corpus(), self.phrases_split.unwrap_or(default_split))
     }
 
     /// The phrase book, `default_split` applying when none was given.
     pub fn book(&self, default_split: CorpusSplit) -> Result<Option<sim::speech::PhraseBook>> {
         let split = self.phrases_split.unwrap_or(default_split);
-        Ok(match &self.phrases {
+        Ok(match self.corpus() {
             None => None,
             Some(source) => Some(evaluation::phrases::phrase_book(source, split)?),
         })

@@ -56,6 +56,10 @@ pub struct DemoArgs {
     /// Simulated seconds per wall-clock second.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
+    /// The simulated humans: `reference` (the reference's) or `mixed` (drawn per human; see
+    /// docs/SIMULATION.md).
+    #[arg(long, default_value_t = ipc_schema::HumanPopulation::default())]
+    pub humans: ipc_schema::HumanPopulation,
     /// The memory the Actor retrieves from; built here when missing.
     #[arg(long, default_value = launcher::demo::DEFAULT_MEMORY)]
     pub memory: PathBuf,
@@ -78,6 +82,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         seed: args.seed,
         hvs: args.hvs,
         speed: args.speed,
+        humans: args.humans,
         train_episodes: args.train_episodes,
         realtime: args.realtime,
     };

@@ -33,13 +33,13 @@ pub struct TrainArgs {
     #[command(flatten)]
     pub reasoner: ReasonerArgs,
     #[command(flatten)]
-    pub phrases: crate::intent_cmd::PhraseArgs,
+    pub humans: crate::intent_cmd::HumanArgs,
 }
 
 pub fn run(mut args: TrainArgs) -> Result<()> {
     // Training asks the model for its reasoning and scores every field.
     args.reasoner.mode = reasoner::ReasonerMode::Training;
-    let phrase_book = args.phrases.book(ipc_schema::CorpusSplit::Train)?;
+    let phrase_book = args.humans.book(ipc_schema::CorpusSplit::Train)?;
     crate::prepare_output(&args.memory)?;
     // Refused now rather than after loading the models if another trainer holds this memory
     // (`train` itself holds the lock for the whole run).
@@ -58,6 +58,7 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
         insertion: InsertionPolicy::default(),
         world: sim::WorldConfig {
             phrase_book,
+            humans: args.humans.humans,
             ..sim::WorldConfig::default()
         },
         retrieval: RetrievalConfig::default(),

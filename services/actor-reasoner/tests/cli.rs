@@ -49,9 +49,12 @@ fn eval_writes_table_json_lines_and_plots() {
         "| intersection",
         "| roundabout",
         "| merge",
-        "success",
-        "dangerous",
+        "success [95% CI]",
+        "dangerous [95% CI]",
         "PET p5/p50/p95",
+        // idm and naive ran on the same episodes: a paired test between them.
+        "McNemar's exact test",
+        "| intersection | 1 | idm | naive | 12 |",
     ] {
         assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
     }

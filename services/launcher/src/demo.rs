@@ -114,6 +114,8 @@ pub struct RunPlan {
     pub seed: u64,
     pub hvs: usize,
     pub speed: f64,
+    /// Who the simulated humans are.
+    pub humans: ipc_schema::HumanPopulation,
     pub train_episodes: u64,
     /// SCHED_FIFO for perception, Actor and actuation (needs CAP_SYS_NICE).
     pub realtime: bool,
@@ -137,7 +139,7 @@ pub fn prepare_simulated_run(
     let prefix = format!("ardemo{}_", std::process::id());
     let v2v_port = free_port()?;
     let config_text = format!(
-        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
+        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
         memory = std::fs::canonicalize(&plan.memory)
             .with_context(|| format!("locating {}", plan.memory.display()))?
             .display()
@@ -146,6 +148,7 @@ pub fn prepare_simulated_run(
         seed = plan.seed,
         hvs = plan.hvs,
         speed = plan.speed,
+        humans = plan.humans,
         summary = summary_path.display().to_string(),
         zenoh = free_tcp_port()?,
     );

@@ -354,6 +354,7 @@ pub fn run(args: &ProfileOptions, exe: &Path, out: &mut dyn Write) -> Result<()>
                 seed: 1,
                 hvs: 1,
                 speed: 1.0,
+                humans: ipc_schema::HumanPopulation::Reference,
                 train_episodes: 8,
                 realtime: args.realtime,
             },

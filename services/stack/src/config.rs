@@ -255,6 +255,8 @@ pub struct WorldSection {
     pub station_id_base: u32,
     /// Send CAMs behind GeoNetworking + BTP-B headers, as an OBU forwards them.
     pub gn_btp_headers: bool,
+    /// The simulated humans: `reference` or `mixed` (as `eval --humans`).
+    pub humans: ipc_schema::HumanPopulation,
 }
 
 impl Default for WorldSection {
@@ -269,6 +271,7 @@ impl Default for WorldSection {
             summary: None,
             station_id_base: 100,
             gn_btp_headers: false,
+            humans: ipc_schema::HumanPopulation::Reference,
         }
     }
 }

@@ -168,7 +168,10 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         ),
         None => None,
     };
-    let world_config = WorldConfig::default();
+    let world_config = WorldConfig {
+        humans: w.humans,
+        ..WorldConfig::default()
+    };
     let mut stage = Stage {
         config,
         ipc: &ipc,

@@ -1,5 +1,7 @@
 //! The simulated world: one AV and its human-driven neighbours moving along their routes.
 
+mod humans;
+
 use crate::config::WorldConfig;
 use crate::rng::Rng;
 use crate::speech::{InstructionSource, SpeechSituation};
@@ -111,6 +113,9 @@ pub struct World {
     /// Per vehicle, the acceleration each style (in [`DrivingStyle::ALL`] order) would have
     /// produced in the last step; kept only when the config asks for it.
     counterfactual_accels_mps2: Option<Vec<[f64; 3]>>,
+    /// Per vehicle, the drawn human of a `mixed` population (`None`: the AV, and every human
+    /// of the reference population).
+    mixed: Vec<Option<humans::MixedHuman>>,
 }
 
 /// Vehicle `index` (the AV when `style` is `None`) at its start on its route, after checking
@@ -197,6 +202,7 @@ impl World {
                 style,
             )?);
         }
+        let mixed = humans::draw_mixed(spec, &config, &mut vehicles);
         let n = vehicles.len();
         let counterfactual_accels_mps2 = config.keep_counterfactuals.then(|| vec![[0.0; 3]; n]);
         Ok(World {
@@ -212,6 +218,7 @@ impl World {
             new_collisions: Vec::with_capacity(n),
             hv_accel_buffer: vec![0.0; n],
             counterfactual_accels_mps2,
+            mixed,
         })
     }
 
@@ -345,9 +352,59 @@ impl World {
     /// Per vehicle (the AV's entry is zeros), the acceleration each style in
     /// [`DrivingStyle::ALL`] order would have produced in the last step from the same state
     /// and the same draw, speed limit included; `None` unless
-    /// [`WorldConfig::keep_counterfactuals`].
+    /// [`WorldConfig::keep_counterfactuals`], and `None` for a mixed population, whose
+    /// humans of one style differ from each other (what a style would have done is then a
+    /// distribution, not one acceleration).
     pub fn counterfactual_accels_mps2(&self) -> Option<&[[f64; 3]]> {
+        if self.mixed.iter().any(Option::is_some) {
+            return None;
+        }
         self.counterfactual_accels_mps2.as_deref()
+    }
+
+    /// The acceleration of the reference's four that human `v` of `style` chooses against
+    /// `opponent`: its best response, or with `rationality` beta a Boltzmann draw (`draw` in
+    /// [0, 1) picks it).
+    fn game_choice(
+        &self,
+        v: usize,
+        style: &StyleParams,
+        opponent: usize,
+        draw: f64,
+        rationality: Option<f64>,
+    ) -> f64 {
+        match rationality {
+            None => {
+                game::play(
+                    &self.player(v),
+                    style,
+                    &self.player(opponent),
+                    &self.config.game,
+                )
+                .accel_mps2
+            }
+            Some(beta) => {
+                let (rewards, _) = game::expected_rewards(
+                    &self.player(v),
+                    style,
+                    &self.player(opponent),
+                    &self.config.game,
+                );
+                let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let weights = rewards.map(|r| (beta * (r - best)).exp());
+                let total: f64 = weights.iter().sum();
+                let mut pick = draw * total;
+                let mut chosen = 3;
+                for (k, w) in weights.iter().enumerate() {
+                    if pick < *w {
+                        chosen = k;
+                        break;
+                    }
+                    pick -= w;
+                }
+                game::GAME_ACTIONS_MPS2[chosen]
+            }
+        }
     }
 
     /// The human driver's acceleration for this step.
@@ -371,38 +428,8 @@ impl World {
                 HV_FREE_ACCEL_MPS2
             }
             Some((opponent, _)) => {
-                let mut game_accel = match self.config.human_rationality {
-                    None => {
-                        game::play(
-                            &self.player(v),
-                            style,
-                            &self.player(opponent),
-                            &self.config.game,
-                        )
-                        .accel_mps2
-                    }
-                    Some(beta) => {
-                        let (rewards, _) = game::expected_rewards(
-                            &self.player(v),
-                            style,
-                            &self.player(opponent),
-                            &self.config.game,
-                        );
-                        let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                        let weights = rewards.map(|r| (beta * (r - best)).exp());
-                        let total: f64 = weights.iter().sum();
-                        let mut pick = draw * total;
-                        let mut chosen = 3;
-                        for (k, w) in weights.iter().enumerate() {
-                            if pick < *w {
-                                chosen = k;
-                                break;
-                            }
-                            pick -= w;
-                        }
-                        game::GAME_ACTIONS_MPS2[chosen]
-                    }
-                };
+                let mut game_accel =
+                    self.game_choice(v, style, opponent, draw, self.config.human_rationality);
                 let other = &self.vehicles[opponent];
                 // Two humans both waiting for the other: the one with the lower id goes,
                 // standing in for the wave of a hand that settles such standoffs.
@@ -439,7 +466,7 @@ impl World {
         for v in 1..self.vehicles.len() {
             let draw = self.choice_rng.next_f64();
             let veh = &self.vehicles[v];
-            if let (true, Some(_)) = (veh.active, veh.style)
+            if let (true, Some(_), None) = (veh.active, veh.style, &self.mixed[v])
                 && self.counterfactual_accels_mps2.is_some()
             {
                 let accels: [f64; 3] = std::array::from_fn(|k| {
@@ -458,8 +485,12 @@ impl World {
                     kept[v] = accels;
                 }
             }
-            self.hv_accel_buffer[v] = match (veh.active, veh.style) {
-                (true, Some(style)) => {
+            self.hv_accel_buffer[v] = match (veh.active, veh.style, &self.mixed[v]) {
+                (true, _, Some(human)) => {
+                    let decided = self.mixed_decision(v, human, draw);
+                    self.carry_out(v, decided)
+                }
+                (true, Some(style), None) => {
                     let params = *self.config.game.style(style);
                     self.human_decision(v, &params, draw)
                 }
@@ -532,6 +563,10 @@ impl World {
         let time_s = self.time_s();
         for v in 1..self.vehicles.len() {
             if !self.vehicles[v].active {
+                continue;
+            }
+            if self.mixed[v].is_some() {
+                self.update_mind(v);
                 continue;
             }
             // Humans speak to the AV about their conflict with it.
