@@ -65,14 +65,10 @@ fn measure(
 pub fn run_sim(args: &SimOptions, out: &mut dyn Write) -> Result<()> {
     let cores = rayon::current_num_threads();
     let hv_count = args.hv_count;
-    if hv_count > 1
-        && args
-            .scenarios
-            .iter()
-            .any(|s| *s != ScenarioKind::Intersection)
-    {
+    if hv_count == 0 || hv_count > sim::episode::MAX_HUMANS {
         return Err(EvalError::invalid(format!(
-            "--hvs {hv_count} is only available with --scenario intersection"
+            "--hvs {hv_count}: 1 to {} human drivers",
+            sim::episode::MAX_HUMANS
         )));
     }
     writeln!(

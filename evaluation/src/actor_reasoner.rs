@@ -76,6 +76,10 @@ pub struct ActorStats {
     pub retrieval_ns: Vec<u64>,
     pub reasoner_calls: u64,
     pub reasoner_latency_s: Vec<f64>,
+    /// Wall time of the calls that ran the language model (the others reused a verdict or
+    /// read the scene without it).
+    #[serde(default)]
+    pub model_latency_s: Vec<f64>,
     pub embed_ns: Vec<u64>,
     /// (time since the episode began, verdict style, verdict intent) per landed verdict.
     pub verdicts: Vec<(f64, u32, DrivingStyle, HvIntent)>,
@@ -165,6 +169,9 @@ impl<'a> ActorReasoner<'a> {
         };
         self.stats.reasoner_calls += 1;
         self.stats.reasoner_latency_s.push(wall_s);
+        if verdict.latency.prefill_ns > 0 || verdict.latency.decode_ns > 0 {
+            self.stats.model_latency_s.push(wall_s);
+        }
         // A verdict lands at the first step at or after its time (the Actor runs at 10 Hz).
         self.in_flight = Some((now + latency_s, verdict));
     }

@@ -35,8 +35,13 @@ pub struct AgentReport {
     pub policy: String,
     pub episodes: u64,
     pub reasoner_calls: u64,
-    /// None without samples (the Reasoner-only driver retrieves nothing).
+    /// Over every call; None without samples.
     pub reasoner_p50_ms: Option<f64>,
+    /// Calls that ran the language model, and their p50 wall time (absent from older files).
+    #[serde(default)]
+    pub model_calls: u64,
+    #[serde(default)]
+    pub model_p50_ms: Option<f64>,
     pub retrieval_p50_us: Option<f64>,
     pub retrieval_p99_us: Option<f64>,
     pub retrievals: u64,
@@ -280,6 +285,8 @@ impl AgentReport {
                 stats.reasoner_latency_s.iter().map(|s| s * 1e3).collect(),
                 0.5,
             ),
+            model_calls: stats.model_latency_s.len() as u64,
+            model_p50_ms: quantile(stats.model_latency_s.iter().map(|s| s * 1e3).collect(), 0.5),
             retrieval_p50_us: quantile(retrieval_us.clone(), 0.5),
             retrieval_p99_us: quantile(retrieval_us, 0.99),
             retrievals: stats.retrievals,
@@ -297,7 +304,7 @@ impl AgentReport {
 pub fn report_table(reports: &[AgentReport]) -> String {
     let mut out = String::from(
         "Actor-Reasoner runs: Reasoner calls and wall latency, Actor retrieval, accuracy of the latest landed verdict at 1 / 2 / 3 s after the episode began (style against the simulator's, intent against who went through first):\n\n\
-         | scenario | policy | episodes | Reasoner calls | Reasoner p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | words understood (reversed) |\n\
+         | scenario | policy | episodes | Reasoner calls (model ran) | model p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | words understood (reversed) |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
@@ -311,12 +318,13 @@ pub fn report_table(reports: &[AgentReport]) -> String {
         let style = |k: usize| acc(r.style_correct[k], r.style_total[k]);
         let intent = |k: usize| acc(r.intent_correct[k], r.intent_total[k]);
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} ({}) | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} | {} |\n",
             r.scenario,
             r.policy,
             r.episodes,
             r.reasoner_calls,
-            figure(r.reasoner_p50_ms),
+            r.model_calls,
+            figure(r.model_p50_ms),
             r.retrievals,
             figure(r.retrieval_p50_us),
             figure(r.retrieval_p99_us),

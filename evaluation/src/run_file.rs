@@ -226,6 +226,8 @@ mod tests {
             episodes: 1,
             reasoner_calls: 2,
             reasoner_p50_ms: Some(4000.0),
+            model_calls: 1,
+            model_p50_ms: Some(4100.0),
             retrieval_p50_us: None,
             retrieval_p99_us: None,
             retrievals: 0,
@@ -241,6 +243,7 @@ mod tests {
         let back: AgentReport = serde_json::from_str(&text).expect("reads back");
         assert_eq!(back.retrieval_p50_us, None);
         assert_eq!(back.reasoner_p50_ms, Some(4000.0));
+        assert_eq!((back.model_calls, back.model_p50_ms), (1, Some(4100.0)));
     }
 
     #[test]

@@ -67,15 +67,11 @@ pub struct EvalOutcome {
 impl EvalPlan {
     /// Refuses a plan that cannot run, before any episode does.
     pub fn check(&self) -> Result<()> {
-        if self.hv_count > 1
-            && self
-                .scenarios
-                .iter()
-                .any(|s| *s != ScenarioKind::Intersection)
-        {
+        if self.hv_count == 0 || self.hv_count > sim::episode::MAX_HUMANS {
             return Err(EvalError::invalid(format!(
-                "--hvs {} is only available with --scenario intersection (the other scenarios have one human)",
-                self.hv_count
+                "--hvs {}: 1 to {} human drivers",
+                self.hv_count,
+                sim::episode::MAX_HUMANS
             )));
         }
         Ok(())

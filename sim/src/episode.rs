@@ -55,19 +55,18 @@ pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
 
 impl EpisodeSpec {
     /// Draws an episode. One human: its route always conflicts with the AV's (the training
-    /// setting). Several humans (intersection only): every vehicle on its own arm, and at least
-    /// one human in conflict with the AV.
+    /// setting). Several humans: at the intersection (the paper's 3-human case) every vehicle
+    /// on its own arm and at least one human in conflict with the AV; at the roundabout the
+    /// humans a stream from the other entry, entering at random times ([`draw_ring_stream`]);
+    /// at the merge the AV on the ramp and the humans a platoon on the main road
+    /// ([`draw_platoon`]).
     pub fn draw(kind: EpisodeKind, seed: u64) -> Result<EpisodeSpec, SpecError> {
         let scenario = Scenario::get(kind.scenario);
-        let max = match kind.scenario {
-            ScenarioKind::Intersection => 3,
-            _ => 1,
-        };
-        if kind.hv_count == 0 || kind.hv_count > max {
+        if kind.hv_count == 0 || kind.hv_count > MAX_HUMANS {
             return Err(SpecError::UnsupportedHvCount {
                 scenario: kind.scenario,
                 requested: kind.hv_count,
-                supported: if max == 1 { "exactly 1" } else { "1 to 3" },
+                supported: "1 to 3",
             });
         }
         let mut rng = Rng::seed_from_u64(derive_seed(&[
@@ -75,6 +74,15 @@ impl EpisodeSpec {
             kind.scenario.code() as u64,
             kind.hv_count as u64,
         ]));
+        match kind.scenario {
+            ScenarioKind::Merge if kind.hv_count > 1 => {
+                return draw_platoon(&scenario, kind, seed, &mut rng);
+            }
+            ScenarioKind::Roundabout if kind.hv_count > 1 => {
+                return draw_ring_stream(&scenario, kind, seed, &mut rng);
+            }
+            _ => {}
+        }
         let routes = draw_routes(&scenario, kind, &mut rng)?;
         let vehicle = |route: usize, rng: &mut Rng| {
             let start_s_m = match kind.scenario {
@@ -92,6 +100,7 @@ impl EpisodeSpec {
                 route: scenario.routes[route].name.clone(),
                 start_s_m,
                 start_speed_mps: rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1),
+                enter_after_s: 0.0,
             }
         };
         let av = vehicle(routes[0], &mut rng);
@@ -108,6 +117,141 @@ impl EpisodeSpec {
             hvs,
         })
     }
+}
+
+/// Humans per episode, at most.
+pub const MAX_HUMANS: usize = 3;
+/// With several humans at the roundabout the first enters this many seconds after the start
+/// and each next one this many seconds after the one before (uniform), so the AV meets the
+/// stream at every phase of its approach.
+pub const RING_FIRST_ENTRY_S: (f64, f64) = (0.0, 3.0);
+pub const RING_ENTRY_GAP_S: (f64, f64) = (1.5, 4.0);
+/// A platoon at the merge: its front starts this far along the main road (m), its members
+/// this many seconds apart (time headway at the platoon's speed, uniform), and the whole
+/// platoon enters this many seconds after the start (uniform).
+pub const PLATOON_FRONT_M: (f64, f64) = (0.0, 15.0);
+pub const PLATOON_HEADWAY_S: (f64, f64) = (1.0, 2.5);
+pub const PLATOON_ENTRY_S: (f64, f64) = (0.0, 3.0);
+
+/// The merge with several humans: the AV on the ramp, the humans a platoon on the main road
+/// at one speed, front first, the gaps between them drawn.
+fn draw_platoon(
+    scenario: &Scenario,
+    kind: EpisodeKind,
+    seed: u64,
+    rng: &mut Rng,
+) -> Result<EpisodeSpec, SpecError> {
+    let route = |name: &str| -> Result<String, SpecError> {
+        scenario
+            .route_index(name)
+            .map(|i| scenario.routes[i].name.clone())
+            .ok_or(SpecError::NoConflictingRoutes {
+                scenario: kind.scenario,
+                hv_count: kind.hv_count,
+            })
+    };
+    let (ramp, main) = (route("ramp")?, route("main")?);
+    let av = VehicleSpec {
+        route: ramp,
+        start_s_m: 0.0,
+        start_speed_mps: rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1),
+        enter_after_s: 0.0,
+    };
+    let speed = rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1);
+    // Offsets behind the front, front first.
+    let mut behind_m = vec![0.0];
+    for _ in 1..kind.hv_count {
+        let gap = speed * rng.uniform(PLATOON_HEADWAY_S.0, PLATOON_HEADWAY_S.1);
+        let last = behind_m.last().copied().unwrap_or(0.0);
+        behind_m.push(last + gap + world_model::kinematics::VEHICLE_LENGTH_M);
+    }
+    let front_m =
+        rng.uniform(PLATOON_FRONT_M.0, PLATOON_FRONT_M.1) + behind_m.last().copied().unwrap_or(0.0);
+    let entry_s = rng.uniform(PLATOON_ENTRY_S.0, PLATOON_ENTRY_S.1);
+    let hvs = behind_m
+        .iter()
+        .map(|behind| {
+            let drawn = *rng.choose(DrivingStyle::ALL);
+            let spec = VehicleSpec {
+                route: main.clone(),
+                start_s_m: front_m - behind,
+                start_speed_mps: speed,
+                enter_after_s: entry_s,
+            };
+            (spec, kind.style.unwrap_or(drawn))
+        })
+        .collect();
+    Ok(EpisodeSpec {
+        scenario: kind.scenario,
+        seed,
+        av,
+        hvs,
+    })
+}
+
+/// The roundabout with several humans (its map has two entries): the AV on one route, the
+/// humans a stream from the other entry, one start point, entering one after another, each
+/// to its own exit; at least one of them in conflict with the AV.
+fn draw_ring_stream(
+    scenario: &Scenario,
+    kind: EpisodeKind,
+    seed: u64,
+    rng: &mut Rng,
+) -> Result<EpisodeSpec, SpecError> {
+    let n_routes = scenario.routes.len();
+    let conflicts = |a: usize, b: usize| !scenario.pair(a, b).conflicts.is_empty();
+    let (av, humans) = (0..MAX_ROUTE_DRAWS)
+        .find_map(|_| {
+            let av = rng.below(n_routes);
+            let other_entry: Vec<usize> = (0..n_routes)
+                .filter(|&r| scenario.routes[r].entry != scenario.routes[av].entry)
+                .collect();
+            if other_entry.is_empty() {
+                return None;
+            }
+            let humans: Vec<usize> = (0..kind.hv_count)
+                .map(|_| *rng.choose(&other_entry))
+                .collect();
+            humans
+                .iter()
+                .any(|&h| conflicts(av, h))
+                .then_some((av, humans))
+        })
+        .ok_or(SpecError::NoConflictingRoutes {
+            scenario: kind.scenario,
+            hv_count: kind.hv_count,
+        })?;
+    let start = |rng: &mut Rng| {
+        let (near, far) = ROUNDABOUT_START_FROM_CENTRE_M;
+        ARM_LENGTH_M - rng.uniform(near, far)
+    };
+    let speed = |rng: &mut Rng| rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1);
+    let av = VehicleSpec {
+        route: scenario.routes[av].name.clone(),
+        start_s_m: start(rng),
+        start_speed_mps: speed(rng),
+        enter_after_s: 0.0,
+    };
+    let stream_start_m = start(rng);
+    let mut enter_after_s = rng.uniform(RING_FIRST_ENTRY_S.0, RING_FIRST_ENTRY_S.1);
+    let mut hvs = Vec::with_capacity(kind.hv_count);
+    for route in humans {
+        let spec = VehicleSpec {
+            route: scenario.routes[route].name.clone(),
+            start_s_m: stream_start_m,
+            start_speed_mps: speed(rng),
+            enter_after_s,
+        };
+        let drawn = *rng.choose(DrivingStyle::ALL);
+        hvs.push((spec, kind.style.unwrap_or(drawn)));
+        enter_after_s += rng.uniform(RING_ENTRY_GAP_S.0, RING_ENTRY_GAP_S.1);
+    }
+    Ok(EpisodeSpec {
+        scenario: kind.scenario,
+        seed,
+        av,
+        hvs,
+    })
 }
 
 /// Rejection sampling of the routes, the AV's first: every vehicle on its own entry and at

@@ -78,12 +78,74 @@ fn drawn_episodes_follow_the_reference_distribution() {
     let err = EpisodeSpec::draw(
         EpisodeKind {
             scenario: ScenarioKind::Merge,
-            hv_count: 3,
+            hv_count: 4,
             style: None,
         },
         1,
     );
     assert!(err.is_err());
+}
+
+#[test]
+fn several_humans_enter_the_roundabout_at_random_times_and_the_merge_as_a_platoon() {
+    for episode in 0..100 {
+        let draw = |scenario, hv_count| {
+            EpisodeSpec::draw(
+                EpisodeKind {
+                    scenario,
+                    hv_count,
+                    style: None,
+                },
+                episode,
+            )
+            .expect("spec")
+        };
+        let ring = draw(ScenarioKind::Roundabout, 3);
+        let entry = |v: &VehicleSpec| v.route.split('-').next().expect("entry").to_string();
+        assert!(
+            ring.hvs.iter().all(|(v, _)| entry(v) != entry(&ring.av)),
+            "the humans come from the other entry"
+        );
+        assert_eq!(ring.av.enter_after_s, 0.0);
+        let entries: Vec<f64> = ring.hvs.iter().map(|(v, _)| v.enter_after_s).collect();
+        assert!(entries[0] < 3.0, "{entries:?}");
+        assert!(
+            entries
+                .windows(2)
+                .all(|w| w[1] - w[0] >= 1.5 && w[1] - w[0] < 4.0),
+            "one after another: {entries:?}"
+        );
+        // One human: no entry delay, the same episodes as before.
+        assert!(draw(ScenarioKind::Roundabout, 1).hvs[0].0.enter_after_s == 0.0);
+
+        let merge = draw(ScenarioKind::Merge, 3);
+        assert_eq!(merge.av.route, "ramp");
+        let starts: Vec<f64> = merge.hvs.iter().map(|(v, _)| v.start_s_m).collect();
+        assert!(merge.hvs.iter().all(|(v, _)| v.route == "main"));
+        assert!(
+            starts
+                .windows(2)
+                .all(|w| w[0] - w[1] >= 4.0 + 6.0 * 1.0 - 1e-9),
+            "a platoon front first, at least a vehicle length and 1 s apart: {starts:?}"
+        );
+        assert!(starts.iter().all(|s| *s >= 0.0));
+    }
+}
+
+#[test]
+fn a_vehicle_is_nowhere_until_it_enters() {
+    let mut spec = spec("n2-straight", 10.0, "w2-straight", 20.0);
+    spec.hvs[0].0.enter_after_s = 1.0;
+    let mut world = World::new(&spec, WorldConfig::default(), Box::new(Silent)).expect("world");
+    assert!(!world.vehicles()[1].active);
+    assert!(world.scene_frame(0).others().expect("others").is_empty());
+    for _ in 0..9 {
+        world.step(AvCommand::Meta(MetaAction::Idle));
+        assert!(!world.vehicles()[1].active);
+    }
+    world.step(AvCommand::Meta(MetaAction::Idle));
+    assert!(world.vehicles()[1].active, "entered at 1.0 s");
+    assert_eq!(world.vehicles()[1].s_m, 20.0);
 }
 
 fn spec(av_route: &str, av_s: f64, hv_route: &str, hv_s: f64) -> EpisodeSpec {
@@ -94,12 +156,14 @@ fn spec(av_route: &str, av_s: f64, hv_route: &str, hv_s: f64) -> EpisodeSpec {
             route: av_route.into(),
             start_s_m: av_s,
             start_speed_mps: 0.0,
+            enter_after_s: 0.0,
         },
         hvs: vec![(
             VehicleSpec {
                 route: hv_route.into(),
                 start_s_m: hv_s,
                 start_speed_mps: 0.0,
+                enter_after_s: 0.0,
             },
             DrivingStyle::General,
         )],

@@ -201,13 +201,15 @@ pub(super) fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBenc
     )?;
     writeln!(
         md,
-        "| scenario | humans | policy | retrievals | retrieval p50 / p99 (us) | Reasoner calls | Reasoner p50 (ms) | reasoning / retrieval at p50 | memory fallbacks | guard changed (yield / defer / go) |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| scenario | humans | policy | retrievals | retrieval p50 / p99 (us) | Reasoner calls | Reasoner p50 over model calls (ms) | reasoning / retrieval at p50 | memory fallbacks | guard changed (yield / defer / go) |\n|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for r in rows {
         let Some(a) = agent_report(r.run, r.summary) else {
             continue;
         };
-        let ratio = match (a.reasoner_p50_ms, a.retrieval_p50_us) {
+        // Older run files: every call's p50.
+        let reasoner_p50_ms = a.model_p50_ms.or(a.reasoner_p50_ms);
+        let ratio = match (reasoner_p50_ms, a.retrieval_p50_us) {
             (Some(reasoning_ms), Some(retrieval_us)) if retrieval_us > 0.0 => {
                 format!("{:.0}x", reasoning_ms * 1e3 / retrieval_us)
             }
@@ -224,7 +226,7 @@ pub(super) fn timing(md: &mut String, rows: &[Row], bench: Option<&RetrievalBenc
             figure(a.retrieval_p50_us),
             figure(a.retrieval_p99_us),
             a.reasoner_calls,
-            figure(a.reasoner_p50_ms),
+            figure(reasoner_p50_ms),
             100.0 * a.fallbacks as f64 / a.retrievals.max(1) as f64,
             if r.run.guard {
                 let [y, d, g] = a.guard_overrides;

@@ -114,7 +114,9 @@ pub struct EvalArgs {
     /// The scenario to evaluate, or all three.
     #[arg(long, value_enum, default_value = "all")]
     pub scenario: ScenarioArg,
-    /// Human drivers per episode: 1 (every scenario) or up to 3 (intersection).
+    /// Human drivers per episode, 1 to 3: several at the intersection each on its own arm (the
+    /// paper's case), at the roundabout each on its own entry entering at a random time, at the
+    /// merge a platoon on the main road the AV merges into from the ramp.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=3))]
     pub hvs: u8,
     /// One or more policies, comma separated: baselines, and the Actor-Reasoner with its

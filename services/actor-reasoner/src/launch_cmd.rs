@@ -50,7 +50,7 @@ pub struct DemoArgs {
     /// Seed of the episodes (the memory's training episodes are drawn from seed + 1000).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Human drivers per episode (the intersection takes 1 to 3).
+    /// Human drivers per episode, 1 to 3 (see `eval --hvs`).
     #[arg(long, default_value_t = 1)]
     pub hvs: usize,
     /// Simulated seconds per wall-clock second.

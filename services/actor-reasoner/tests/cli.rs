@@ -149,10 +149,6 @@ fn bad_arguments_are_clear_errors() {
         ],
         "/nonexistent/memory.sqlite",
     );
-    fails_with(
-        &["eval", "--scenario", "roundabout", "--hvs", "3"],
-        "only available with --scenario intersection",
-    );
     fails_with(&["eval", "--policy", "ppo"], "invalid value 'ppo'");
     fails_with(&["eval", "--episodes", "0"], "--episodes");
     fails_with(&["eval", "--hvs", "4"], "--hvs");

@@ -234,7 +234,9 @@ struct Watch {
     last_verdict: Option<VerdictGist>,
     chain_us: Vec<f64>,
     retrieval_us: Vec<f64>,
+    /// Wall time of the verdicts the language model produced.
     reasoning_ms: Vec<f64>,
+    verdicts_seen: u64,
 }
 
 type VerdictGist = (
@@ -258,6 +260,7 @@ impl Watch {
             chain_us: Vec::new(),
             retrieval_us: Vec::new(),
             reasoning_ms: Vec::new(),
+            verdicts_seen: 0,
         })
     }
 
@@ -286,7 +289,11 @@ impl Watch {
     }
 
     fn verdict(&mut self, v: &ReasonerVerdict, out: &mut dyn Write) -> Result<()> {
-        self.reasoning_ms.push(v.latency.total_ns as f64 / 1e6);
+        self.verdicts_seen += 1;
+        // Only calls that ran the language model: a reused verdict takes no reasoning time.
+        if v.latency.prefill_ns > 0 || v.latency.decode_ns > 0 {
+            self.reasoning_ms.push(v.latency.total_ns as f64 / 1e6);
+        }
         // A verdict that repeats the last one (the Reasoner confirms it at 10 Hz) is not news.
         let gist = (v.hv_vehicle_id, v.style().ok(), v.intent().ok(), v.ehmi);
         if self.last_verdict == Some(gist) {
@@ -380,7 +387,8 @@ impl Watch {
         if !self.reasoning_ms.is_empty() {
             writeln!(
                 out,
-                "  Reasoner: {} verdicts, p50 {:.0} ms, running in parallel",
+                "  Reasoner: {} verdicts, {} of them from the model, p50 {:.0} ms over those, running in parallel",
+                self.verdicts_seen,
                 self.reasoning_ms.len(),
                 pct(&mut self.reasoning_ms, 0.5)
             )?;

@@ -42,6 +42,14 @@ pub struct VehicleSpec {
     pub route: String,
     pub start_s_m: f64,
     pub start_speed_mps: f64,
+    /// It enters the world this long after the episode starts (absent from older files: at
+    /// once); until then it is nowhere.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub enter_after_s: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Everything needed to replay an episode exactly.
@@ -116,6 +124,8 @@ pub struct World {
     /// Per vehicle, the drawn human of a `mixed` population (`None`: the AV, and every human
     /// of the reference population).
     mixed: Vec<Option<humans::MixedHuman>>,
+    /// Per vehicle, when it enters (`None`: it has entered).
+    entering_at_s: Vec<Option<f64>>,
 }
 
 /// Vehicle `index` (the AV when `style` is `None`) at its start on its route, after checking
@@ -137,6 +147,7 @@ fn initial_vehicle(
     for (what, value) in [
         ("start_s_m", vspec.start_s_m),
         ("start_speed_mps", vspec.start_speed_mps),
+        ("enter_after_s", vspec.enter_after_s),
     ] {
         if !(value.is_finite() && value >= 0.0) {
             return Err(SimError::BadInitialState {
@@ -166,7 +177,7 @@ fn initial_vehicle(
         accel_mps2: 0.0,
         speed_limit_mps,
         pose: scenario.routes[route].path.pose_at(vspec.start_s_m),
-        active: true,
+        active: vspec.enter_after_s <= 0.0,
     })
 }
 
@@ -203,6 +214,10 @@ impl World {
             )?);
         }
         let mixed = humans::draw_mixed(spec, &config, &mut vehicles);
+        let entering_at_s: Vec<Option<f64>> = std::iter::once(&spec.av)
+            .chain(spec.hvs.iter().map(|(v, _)| v))
+            .map(|v| (v.enter_after_s > 0.0).then_some(v.enter_after_s))
+            .collect();
         let n = vehicles.len();
         let counterfactual_accels_mps2 = config.keep_counterfactuals.then(|| vec![[0.0; 3]; n]);
         Ok(World {
@@ -219,6 +234,7 @@ impl World {
             hv_accel_buffer: vec![0.0; n],
             counterfactual_accels_mps2,
             mixed,
+            entering_at_s,
         })
     }
 
@@ -531,8 +547,20 @@ impl World {
             }
         }
         self.step += 1;
+        self.let_vehicles_enter();
         self.detect_collisions();
         self.update_speech();
+    }
+
+    /// Vehicles whose entry time has come appear at their start.
+    fn let_vehicles_enter(&mut self) {
+        let time_s = self.time_s();
+        for (v, entering) in self.entering_at_s.iter_mut().enumerate() {
+            if entering.is_some_and(|at| time_s + 1e-9 >= at) {
+                *entering = None;
+                self.vehicles[v].active = true;
+            }
+        }
     }
 
     fn detect_collisions(&mut self) {
