@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Source files over 600 lines and functions over 80 lines (tests left out), longest first.
 
-    scripts/long-functions.py
+    scripts/long-functions.py [--check]
+
+With --check it exits with status 1 when anything is listed (a test runs it so).
 
 The layout's rule: no non-test source file over about 600 lines and no function over about
 80 without a reason written above it: a `// Kept whole: ...` comment among the lines above the
@@ -12,6 +14,7 @@ file's first `#[cfg(test)]`.
 import pathlib
 import re
 import subprocess
+import sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 FN = re.compile(r"\s*(pub(\([a-z]+\))? )?(const )?(async )?fn (\w+)")
@@ -61,6 +64,8 @@ def main():
     for _, text in found:
         print(text)
     print(f"{len(found)} over the limits")
+    if "--check" in sys.argv[1:] and found:
+        sys.exit(1)
 
 
 if __name__ == "__main__":
