@@ -4,7 +4,7 @@
 use crate::error::{EvalError, Result};
 use crate::{ActorReasoner, ReasonerLatency, Variant};
 use ipc_schema::ScenarioKind;
-use ipc_schema::{EmptyLayerRule, WeightChoice};
+use ipc_schema::{EhmiSource, EmptyLayerRule, WeightChoice};
 use memory_index::{Memory, MemoryStore, RetrievalConfig};
 use reasoner::Reasoner;
 use reasoner::ReasonerMode;
@@ -26,6 +26,8 @@ pub struct AgentOptions {
     pub empty_layer: EmptyLayerRule,
     /// The kinematic guard around the Actor's actions.
     pub guard: bool,
+    /// Who writes the eHMI message.
+    pub ehmi: EhmiSource,
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
@@ -123,6 +125,7 @@ impl AgentSetup {
                 model: args.model.clone(),
                 mode,
                 weights: args.weights,
+                ehmi: args.ehmi,
                 ..ReasonerSpec::deployment()
             })
         };

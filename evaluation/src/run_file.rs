@@ -59,6 +59,9 @@ pub struct RunFile {
     /// The kinematic guard was on (`--guard`).
     #[serde(default)]
     pub guard: bool,
+    /// Who wrote the eHMI messages (absent from older files: the model).
+    #[serde(default)]
+    pub ehmi: ipc_schema::EhmiSource,
     pub model_tag: Option<String>,
     pub memory: Option<MemoryInfo>,
     pub summaries: Vec<Summary>,

@@ -18,7 +18,7 @@ mod trace;
 
 pub use enums::*;
 pub use payloads::*;
-pub use settings::{CorpusSplit, EmptyLayerRule, HumanPopulation, WeightChoice};
+pub use settings::{CorpusSplit, EhmiSource, EmptyLayerRule, HumanPopulation, WeightChoice};
 pub use text::BoundedText;
 pub use topics::{TopicId, TopicPayload};
 pub use trace::{Hop, HopTrace, MAX_HOPS, monotonic_ns};

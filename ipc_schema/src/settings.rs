@@ -102,6 +102,16 @@ setting_enum!(
     }
 );
 
+setting_enum!(
+    /// Who writes the eHMI message (`eval --ehmi`): the language model, or the rule's fixed
+    /// sentence for the action (intent, style and action are the same either way; the rule
+    /// skips the message's decoding, the Reasoner's slowest part with the small model).
+    EhmiSource, "eHMI source", default Model {
+        Model => "model",
+        Rule => "rule",
+    }
+);
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -85,6 +85,9 @@ pub struct ReasonerConfig {
     /// Check earlier messages as drafts when writing the eHMI (same text, fewer passes).
     #[serde(default = "enabled")]
     pub draft_messages: bool,
+    /// Who writes the eHMI message: the model, or the rule's sentence for the action.
+    #[serde(default)]
+    pub ehmi: ipc_schema::EhmiSource,
 }
 
 fn enabled() -> bool {
@@ -102,6 +105,7 @@ impl Default for ReasonerConfig {
             reuse_ehmi: true,
             reuse_prefix: true,
             draft_messages: true,
+            ehmi: ipc_schema::EhmiSource::Model,
         }
     }
 }

@@ -73,6 +73,8 @@ pub struct ReasonerSpec {
     /// Continue from the cached prompt prefix (and check earlier messages as drafts).
     pub reuse_prefix: bool,
     pub draft_messages: bool,
+    /// Who writes the eHMI message.
+    pub ehmi: ipc_schema::EhmiSource,
 }
 
 impl ReasonerSpec {
@@ -86,6 +88,7 @@ impl ReasonerSpec {
             weights: WeightChoice::default(),
             reuse_prefix: true,
             draft_messages: true,
+            ehmi: ipc_schema::EhmiSource::Model,
         }
     }
 
@@ -134,6 +137,7 @@ pub fn load_reasoner_with(
         llm_weight: spec.llm_weight,
         reuse_prefix: spec.reuse_prefix,
         draft_messages: spec.draft_messages,
+        ehmi: spec.ehmi,
         ..crate::ReasonerConfig::default()
     };
     Ok(crate::Reasoner::new(

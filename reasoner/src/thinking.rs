@@ -113,6 +113,10 @@ impl Reasoner {
         let mut v = self.evidence_verdict(evidence, instruction, reading, previous);
         let action = v.action;
         v.model_tag = llm.tag();
+        if self.config.ehmi == ipc_schema::EhmiSource::Rule {
+            v.ehmi = action.rule_message().to_string();
+            return Ok(v);
+        }
         if let Some(text) = self.reusable_ehmi(previous, v.intent, v.style, action) {
             v.ehmi = text.to_string();
             v.ehmi_reused = true;
@@ -265,6 +269,16 @@ impl Reasoner {
         style: DrivingStyle,
         action: &ActionField,
     ) -> Result<MessageField, String> {
+        if self.config.ehmi == ipc_schema::EhmiSource::Rule {
+            return Ok(MessageField {
+                text: action.action.rule_message().to_string(),
+                raw: None,
+                reused: false,
+                fallback: None,
+                drafted_tokens: 0,
+                passes: 0,
+            });
+        }
         if let Some(text) = self.reusable_ehmi(previous, intent.intent, style, action.action) {
             return Ok(MessageField {
                 text: text.to_string(),

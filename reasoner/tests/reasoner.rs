@@ -195,6 +195,31 @@ fn drafted_messages_are_the_messages_greedy_decoding_writes() {
     );
 }
 
+/// `--ehmi rule`: the rule's sentence for the action, no message decoded, and the same intent,
+/// style and action as with the model's message.
+#[test]
+fn a_rule_ehmi_skips_the_message_and_changes_no_decision() {
+    let config = |ehmi| ReasonerConfig {
+        ehmi,
+        ..ReasonerConfig::default()
+    };
+    let mut rule = reasoner_with(config(ipc_schema::EhmiSource::Rule), WeightFormat::Q8_0);
+    let mut model = reasoner_with(config(ipc_schema::EhmiSource::Model), WeightFormat::Q8_0);
+    for case in cases().iter().take(8) {
+        let a = verdict_on(&mut rule, case, None);
+        let b = verdict_on(&mut model, case, None);
+        assert_eq!(
+            (a.intent, a.style, a.action),
+            (b.intent, b.style, b.action),
+            "{}",
+            case.id
+        );
+        assert_eq!(a.ehmi, a.action.rule_message(), "{}", case.id);
+        assert_eq!(a.latency.decoded_tokens, 0, "{}", case.id);
+        assert!(!a.is_fallback(), "{}", case.id);
+    }
+}
+
 #[test]
 fn training_verdicts_score_every_field_and_give_reasons() {
     let mut r = reasoner(ReasonerMode::Training);

@@ -77,6 +77,9 @@ impl Row<'_> {
         if is_agent(&self.summary.policy) && self.run.guard {
             notes.push("guarded".into());
         }
+        if is_agent(&self.summary.policy) && self.run.ehmi == ipc_schema::EhmiSource::Rule {
+            notes.push("rule eHMI".into());
+        }
         if self.run.humans != ipc_schema::HumanPopulation::Reference {
             notes.push(format!("{} humans", self.run.humans));
         }

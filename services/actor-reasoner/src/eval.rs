@@ -94,6 +94,11 @@ pub struct AgentArgs {
     /// clear (actor/src/guard.rs). Counted per run.
     #[arg(long)]
     pub guard: bool,
+    /// Who writes the eHMI message: `model` (the language model) or `rule` (the fixed
+    /// sentence for the action; intent, style and action unchanged, the message's decoding
+    /// skipped).
+    #[arg(long, default_value_t = ipc_schema::EhmiSource::default())]
+    pub ehmi: ipc_schema::EhmiSource,
 }
 
 impl AgentArgs {
@@ -105,6 +110,7 @@ impl AgentArgs {
             weights: self.weights,
             empty_layer: self.empty_layer,
             guard: self.guard,
+            ehmi: self.ehmi,
         }
     }
 }
@@ -319,6 +325,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
             reasoner_latency_ms: args.agent.reasoner_latency_ms,
             empty_layer: args.agent.empty_layer.to_string(),
             guard: args.agent.guard,
+            ehmi: args.agent.ehmi,
             model_tag: outcome.agent_model_tag.clone(),
             memory: outcome.agent_memory.clone(),
             summaries: outcome.summaries.clone(),
