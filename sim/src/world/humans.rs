@@ -69,12 +69,8 @@ impl World {
         let t = &human.traits;
         let me = &self.vehicles[v];
         let route = &self.scenario.routes[me.route];
-        let inside = me.s_m + 0.5 * VEHICLE_LENGTH_M > route.stop_line_s + STOP_LINE_SLACK_M;
         let front_to_line = route.stop_line_s - (me.s_m + 0.5 * VEHICLE_LENGTH_M);
-        let opponent = self.most_critical_opponent(v, |j, c| {
-            inside && self.visibly_yielding(j, c.point.s_second)
-        });
-        let mut accel = match opponent {
+        let mut accel = match self.human_opponent(v) {
             None => t.accel_mps2,
             Some((_, conflict)) if committed_to_conflict(me.s_m, conflict.point.s_first) => {
                 t.accel_mps2
@@ -91,14 +87,7 @@ impl World {
                 if opponent == 0 {
                     chosen = self.kept_intention(v, human, chosen, front_to_line);
                 }
-                let other = &self.vehicles[opponent];
-                // Two humans both waiting for the other: the lower id goes (a wave of the hand).
-                if chosen < 0.0
-                    && other.role == VehicleRole::Hv
-                    && me.speed_mps < STOPPED_SPEED_MPS
-                    && other.speed_mps < STOPPED_SPEED_MPS
-                    && me.id < other.id
-                {
+                if chosen < 0.0 && self.goes_in_a_standoff(v, opponent) {
                     chosen = t.accel_mps2;
                 }
                 game::approach_rule(chosen, me.speed_mps, front_to_line, t.max_brake_mps2)
@@ -167,15 +156,16 @@ impl World {
     pub(super) fn update_mind(&mut self, v: usize) {
         let time_s = self.time_s();
         let dt = self.config.dt_s;
-        let Some(human) = self.mixed[v].clone() else {
-            return;
-        };
         let Some(conflict) = self.active_conflict(v, 0) else {
             return;
         };
-        let t = &human.traits;
+        // Taken out while it is judged (the world's other state is all it reads), put back after.
+        let Some(mut next) = self.mixed[v].take() else {
+            return;
+        };
+        let t = next.traits;
+        let before = next.intention;
         let me = &self.vehicles[v];
-        let mut next = human.clone();
         let lead_reached = kinematics::time_to_point(
             conflict.point.s_first - me.s_m,
             me.speed_mps,
@@ -183,21 +173,21 @@ impl World {
             me.speed_limit_mps,
         ) <= t.intention_lead_s;
         let go = |w: &World| {
-            if w.would_go_first(v, t, &conflict) {
+            if w.would_go_first(v, &t, &conflict) {
                 HvIntent::Rush
             } else {
                 HvIntent::Yield
             }
         };
-        match human.intention {
+        match next.intention {
             None if lead_reached => {
                 next.intention = Some(go(self));
                 next.formed_at_s = time_s;
             }
             Some(_)
-                if !human.reconsidered
+                if !next.reconsidered
                     && t.reconsiders_after_s
-                        .is_some_and(|after| time_s - human.formed_at_s >= after) =>
+                        .is_some_and(|after| time_s - next.formed_at_s >= after) =>
             {
                 next.reconsidered = true;
                 next.intention = Some(go(self));
@@ -211,7 +201,7 @@ impl World {
             }
             _ => {}
         }
-        let changed = next.intention != human.intention;
+        let changed = next.intention != before;
         let said = next.intention;
         self.mixed[v] = Some(next);
         if let (true, true, true, Some(intent)) =

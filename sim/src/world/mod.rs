@@ -362,6 +362,27 @@ impl World {
         }
     }
 
+    /// The opponent human `v` plays against: inside the junction (past its own line) it does
+    /// not wait for a vehicle that visibly waits for it.
+    fn human_opponent(&self, v: usize) -> Option<(usize, ActiveConflict)> {
+        let me = &self.vehicles[v];
+        let route = &self.scenario.routes[me.route];
+        let inside = me.s_m + 0.5 * VEHICLE_LENGTH_M > route.stop_line_s + STOP_LINE_SLACK_M;
+        self.most_critical_opponent(v, |j, c| {
+            inside && self.visibly_yielding(j, c.point.s_second)
+        })
+    }
+
+    /// Two humans both standing, each waiting for the other: the one with the lower id goes,
+    /// standing in for the wave of a hand that settles such standoffs.
+    fn goes_in_a_standoff(&self, v: usize, opponent: usize) -> bool {
+        let (me, other) = (&self.vehicles[v], &self.vehicles[opponent]);
+        other.role == VehicleRole::Hv
+            && me.speed_mps < STOPPED_SPEED_MPS
+            && other.speed_mps < STOPPED_SPEED_MPS
+            && me.id < other.id
+    }
+
     /// The human driver's acceleration for this step.
     fn human_decision(&self, v: usize, style: &StyleParams, draw: f64) -> f64 {
         let me = &self.vehicles[v];
@@ -369,11 +390,7 @@ impl World {
         // Inside the junction (past its own line) a human does not wait for a vehicle that
         // visibly waits for it; before its line it plays the game whatever the other does, so
         // a standoff at the lines is for the AV to resolve, as in the reference.
-        let inside = me.s_m + 0.5 * VEHICLE_LENGTH_M > route.stop_line_s + STOP_LINE_SLACK_M;
-        let opponent = self.most_critical_opponent(v, |j, c| {
-            inside && self.visibly_yielding(j, c.point.s_second)
-        });
-        let mut accel = match opponent {
+        let mut accel = match self.human_opponent(v) {
             // No unresolved conflict (e.g. past the conflict point): speed up, as in the reference.
             None => HV_FREE_ACCEL_MPS2,
             // Once its front reaches the conflict zone a human clears it rather than stop with
@@ -385,15 +402,7 @@ impl World {
             Some((opponent, _)) => {
                 let mut game_accel =
                     self.game_choice(v, style, opponent, draw, self.config.human_rationality);
-                let other = &self.vehicles[opponent];
-                // Two humans both waiting for the other: the one with the lower id goes,
-                // standing in for the wave of a hand that settles such standoffs.
-                if game_accel < 0.0
-                    && other.role == VehicleRole::Hv
-                    && me.speed_mps < STOPPED_SPEED_MPS
-                    && other.speed_mps < STOPPED_SPEED_MPS
-                    && me.id < other.id
-                {
+                if game_accel < 0.0 && self.goes_in_a_standoff(v, opponent) {
                     game_accel = 2.0;
                 }
                 let front_to_line = route.stop_line_s - (me.s_m + 0.5 * VEHICLE_LENGTH_M);
