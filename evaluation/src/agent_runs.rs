@@ -28,6 +28,8 @@ pub struct AgentOptions {
     pub guard: bool,
     /// Who writes the eHMI message.
     pub ehmi: EhmiSource,
+    /// The population the humans come from (the Reasoner's style observer samples it).
+    pub humans: ipc_schema::HumanPopulation,
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
@@ -126,6 +128,7 @@ impl AgentSetup {
                 mode,
                 weights: args.weights,
                 ehmi: args.ehmi,
+                humans: args.humans,
                 ..ReasonerSpec::deployment()
             })
         };

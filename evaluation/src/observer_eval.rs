@@ -12,6 +12,9 @@ use world_model::kinematics::VEHICLE_LENGTH_M;
 /// in its lane then.
 type PreviousScene = (SceneFrame, Vec<Option<f64>>, Vec<bool>);
 
+/// A posterior over [`DrivingStyle::ALL`] and the simulation time it was held at.
+type TimedPosterior = (f64, [f64; 3]);
+
 /// One observer per human, fed from scene frames as the Reasoner process would be.
 pub struct ObserverRun {
     /// Every observation, when recording (for `calibrate`).
@@ -27,6 +30,10 @@ pub struct ObserverRun {
     /// keeps counterfactuals): the styles still possible (bit k: [`DrivingStyle::ALL`]`[k]`),
     /// from the first step on, with the simulation time of each change.
     possible: Vec<(u32, Vec<(f64, u8)>)>,
+    /// Per human of a mixed population, for the Bayes-optimal observer that knows the
+    /// population (when the world keeps counterfactuals): its posterior after every step, with
+    /// the simulation time.
+    bayes: Vec<(u32, Vec<TimedPosterior>)>,
 }
 
 impl ObserverRun {
@@ -43,7 +50,33 @@ impl ObserverRun {
             beliefs: Vec::new(),
             started_at: Vec::new(),
             possible: Vec::new(),
+            bayes: Vec::new(),
         }
+    }
+
+    /// Notes the Bayes-optimal observer's posterior about every mixed human after the step.
+    fn note_bayes(&mut self, world: &World) {
+        let time_s = world.time_s();
+        for (index, vehicle) in world.vehicles().iter().enumerate().skip(1) {
+            let Some(posterior) = world.bayes_style_posterior(index) else {
+                continue;
+            };
+            match self.bayes.iter_mut().find(|(id, _)| *id == vehicle.id) {
+                Some((_, history)) => history.push((time_s, posterior)),
+                None => self.bayes.push((vehicle.id, vec![(time_s, posterior)])),
+            }
+        }
+    }
+
+    /// The Bayes-optimal observer's posterior about mixed human `id` at `at_s` after its
+    /// interaction began; `None` without one or before the interaction.
+    pub fn bayes_posterior(&self, id: u32, at_s: f64) -> Option<[f64; 3]> {
+        let start = self.started_at.iter().find(|(hv, _)| *hv == id)?.1;
+        let (_, history) = self.bayes.iter().find(|(hv, _)| *hv == id)?;
+        history
+            .iter()
+            .rfind(|(t, _)| *t - start <= at_s + 1e-9)
+            .map(|(_, posterior)| *posterior)
     }
 
     /// Rules out every style that would not have produced what each human just did (its
@@ -98,6 +131,7 @@ impl ObserverRun {
     pub fn on_step(&mut self, world: &World) {
         if world.step_count() > 0 {
             self.rule_out(world);
+            self.note_bayes(world);
         }
         let scene = world.scene_frame(world.step_count() as u64);
         let time_s = world.time_s();
@@ -280,6 +314,7 @@ pub fn run_observed_episode_with(
         beliefs: Vec::new(),
         started_at: Vec::new(),
         possible: Vec::new(),
+        bayes: Vec::new(),
     });
     Ok((tracker, run))
 }
@@ -297,6 +332,14 @@ pub struct ObserverScore {
     /// (counted only when the world kept counterfactuals; absent from older files).
     #[serde(default)]
     pub possible_styles: Vec<[[usize; 3]; 8]>,
+    /// Per time, for a mixed population: humans the Bayes-optimal observer that knows the
+    /// population scored, named right, and held at 99 % or more on their true style.
+    #[serde(default)]
+    pub bayes_total: Vec<usize>,
+    #[serde(default)]
+    pub bayes_correct: Vec<usize>,
+    #[serde(default)]
+    pub bayes_pinned: Vec<usize>,
 }
 
 impl ObserverScore {
@@ -308,6 +351,9 @@ impl ObserverScore {
             style_total: vec![0; at_s.len()],
             intent_total: vec![0; at_s.len()],
             possible_styles: vec![[[0; 3]; 8]; at_s.len()],
+            bayes_total: vec![0; at_s.len()],
+            bayes_correct: vec![0; at_s.len()],
+            bayes_pinned: vec![0; at_s.len()],
         }
     }
 
@@ -340,6 +386,14 @@ impl ObserverScore {
                 {
                     counts[usize::from(mask & 0b111)][truth.code() as usize] += 1;
                 }
+                if let Some(posterior) = run.bayes_posterior(id, at)
+                    && k < self.bayes_total.len()
+                {
+                    let truth_k = truth.code() as usize;
+                    self.bayes_total[k] += 1;
+                    self.bayes_correct[k] += usize::from(most_likely(&posterior) == truth_k);
+                    self.bayes_pinned[k] += usize::from(posterior[truth_k] >= 0.99);
+                }
                 let went_first = record
                     .metrics
                     .interactions
@@ -364,6 +418,16 @@ impl ObserverScore {
             self.style_total[k] += other.style_total[k];
             self.intent_total[k] += other.intent_total[k];
         }
+        let bayes = [
+            (&mut self.bayes_total, &other.bayes_total),
+            (&mut self.bayes_correct, &other.bayes_correct),
+            (&mut self.bayes_pinned, &other.bayes_pinned),
+        ];
+        for (mine, theirs) in bayes {
+            if mine.len() == theirs.len() {
+                mine.iter_mut().zip(theirs).for_each(|(m, t)| *m += t);
+            }
+        }
         // Scores read from files written before the ceiling existed have none.
         if self.possible_styles.len() == other.possible_styles.len() {
             for (mine, theirs) in self.possible_styles.iter_mut().zip(&other.possible_styles) {
@@ -374,11 +438,17 @@ impl ObserverScore {
         }
     }
 
-    /// The ceiling on style accuracy at `at_s[k]` for any observer of motion: the share a
-    /// perfect observer gets by naming, for each set of styles still possible, the style most
-    /// often true in it (optimal for deterministic humans, whose likelihood is 0 or 1). `None`
-    /// without counterfactuals.
+    /// The ceiling on style accuracy at `at_s[k]` for any observer of motion. For the
+    /// reference's humans: the share a perfect observer gets by naming, for each set of styles
+    /// still possible, the style most often true in it (optimal for deterministic humans, whose
+    /// likelihood is 0 or 1). For a mixed population: the Bayes-optimal observer's share.
+    /// `None` without counterfactuals.
     pub fn best_style_share(&self, k: usize) -> Option<f64> {
+        if let (Some(&total), Some(&correct)) = (self.bayes_total.get(k), self.bayes_correct.get(k))
+            && total > 0
+        {
+            return Some(correct as f64 / total as f64);
+        }
         let counts = self.possible_styles.get(k)?;
         let total: usize = counts.iter().flatten().sum();
         let best: usize = counts
@@ -389,8 +459,13 @@ impl ObserverScore {
     }
 
     /// The share of humans whose style motion alone has pinned down by `at_s[k]` (every other
-    /// style ruled out).
+    /// style ruled out; for a mixed population, 99 % sure of the true style).
     pub fn identified_share(&self, k: usize) -> Option<f64> {
+        if let (Some(&total), Some(&pinned)) = (self.bayes_total.get(k), self.bayes_pinned.get(k))
+            && total > 0
+        {
+            return Some(pinned as f64 / total as f64);
+        }
         let counts = self.possible_styles.get(k)?;
         let total: usize = counts.iter().flatten().sum();
         let pinned: usize = (0..3).map(|s| counts[1 << s][s]).sum();
@@ -404,6 +479,18 @@ impl ObserverScore {
     pub fn intent_accuracy(&self, k: usize) -> f64 {
         self.intent_correct[k] as f64 / self.intent_total[k].max(1) as f64
     }
+}
+
+/// The index of the likeliest style, ties to general (the paper's default block, as the
+/// observer's belief).
+fn most_likely(posterior: &[f64; 3]) -> usize {
+    (0..3).fold(1, |best, k| {
+        if posterior[k] > posterior[best] {
+            k
+        } else {
+            best
+        }
+    })
 }
 
 /// Confusion counts of final beliefs: `[truth][estimate]` in [`DrivingStyle::ALL`] order.

@@ -38,6 +38,10 @@ pub struct EvalPlan {
     pub record_trajectories: bool,
     /// Also ask the Reasoner at 1, 2 and 3 s into each baseline encounter.
     pub reasoner_styles: bool,
+    /// Style observers (and the ceiling beside them) ride along this many of each baseline's
+    /// episodes, the first ones; the rest run alone (with a mixed population the ceiling and
+    /// the sampling observer cost about 70 ms an episode, the episode itself well under 1 ms).
+    pub observed_episodes: u64,
 }
 
 /// Where an evaluation's output goes while it runs.
@@ -233,7 +237,11 @@ impl BaselineGroup<'_> {
         };
         let kind = plan.kind(scenario);
         let one = |episode: u64, reasoner: Option<&mut reasoner::Reasoner>| {
-            let run = run_observed(plan, kind, policy, episode, &observed_world, reasoner);
+            let run = if episode < plan.observed_episodes || plan.record_trajectories {
+                run_observed(plan, kind, policy, episode, &observed_world, reasoner)
+            } else {
+                run_alone(plan, kind, policy, episode)
+            };
             on_episode();
             run
         };
@@ -257,10 +265,12 @@ impl BaselineGroup<'_> {
             }
             records.push(record);
         }
+        // Rows of nobody (no episode observed, or no human of that style) are left out.
         outcome.observer.extend(
             scores
                 .into_iter()
                 .enumerate()
+                .filter(|(_, score)| score.style_total.iter().any(|n| *n > 0))
                 .map(|(k, score)| ObserverRow {
                     scenario,
                     policy: policy.as_str().to_string(),
@@ -306,6 +316,19 @@ fn observed_with_reasoners(
     Ok(numbered.into_iter().map(|(_, o)| o).collect())
 }
 
+/// A baseline episode without observers: its record, nothing scored.
+fn run_alone(
+    plan: &EvalPlan,
+    kind: EpisodeKind,
+    policy: BaselineKind,
+    episode: u64,
+) -> Result<Observed> {
+    let run =
+        sim::run_baseline_episode(kind, policy, plan.seed, episode, &plan.world, false, false)?;
+    let scores = (0..4).map(|_| ObserverScore::new(&OBSERVER_AT_S)).collect();
+    Ok((run.record, scores, Vec::new(), ReasonerStyleScore::new()))
+}
+
 fn run_observed(
     plan: &EvalPlan,
     kind: EpisodeKind,
@@ -321,7 +344,7 @@ fn run_observed(
         plan.seed,
         episode,
         world,
-        &ObserverConfig::default(),
+        &ObserverConfig::for_humans(world.humans),
         plan.record_trajectories,
         &mut |world, observers| {
             if let Some(asker) = asker.as_mut() {
@@ -352,6 +375,7 @@ fn styles_reasoner(agent: &AgentOptions) -> Result<reasoner::Reasoner> {
         model: agent.model.clone(),
         llm_weight: Some(crate::reasoner_styles::SCORED_LLM_WEIGHT),
         weights: agent.weights,
+        humans: agent.humans,
         ..reasoner::loader::ReasonerSpec::deployment()
     })?;
     reasoner.reset();

@@ -221,3 +221,64 @@ fn the_perfect_observer_never_rules_out_the_true_style() {
         }
     }
 }
+
+/// The score of `observer` over 60 one-human IDM episodes of the mixed population, with the
+/// Bayes ceiling kept.
+fn mixed_score(scenario: ScenarioKind, observer: &ObserverConfig, at_s: &[f64]) -> ObserverScore {
+    let config = WorldConfig {
+        keep_counterfactuals: true,
+        humans: ipc_schema::HumanPopulation::Mixed,
+        ..WorldConfig::default()
+    };
+    let mut total = ObserverScore::new(at_s);
+    for episode in 0..60 {
+        let kind = EpisodeKind {
+            scenario,
+            hv_count: 1,
+            style: None,
+        };
+        let (tracker, run) = run_observed_episode(
+            kind,
+            BaselineKind::Idm,
+            79,
+            episode,
+            &config,
+            observer,
+            false,
+        )
+        .expect("episode");
+        total.add(&tracker, &run.record);
+    }
+    total
+}
+
+/// On the mixed population: the Bayes-optimal observer (the simulator's humans replayed by
+/// sampling the population) names most styles by 3 s, and the Reasoner's observer, sampling
+/// the same population from scene frames only, comes close to it on the same encounters; the
+/// reference's observer, which assumes every human of a style is the reference's, does not.
+#[test]
+fn on_mixed_humans_the_sampling_observer_comes_close_to_the_bayes_ceiling() {
+    let sampling = ObserverConfig::for_humans(ipc_schema::HumanPopulation::Mixed);
+    for scenario in ScenarioKind::ALL {
+        let total = mixed_score(*scenario, &sampling, &[1.0, 3.0]);
+        let ceiling = total
+            .best_style_share(1)
+            .expect("the Bayes ceiling is kept");
+        let observed = total.style_accuracy(1);
+        let reference =
+            mixed_score(*scenario, &ObserverConfig::default(), &[3.0]).style_accuracy(0);
+        eprintln!(
+            "{scenario}: style at 3 s: sampling observer {observed:.3}, reference observer {reference:.3}, ceiling {ceiling:.3}"
+        );
+        assert_eq!(total.bayes_total[1], 60, "{scenario}: every human scored");
+        assert!(ceiling >= 0.85, "{scenario}: ceiling {ceiling:.3}");
+        assert!(
+            observed >= ceiling - 0.08,
+            "{scenario}: observer {observed:.3} against ceiling {ceiling:.3}"
+        );
+        assert!(
+            reference < observed - 0.2,
+            "{scenario}: reference observer {reference:.3}"
+        );
+    }
+}

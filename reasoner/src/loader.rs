@@ -75,6 +75,8 @@ pub struct ReasonerSpec {
     pub draft_messages: bool,
     /// Who writes the eHMI message.
     pub ehmi: ipc_schema::EhmiSource,
+    /// The population the humans come from, for the style observer.
+    pub humans: ipc_schema::HumanPopulation,
 }
 
 impl ReasonerSpec {
@@ -89,6 +91,7 @@ impl ReasonerSpec {
             reuse_prefix: true,
             draft_messages: true,
             ehmi: ipc_schema::EhmiSource::Model,
+            humans: ipc_schema::HumanPopulation::Reference,
         }
     }
 
@@ -144,6 +147,6 @@ pub fn load_reasoner_with(
         llm,
         Some(understanding),
         config,
-        crate::ObserverConfig::default(),
+        crate::ObserverConfig::for_humans(spec.humans),
     )?)
 }

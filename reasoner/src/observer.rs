@@ -14,11 +14,15 @@
 //! conflict data): no map or simulator state is needed, so the same code runs in the Reasoner
 //! process.
 
-use ipc_schema::{DrivingStyle, HvIntent, SceneFrame, SchemaError, VehicleState};
+use ipc_schema::{DrivingStyle, HumanPopulation, HvIntent, SceneFrame, SchemaError, VehicleState};
 use serde::{Deserialize, Serialize};
 use world_model::game::{self, GAME_ACTIONS_MPS2, GameParams, Player, SMOOTH_STOP_RANGE_M, Track};
 use world_model::geometry::Vec2;
-use world_model::kinematics::{CONFLICT_ZONE_HALF_M, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M};
+use world_model::kinematics::{
+    self, CONFLICT_ZONE_HALF_M, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M, time_to_point,
+};
+use world_model::population::{HumanTraits, MixedPopulation};
+use world_model::style_filter::{Choices, FilterSettings, StyleFilter};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObserverConfig {
@@ -35,6 +39,22 @@ pub struct ObserverConfig {
     pub outlier_probability: f64,
     pub max_decel_mps2: f64,
     pub dt_s: f64,
+    /// The population the humans come from, when it is known: the observer then samples it
+    /// (humans drawn per style replay what it sees, see `world_model::style_filter`) instead of
+    /// assuming every human of a style is the reference's.
+    #[serde(default)]
+    pub population: Option<MixedPopulation>,
+}
+
+impl ObserverConfig {
+    /// The observer for humans of `humans`: the reference's game, or the mixed population
+    /// sampled (around the reference's game parameters).
+    pub fn for_humans(humans: HumanPopulation) -> ObserverConfig {
+        ObserverConfig {
+            population: (humans == HumanPopulation::Mixed).then(MixedPopulation::standard),
+            ..ObserverConfig::default()
+        }
+    }
 }
 
 impl Default for ObserverConfig {
@@ -49,6 +69,7 @@ impl Default for ObserverConfig {
             outlier_probability: 0.02,
             max_decel_mps2: 4.0,
             dt_s: 0.1,
+            population: None,
         }
     }
 }
@@ -170,7 +191,14 @@ pub struct StyleObserver {
     log_evidence: [f64; 3],
     rush_probability: f64,
     steps: u32,
+    /// The sampled population, each human with the intention it has formed, when the config
+    /// knows one.
+    population: Option<StyleFilter<Option<HvIntent>>>,
 }
+
+/// Seed of the humans a population observer samples (the same for every observer, so an
+/// evaluation is reproducible).
+const POPULATION_SEED: u64 = 0x0B5E_47E5;
 
 fn gaussian(x: f64, sigma: f64) -> f64 {
     (-(x * x) / (2.0 * sigma * sigma)).exp() / (sigma * (2.0 * std::f64::consts::PI).sqrt())
@@ -178,11 +206,21 @@ fn gaussian(x: f64, sigma: f64) -> f64 {
 
 impl StyleObserver {
     pub fn new(config: ObserverConfig) -> Self {
+        let population = config.population.as_ref().map(|population| {
+            let base = [0, 1, 2].map(|k| config.game.style(DrivingStyle::ALL[k]));
+            let settings = FilterSettings {
+                dt_s: config.dt_s,
+                outlier_probability: config.outlier_probability,
+                ..FilterSettings::default()
+            };
+            StyleFilter::new(population, base, settings, POPULATION_SEED, |_| None)
+        });
         Self {
             config,
             log_evidence: [0.0; 3],
             rush_probability: 0.5,
             steps: 0,
+            population,
         }
     }
 
@@ -292,8 +330,123 @@ impl StyleObserver {
         false
     }
 
+    /// What a human with `traits` and `intention` may decide in the situation of `obs`: its own
+    /// acceleration while no conflict holds it, else the game with its own parameters and
+    /// rationality, its four actions carried out with its own strength and bent to its
+    /// intention (as a mixed human of the simulator decides, from the scene alone: no leader,
+    /// standoff or change of mind is modelled). Forms the intention once the human is its
+    /// intention lead from the conflict point.
+    fn sampled_choices(
+        &self,
+        obs: &Observation,
+        t: &HumanTraits,
+        intention: &mut Option<HvIntent>,
+    ) -> Choices {
+        let Some(d_conflict) = obs.hv_distance_to_conflict_m else {
+            return Choices::certain(t.accel_mps2);
+        };
+        let committed = d_conflict - 0.5 * VEHICLE_LENGTH_M <= CONFLICT_ZONE_HALF_M;
+        if d_conflict < -CONFLICT_ZONE_HALF_M || committed {
+            return Choices::certain(t.accel_mps2);
+        }
+        let v = obs.hv.speed_mps;
+        if intention.is_none()
+            && time_to_point(
+                d_conflict,
+                v,
+                obs.hv.acceleration_mps2,
+                t.params.target_speed_mps,
+            ) <= t.intention_lead_s
+        {
+            *intention = Some(if Self::sampled_goes_first(obs, t) {
+                HvIntent::Rush
+            } else {
+                HvIntent::Yield
+            });
+        }
+        let opponent_committed = obs
+            .opponent_distance_to_conflict_m
+            .is_some_and(|d| d - 0.5 * VEHICLE_LENGTH_M <= CONFLICT_ZONE_HALF_M);
+        let me = heading_player(&obs.hv, t.params.target_speed_mps);
+        let other = heading_player(&obs.opponent, obs.opponent.speed_mps.max(8.0));
+        let (rewards, _) = game::expected_rewards(&me, &t.params, &other, &self.config.game);
+        let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let weights = rewards.map(|r| (t.rationality * (r - best)).exp());
+        let accels_mps2 = GAME_ACTIONS_MPS2.map(|choice| {
+            let chosen = match (*intention, obs.front_to_stop_line_m) {
+                (Some(HvIntent::Rush), _) if !opponent_committed => t.accel_mps2,
+                (Some(HvIntent::Yield), Some(line)) if line >= 0.0 => -t.max_brake_mps2,
+                _ if choice > 0.0 => t.accel_mps2 * choice / 2.0,
+                _ => t.max_brake_mps2 * choice / 4.0,
+            };
+            match obs.front_to_stop_line_m {
+                Some(d) => game::approach_rule(chosen, v, d, t.max_brake_mps2),
+                None if chosen < 0.0 && d_conflict > SMOOTH_STOP_RANGE_M + 15.0 => 0.0,
+                None => chosen,
+            }
+        });
+        Choices {
+            weights,
+            accels_mps2,
+        }
+    }
+
+    /// Whether a human with `traits` means to go first in the situation of `obs`: it could
+    /// reach the conflict point (speeding up) at least its accepted gap before the opponent
+    /// would at the opponent's speed (the mixed humans' rule).
+    fn sampled_goes_first(obs: &Observation, t: &HumanTraits) -> bool {
+        let (Some(d_hv), Some(d_av)) = (
+            obs.hv_distance_to_conflict_m,
+            obs.opponent_distance_to_conflict_m,
+        ) else {
+            return false;
+        };
+        let own_s = time_to_point(
+            d_hv,
+            obs.hv.speed_mps,
+            t.accel_mps2,
+            t.params.target_speed_mps,
+        );
+        let opponent_s = time_to_point(d_av, obs.opponent.speed_mps, 0.0, obs.opponent.speed_mps);
+        opponent_s - own_s >= t.accepted_gap_s
+    }
+
+    /// One step of evidence for an observer that samples a known population.
+    fn update_sampled(&mut self, obs: &Observation) -> StyleBelief {
+        let Some(mut filter) = self.population.take() else {
+            return self.belief();
+        };
+        let (v, dt_s) = (obs.hv.speed_mps, self.config.dt_s);
+        filter.predict(
+            |traits, intention| self.sampled_choices(obs, traits, intention),
+            |traits, accel_mps2| {
+                let (mut s_m, mut speed_mps) = (0.0, v);
+                kinematics::advance(
+                    &mut s_m,
+                    &mut speed_mps,
+                    accel_mps2,
+                    traits.params.target_speed_mps,
+                    dt_s,
+                )
+            },
+        );
+        filter.weigh(obs.realised_accel_mps2);
+        let posterior = filter.posterior();
+        self.log_evidence = posterior.map(|p| p.max(1e-300).ln());
+        if obs.hv_distance_to_conflict_m.is_some() {
+            self.rush_probability =
+                filter.weighted_share(|p| Self::sampled_goes_first(obs, &p.traits));
+        }
+        self.population = Some(filter);
+        self.steps += 1;
+        self.belief()
+    }
+
     /// Adds one step of evidence.
     pub fn update(&mut self, obs: &Observation) -> StyleBelief {
+        if self.population.is_some() {
+            return self.update_sampled(obs);
+        }
         let sigma = self.config.accel_noise_mps2;
         let floor = self.config.outlier_probability * gaussian(0.0, 4.0 * sigma);
         let log_likelihood: [f64; 3] = std::array::from_fn(|k| {

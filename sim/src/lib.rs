@@ -15,7 +15,7 @@ pub mod episode;
 pub mod metrics;
 pub mod policy;
 pub mod population;
-pub mod rng;
+pub use world_model::rng;
 pub mod speech;
 pub mod stats;
 pub mod world;

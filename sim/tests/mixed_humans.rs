@@ -168,3 +168,39 @@ fn silent_humans_of_the_mixed_population_say_nothing() {
         }
     }
 }
+
+/// The Bayes ceiling replays sampled humans beside each mixed human without touching the
+/// world: episodes are the same with it and without, and its posterior is seeded.
+#[test]
+fn the_bayes_ceiling_changes_no_episode_and_is_seeded() {
+    let with_ceiling = WorldConfig {
+        keep_counterfactuals: true,
+        ..mixed()
+    };
+    for scenario in ScenarioKind::ALL {
+        for episode in 0..5 {
+            let run = |config: &WorldConfig| {
+                let mut posteriors = Vec::new();
+                let mut hook = |world: &World| posteriors.push(world.bayes_style_posterior(1));
+                let run = sim::run_baseline_episode_observed(
+                    kind(*scenario, None),
+                    BaselineKind::Idm,
+                    41,
+                    episode,
+                    config,
+                    false,
+                    false,
+                    Some(&mut hook),
+                )
+                .expect("episode");
+                (run.record, posteriors)
+            };
+            let (plain, none) = run(&mixed());
+            let (kept, posteriors) = run(&with_ceiling);
+            assert_eq!(plain, kept, "{scenario} episode {episode}");
+            assert!(none.iter().all(Option::is_none));
+            assert!(posteriors.iter().flatten().count() > 10);
+            assert_eq!(run(&with_ceiling).1, posteriors);
+        }
+    }
+}

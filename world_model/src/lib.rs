@@ -8,11 +8,14 @@
 //! - [`opponent`]: which human the AV interacts with when several are about.
 //! - [`game`]: how a human decides (the Bayesian non-cooperative game): the simulator's humans
 //!   play it, and the Reasoner's style observer inverts it.
+//! - [`population`]: who the humans are (their traits drawn from per-style distributions), with
+//!   the seeded generator [`rng`] they are drawn with; [`style_filter`]: a human's style inferred
+//!   from its motion by sampling that population.
 //!
 //! The meta-action to acceleration law is [`ipc_schema::MetaAction::acceleration_mps2`], beside the
 //! payload that carries the action.
 //!
-//! Everything is deterministic: no clocks, no hash maps, no randomness.
+//! Everything is deterministic: no clocks, no hash maps, randomness only from a seed.
 
 #![forbid(unsafe_code)]
 
@@ -20,8 +23,11 @@ pub mod game;
 pub mod geometry;
 pub mod kinematics;
 pub mod opponent;
+pub mod population;
+pub mod rng;
 pub mod scenario;
 pub mod scene;
+pub mod style_filter;
 
 pub use opponent::{CRITICAL_DELTA_TTCP_S, opponent_of, select_opponent};
 pub use scene::{Vehicle, scene_of};

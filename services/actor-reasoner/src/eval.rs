@@ -102,7 +102,11 @@ pub struct AgentArgs {
 }
 
 impl AgentArgs {
-    pub fn options(&self) -> evaluation::agent_runs::AgentOptions {
+    /// The agent's options, its Reasoner's observer sampling `humans`.
+    pub fn options(
+        &self,
+        humans: ipc_schema::HumanPopulation,
+    ) -> evaluation::agent_runs::AgentOptions {
         evaluation::agent_runs::AgentOptions {
             memory: self.memory.clone(),
             reasoner_latency_ms: self.reasoner_latency_ms,
@@ -111,6 +115,7 @@ impl AgentArgs {
             empty_layer: self.empty_layer,
             guard: self.guard,
             ehmi: self.ehmi,
+            humans,
         }
     }
 }
@@ -173,6 +178,11 @@ pub struct EvalArgs {
     /// and the verdict's beside the motion observer (about a second a call on 2 cores).
     #[arg(long)]
     pub reasoner_styles: bool,
+    /// The style observers, and the ceiling beside them, watch the first this many episodes of
+    /// each baseline row (all of them with --trajectories); with `--humans mixed` they cost about
+    /// 70 ms an episode, the episode alone well under 1 ms.
+    #[arg(long, default_value_t = 100)]
+    pub observed_episodes: u64,
 }
 
 /// Where `eval` writes while it runs: the progress bar, the JSON lines files.
@@ -284,9 +294,10 @@ fn plan_of(args: &EvalArgs) -> Result<EvalPlan> {
         episodes: args.episodes,
         seed: args.seed,
         world,
-        agent: args.agent.options(),
+        agent: args.agent.options(args.humans.humans),
         record_trajectories: args.trajectories.is_some(),
         reasoner_styles: args.reasoner_styles,
+        observed_episodes: args.observed_episodes,
     };
     plan.check()?;
     Ok(plan)
@@ -362,10 +373,12 @@ fn print_tables(args: &EvalArgs, outcome: &EvalOutcome) {
     if !outcome.agent.is_empty() {
         print!("\n{}", evaluation::agent_runs::report_table(&outcome.agent));
     }
-    print!(
-        "\n{}",
-        evaluation::tables::observer_table(&outcome.observer)
-    );
+    if !outcome.observer.is_empty() {
+        print!(
+            "\n{}",
+            evaluation::tables::observer_table(&outcome.observer)
+        );
+    }
     if !outcome.reasoner_styles.is_empty() {
         print!(
             "\n{}",

@@ -44,7 +44,11 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
     // Refused now rather than after loading the models if another trainer holds this memory
     // (`train` itself holds the lock for the whole run).
     drop(evaluation::TrainLock::acquire(&args.memory)?);
-    let mut reasoner = reasoner::loader::load_reasoner(&args.reasoner.spec())?;
+    let spec = reasoner::loader::ReasonerSpec {
+        humans: args.humans.humans,
+        ..args.reasoner.spec()
+    };
+    let mut reasoner = reasoner::loader::load_reasoner(&spec)?;
     let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
         bail!("training needs the embedder (run `actor-reasoner models fetch`)");
     };

@@ -6,22 +6,34 @@
 use super::*;
 use crate::population::HumanTraits;
 use std::collections::VecDeque;
+use world_model::style_filter::{Choices, FilterSettings, StyleFilter};
 
 /// Seed tag of the humans' trait draws (their own stream: drawing them disturbs nothing else).
 const TRAITS_STREAM: u64 = 0x4855_4D41;
+/// Seed tag of the ceiling's sampled humans.
+const CEILING_STREAM: u64 = 0x4345_494C;
 
-/// One human of a `mixed` population and what it has in mind.
-#[derive(Clone, Debug)]
-pub(super) struct MixedHuman {
-    pub(super) traits: HumanTraits,
-    /// Go first or yield, about its conflict with the AV; `None` until it has formed one.
+/// What a mixed human has in mind about its conflict with the AV.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(super) struct Mind {
+    /// Go first or yield; `None` until it has formed one.
     intention: Option<HvIntent>,
     formed_at_s: f64,
     reconsidered: bool,
     /// How long it has stood waiting while meaning to yield.
     waited_s: f64,
+}
+
+/// One human of a `mixed` population and what it has in mind.
+#[derive(Clone, Debug)]
+pub(super) struct MixedHuman {
+    pub(super) traits: HumanTraits,
+    mind: Mind,
     /// Decisions taken and not yet carried out, oldest first: its reaction time in steps.
     pending_mps2: VecDeque<f64>,
+    /// Humans sampled from the population replaying this one's situation: the Bayes-optimal
+    /// observer of its motion (kept with [`WorldConfig::keep_counterfactuals`]).
+    ceiling: Option<StyleFilter<Mind>>,
 }
 
 /// The humans of `spec` drawn from the config's mixed population (their speed limits set to
@@ -50,14 +62,23 @@ pub(super) fn draw_mixed(
             vehicle.speed_limit_mps = traits.params.target_speed_mps;
             vehicle.speed_mps = vehicle.speed_mps.min(vehicle.speed_limit_mps);
             let reaction_steps = (traits.reaction_time_s / config.dt_s).round() as usize;
+            let ceiling = config.keep_counterfactuals.then(|| {
+                let base = [0, 1, 2].map(|k| config.game.style(DrivingStyle::ALL[k]));
+                let settings = FilterSettings {
+                    dt_s: config.dt_s,
+                    ..FilterSettings::default()
+                };
+                let seed = crate::rng::derive_seed(&[spec.seed, v as u64, CEILING_STREAM]);
+                StyleFilter::new(&config.mixed_population, base, settings, seed, |_| {
+                    Mind::default()
+                })
+            });
             Some(MixedHuman {
                 traits,
-                intention: None,
-                formed_at_s: 0.0,
-                reconsidered: false,
-                waited_s: 0.0,
+                mind: Mind::default(),
                 // Until its first decision takes effect it holds its speed.
                 pending_mps2: std::iter::repeat_n(0.0, reaction_steps).collect(),
+                ceiling,
             })
         })
         .collect()
@@ -66,40 +87,54 @@ pub(super) fn draw_mixed(
 impl World {
     /// What mixed human `v` decides now (carried out after its reaction time).
     pub(super) fn mixed_decision(&self, v: usize, human: &MixedHuman, draw: f64) -> f64 {
-        let t = &human.traits;
+        self.mixed_choices(v, &human.traits, &human.mind).pick(draw)
+    }
+
+    /// What a mixed human with `traits` and `mind` in vehicle `v`'s place may decide now.
+    fn mixed_choices(&self, v: usize, t: &HumanTraits, mind: &Mind) -> Choices {
         let me = &self.vehicles[v];
         let route = &self.scenario.routes[me.route];
         let front_to_line = route.stop_line_s - (me.s_m + 0.5 * VEHICLE_LENGTH_M);
-        let mut accel = match self.human_opponent(v) {
-            None => t.accel_mps2,
+        let choices = match self.human_opponent(v) {
+            None => Choices::certain(t.accel_mps2),
             Some((_, conflict)) if committed_to_conflict(me.s_m, conflict.point.s_first) => {
-                t.accel_mps2
+                Choices::certain(t.accel_mps2)
             }
             Some((opponent, _)) => {
-                let rationality = self.config.human_rationality.or(Some(t.rationality));
-                let choice = self.game_choice(v, &t.params, opponent, draw, rationality);
-                // The reference's four actions, carried out with this human's own strength.
-                let mut chosen = if choice > 0.0 {
-                    t.accel_mps2 * choice / 2.0
-                } else {
-                    t.max_brake_mps2 * choice / 4.0
-                };
-                if opponent == 0 {
-                    chosen = self.kept_intention(v, human, chosen, front_to_line);
+                let beta = self.config.human_rationality.unwrap_or(t.rationality);
+                let weights = self.game_weights(v, &t.params, opponent, beta);
+                let standoff = self.goes_in_a_standoff(v, opponent);
+                let accels_mps2 = game::GAME_ACTIONS_MPS2.map(|choice| {
+                    // The reference's four actions, carried out with this human's own strength.
+                    let mut chosen = if choice > 0.0 {
+                        t.accel_mps2 * choice / 2.0
+                    } else {
+                        t.max_brake_mps2 * choice / 4.0
+                    };
+                    if opponent == 0 {
+                        chosen = self.kept_intention(v, t, mind, chosen, front_to_line);
+                    }
+                    if chosen < 0.0 && standoff {
+                        chosen = t.accel_mps2;
+                    }
+                    game::approach_rule(chosen, me.speed_mps, front_to_line, t.max_brake_mps2)
+                });
+                Choices {
+                    weights,
+                    accels_mps2,
                 }
-                if chosen < 0.0 && self.goes_in_a_standoff(v, opponent) {
-                    chosen = t.accel_mps2;
-                }
-                game::approach_rule(chosen, me.speed_mps, front_to_line, t.max_brake_mps2)
             }
         };
-        if let Some(leader) = self.leader_of(v) {
-            let mut idm = self.config.hv_following;
-            idm.desired_speed_mps = t.params.target_speed_mps;
-            idm.max_accel_mps2 = t.accel_mps2;
-            accel = accel.min(idm.accel(me.speed_mps, Some(leader)));
+        match self.leader_of(v) {
+            Some(leader) => {
+                let mut idm = self.config.hv_following;
+                idm.desired_speed_mps = t.params.target_speed_mps;
+                idm.max_accel_mps2 = t.accel_mps2;
+                let following = idm.accel(me.speed_mps, Some(leader));
+                choices.map(|a| a.min(following))
+            }
+            None => choices,
         }
-        accel
     }
 
     /// The game's choice against the AV bent to the human's intention: meaning to go first it
@@ -108,11 +143,12 @@ impl World {
     fn kept_intention(
         &self,
         v: usize,
-        human: &MixedHuman,
+        traits: &HumanTraits,
+        mind: &Mind,
         chosen_mps2: f64,
         front_to_line_m: f64,
     ) -> f64 {
-        match human.intention {
+        match mind.intention {
             Some(HvIntent::Rush) => {
                 let av_in_the_way = self
                     .active_conflict(0, v)
@@ -120,10 +156,10 @@ impl World {
                 if av_in_the_way {
                     chosen_mps2
                 } else {
-                    human.traits.accel_mps2
+                    traits.accel_mps2
                 }
             }
-            Some(HvIntent::Yield) if front_to_line_m >= 0.0 => -human.traits.max_brake_mps2,
+            Some(HvIntent::Yield) if front_to_line_m >= 0.0 => -traits.max_brake_mps2,
             _ => chosen_mps2,
         }
     }
@@ -151,66 +187,126 @@ impl World {
         av_s - own_s >= traits.accepted_gap_s
     }
 
-    /// Forms, keeps or reconsiders human `v`'s intention about its conflict with the AV after
-    /// the step, and says it when it changes (if this human speaks at all).
-    pub(super) fn update_mind(&mut self, v: usize) {
+    /// Before the step: the ceiling's sampled humans in mixed human `v`'s place decide.
+    pub(super) fn predict_ceiling(&mut self, v: usize) {
+        let Some(mut ceiling) = self.mixed[v].as_mut().and_then(|h| h.ceiling.take()) else {
+            return;
+        };
+        let (s_m, speed_mps, dt_s) = (
+            self.vehicles[v].s_m,
+            self.vehicles[v].speed_mps,
+            self.config.dt_s,
+        );
+        ceiling.predict(
+            |traits, mind| self.mixed_choices(v, traits, mind),
+            |traits, accel_mps2| {
+                let (mut s_m, mut speed_mps) = (s_m, speed_mps);
+                kinematics::advance(
+                    &mut s_m,
+                    &mut speed_mps,
+                    accel_mps2,
+                    traits.params.target_speed_mps,
+                    dt_s,
+                )
+            },
+        );
+        if let Some(human) = self.mixed[v].as_mut() {
+            human.ceiling = Some(ceiling);
+        }
+    }
+
+    /// After the step: the ceiling weighs its sampled humans by what human `v` realised.
+    pub(super) fn weigh_ceiling(&mut self, v: usize) {
+        let realised_mps2 = self.vehicles[v].accel_mps2;
+        if let Some(ceiling) = self.mixed[v].as_mut().and_then(|h| h.ceiling.as_mut()) {
+            ceiling.weigh(realised_mps2);
+        }
+    }
+
+    /// P(style | motion so far) of mixed human `v` for the Bayes-optimal observer that knows
+    /// the population (estimated by sampling it), when the world keeps counterfactuals.
+    pub fn bayes_style_posterior(&self, v: usize) -> Option<[f64; 3]> {
+        let ceiling = self.mixed.get(v)?.as_ref()?.ceiling.as_ref()?;
+        (ceiling.steps() > 0).then(|| ceiling.posterior())
+    }
+
+    /// Whether a human with `traits` in vehicle `v`'s place, of mind `mind`, forms, keeps or
+    /// reconsiders its intention about its conflict with the AV after the step (true: it
+    /// changed).
+    fn judge_mind(
+        &self,
+        v: usize,
+        t: &HumanTraits,
+        mind: &mut Mind,
+        conflict: &ActiveConflict,
+    ) -> bool {
         let time_s = self.time_s();
-        let dt = self.config.dt_s;
-        let Some(conflict) = self.active_conflict(v, 0) else {
-            return;
-        };
-        // Taken out while it is judged (the world's other state is all it reads), put back after.
-        let Some(mut next) = self.mixed[v].take() else {
-            return;
-        };
-        let t = next.traits;
-        let before = next.intention;
+        let before = mind.intention;
         let me = &self.vehicles[v];
         let lead_reached = kinematics::time_to_point(
             conflict.point.s_first - me.s_m,
             me.speed_mps,
             me.accel_mps2,
-            me.speed_limit_mps,
+            t.params.target_speed_mps,
         ) <= t.intention_lead_s;
-        let go = |w: &World| {
-            if w.would_go_first(v, &t, &conflict) {
+        let go = || {
+            if self.would_go_first(v, t, conflict) {
                 HvIntent::Rush
             } else {
                 HvIntent::Yield
             }
         };
-        match next.intention {
+        match mind.intention {
             None if lead_reached => {
-                next.intention = Some(go(self));
-                next.formed_at_s = time_s;
+                mind.intention = Some(go());
+                mind.formed_at_s = time_s;
             }
             Some(_)
-                if !next.reconsidered
+                if !mind.reconsidered
                     && t.reconsiders_after_s
-                        .is_some_and(|after| time_s - next.formed_at_s >= after) =>
+                        .is_some_and(|after| time_s - mind.formed_at_s >= after) =>
             {
-                next.reconsidered = true;
-                next.intention = Some(go(self));
+                mind.reconsidered = true;
+                mind.intention = Some(go());
             }
             Some(HvIntent::Yield) if me.speed_mps < STOPPED_SPEED_MPS => {
-                next.waited_s += dt;
-                if next.waited_s >= t.patience_s {
-                    next.intention = Some(go(self));
-                    next.waited_s = 0.0;
+                mind.waited_s += self.config.dt_s;
+                if mind.waited_s >= t.patience_s {
+                    mind.intention = Some(go());
+                    mind.waited_s = 0.0;
                 }
             }
             _ => {}
         }
-        let changed = next.intention != before;
-        let said = next.intention;
-        self.mixed[v] = Some(next);
+        mind.intention != before
+    }
+
+    /// Forms, keeps or reconsiders human `v`'s intention about its conflict with the AV after
+    /// the step (and its ceiling's sampled humans' theirs), and says it when it changes (if
+    /// this human speaks at all).
+    pub(super) fn update_mind(&mut self, v: usize) {
+        let Some(conflict) = self.active_conflict(v, 0) else {
+            return;
+        };
+        // Taken out while it is judged (the world's other state is all it reads), put back after.
+        let Some(mut human) = self.mixed[v].take() else {
+            return;
+        };
+        let changed = self.judge_mind(v, &human.traits, &mut human.mind, &conflict);
+        if let Some(ceiling) = human.ceiling.as_mut() {
+            for particle in ceiling.particles_mut() {
+                self.judge_mind(v, &particle.traits, &mut particle.mind, &conflict);
+            }
+        }
+        let (speaks, said) = (human.traits.speaks, human.mind.intention);
+        self.mixed[v] = Some(human);
         if let (true, true, true, Some(intent)) =
-            (changed, t.speaks, self.speech_source.speaks(), said)
+            (changed, speaks, self.speech_source.speaks(), said)
         {
             let text = self.speech_source.phrase(intent, &mut self.speech_rng);
             self.new_instructions.push(InstructionEvent {
                 step: self.step,
-                time_s,
+                time_s: self.time_s(),
                 vehicle_id: self.vehicles[v].id,
                 intent,
                 text,

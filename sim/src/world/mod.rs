@@ -339,14 +339,7 @@ impl World {
                 .accel_mps2
             }
             Some(beta) => {
-                let (rewards, _) = game::expected_rewards(
-                    &self.player(v),
-                    style,
-                    &self.player(opponent),
-                    &self.config.game,
-                );
-                let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                let weights = rewards.map(|r| (beta * (r - best)).exp());
+                let weights = self.game_weights(v, style, opponent, beta);
                 let total: f64 = weights.iter().sum();
                 let mut pick = draw * total;
                 let mut chosen = 3;
@@ -360,6 +353,19 @@ impl World {
                 game::GAME_ACTIONS_MPS2[chosen]
             }
         }
+    }
+
+    /// Boltzmann weights exp(beta * (R - best)) of the game's four actions for human `v`
+    /// against `opponent`.
+    fn game_weights(&self, v: usize, style: &StyleParams, opponent: usize, beta: f64) -> [f64; 4] {
+        let (rewards, _) = game::expected_rewards(
+            &self.player(v),
+            style,
+            &self.player(opponent),
+            &self.config.game,
+        );
+        let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        rewards.map(|r| (beta * (r - best)).exp())
     }
 
     /// The opponent human `v` plays against: inside the junction (past its own line) it does
@@ -423,12 +429,16 @@ impl World {
     }
 
     /// Advances the world by one step: the AV follows `command`, the humans play their game.
-    pub fn step(&mut self, command: AvCommand) {
-        self.new_instructions.clear();
-        self.new_collisions.clear();
-        // Decide on the state at the start of the step, then move everyone together.
+    /// Every human's acceleration for this step into `hv_accel_buffer` (and the counterfactuals
+    /// or the ceiling's predictions, when kept); which humans the ceiling watches.
+    fn decide_humans(&mut self) -> [bool; 1 + ipc_schema::MAX_OTHER_VEHICLES] {
+        let mut observed_by_ceiling = [false; 1 + ipc_schema::MAX_OTHER_VEHICLES];
         for v in 1..self.vehicles.len() {
             let draw = self.choice_rng.next_f64();
+            if self.vehicles[v].active && self.mixed[v].is_some() {
+                self.predict_ceiling(v);
+                observed_by_ceiling[v] = true;
+            }
             let veh = &self.vehicles[v];
             if let (true, Some(_), None) = (veh.active, veh.style, &self.mixed[v])
                 && self.counterfactual_accels_mps2.is_some()
@@ -461,6 +471,14 @@ impl World {
                 _ => 0.0,
             };
         }
+        observed_by_ceiling
+    }
+
+    pub fn step(&mut self, command: AvCommand) {
+        self.new_instructions.clear();
+        self.new_collisions.clear();
+        // Decide on the state at the start of the step, then move everyone together.
+        let observed_by_ceiling = self.decide_humans();
         self.hv_accel_buffer[0] = match command {
             AvCommand::Meta(action) => action.acceleration_mps2(),
             AvCommand::Acceleration(a) => {
@@ -492,6 +510,11 @@ impl World {
             veh.pose = path.pose_at(veh.s_m);
             if veh.role == VehicleRole::Hv && veh.s_m >= path.length_m() {
                 veh.active = false;
+            }
+        }
+        for (v, observed) in observed_by_ceiling.iter().enumerate() {
+            if *observed {
+                self.weigh_ceiling(v);
             }
         }
         self.step += 1;
