@@ -90,6 +90,32 @@ pub struct ActorStats {
     pub words_read: [[u64; 3]; 3],
 }
 
+impl ActorStats {
+    /// Adds what another run (another worker's episodes, say) counted.
+    pub fn merge(&mut self, other: ActorStats) {
+        self.steps += other.steps;
+        self.retrievals += other.retrievals;
+        self.fallbacks += other.fallbacks;
+        self.retrieval_ns.extend(other.retrieval_ns);
+        self.reasoner_calls += other.reasoner_calls;
+        self.reasoner_latency_s.extend(other.reasoner_latency_s);
+        self.model_latency_s.extend(other.model_latency_s);
+        self.embed_ns.extend(other.embed_ns);
+        self.verdicts.extend(other.verdicts);
+        for (mine, theirs) in self.guard_overrides.iter_mut().zip(other.guard_overrides) {
+            *mine += theirs;
+        }
+        for (mine, theirs) in self
+            .words_read
+            .iter_mut()
+            .flatten()
+            .zip(other.words_read.iter().flatten())
+        {
+            *mine += theirs;
+        }
+    }
+}
+
 pub struct ActorReasoner<'a> {
     reasoner: &'a mut Reasoner,
     variant: Variant,

@@ -1,15 +1,16 @@
-//! The Actor-Reasoner and its variants inside `eval`: episodes run one after another (the
-//! Reasoner is one model on this machine's cores), each with the Actor acting every step.
+//! The Actor-Reasoner and its variants inside `eval`: episodes run on parallel workers, each
+//! with a Reasoner of its own (one model per worker), the Actor acting every step.
 
 use crate::error::{EvalError, Result};
 use crate::{ActorReasoner, ReasonerLatency, Variant};
 use ipc_schema::ScenarioKind;
 use ipc_schema::{EhmiSource, EmptyLayerRule, WeightChoice};
 use memory_index::{Memory, MemoryStore, RetrievalConfig};
+use rayon::prelude::*;
 use reasoner::Reasoner;
 use reasoner::ReasonerMode;
 use reasoner::loader::ReasonerSpec;
-use sim::{EpisodeKind, EpisodeRecord, EpisodeSpec, RunOptions, WorldConfig, episode_seed};
+use sim::{EpisodeKind, EpisodeRecord, EpisodeSpec, RunOptions, WorldConfig};
 use std::path::PathBuf;
 
 /// How the Actor-Reasoner runs of an evaluation are set up.
@@ -30,6 +31,9 @@ pub struct AgentOptions {
     pub ehmi: EhmiSource,
     /// The population the humans come from (the Reasoner's style observer samples it).
     pub humans: ipc_schema::HumanPopulation,
+    /// Episodes run in parallel on this many workers, each with a Reasoner of its own (with a
+    /// measured latency, calls then share the cores and take longer than alone).
+    pub workers: usize,
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
@@ -67,8 +71,10 @@ pub struct AgentReport {
 
 pub struct AgentSetup {
     memory: Option<Memory>,
-    deployment: Option<Reasoner>,
-    training: Option<Reasoner>,
+    /// One Reasoner per worker, for the variants that retrieve and for the Reasoner-only
+    /// driver.
+    deployment: Vec<Reasoner>,
+    training: Vec<Reasoner>,
     latency: ReasonerLatency,
     hv_count: usize,
     guard: Option<actor::GuardConfig>,
@@ -132,15 +138,23 @@ impl AgentSetup {
                 ..ReasonerSpec::deployment()
             })
         };
+        let workers = args.workers.max(1);
+        let reasoners = |wanted: bool, mode: ReasonerMode| -> Result<Vec<Reasoner>> {
+            if !wanted {
+                return Ok(Vec::new());
+            }
+            (0..workers)
+                .into_par_iter()
+                .map(|_| reasoner(mode).map_err(EvalError::from))
+                .collect()
+        };
         Ok(Self {
             memory,
-            deployment: needs_memory
-                .then(|| reasoner(ReasonerMode::Deployment))
-                .transpose()?,
-            training: variants
-                .contains(&Variant::ReasonerOnly)
-                .then(|| reasoner(ReasonerMode::Training))
-                .transpose()?,
+            deployment: reasoners(needs_memory, ReasonerMode::Deployment)?,
+            training: reasoners(
+                variants.contains(&Variant::ReasonerOnly),
+                ReasonerMode::Training,
+            )?,
             latency,
             hv_count,
             guard: args.guard.then(actor::GuardConfig::default),
@@ -150,8 +164,8 @@ impl AgentSetup {
     /// The Reasoner's model, as verdicts name it.
     pub fn model_tag(&self) -> Option<String> {
         self.deployment
-            .as_ref()
-            .or(self.training.as_ref())
+            .first()
+            .or(self.training.first())
             .map(|r| r.model_tag())
     }
 
@@ -181,28 +195,90 @@ impl AgentSetup {
     ) -> Result<(Vec<EpisodeRecord>, AgentReport)> {
         let empty = Memory::new(embedder::EMBEDDING_DIM, RetrievalConfig::default());
         let memory = self.memory.as_ref().unwrap_or(&empty);
-        let reasoner = match variant {
-            Variant::ReasonerOnly => self.training.as_mut(),
-            _ => self.deployment.as_mut(),
+        let reasoners = match variant {
+            Variant::ReasonerOnly => &mut self.training,
+            _ => &mut self.deployment,
+        };
+        if reasoners.is_empty() {
+            return Err(EvalError::invalid(
+                "the Reasoner for this variant was not loaded",
+            ));
         }
-        .ok_or_else(|| EvalError::invalid("the Reasoner for this variant was not loaded"))?;
-        let mut policy = ActorReasoner::new(memory, reasoner, variant, self.latency);
+        let workers = reasoners.len().min(episodes.max(1) as usize);
+        let worker = WorkerPlan {
+            memory,
+            variant,
+            latency: self.latency,
+            guard: self.guard,
+            hv_count: self.hv_count,
+            scenario,
+            episodes,
+            workers: workers as u64,
+            seed,
+            config,
+            on_episode,
+        };
+        let done: Vec<WorkerRun> = reasoners[..workers]
+            .par_iter_mut()
+            .enumerate()
+            .map(|(w, reasoner)| worker.run(w as u64, reasoner))
+            .collect::<Result<_>>()?;
+        let mut numbered = Vec::with_capacity(episodes as usize);
+        let mut stats = crate::ActorStats::default();
+        let mut score = VerdictScore::default();
+        for run in done {
+            numbered.extend(run.records);
+            stats.merge(run.stats);
+            score.merge(&run.score);
+        }
+        numbered.sort_by_key(|(episode, _)| *episode);
+        let records = numbered.into_iter().map(|(_, r)| r).collect();
+        let report = AgentReport::of(scenario, variant, episodes, &stats, &score);
+        Ok((records, report))
+    }
+}
+
+/// What one worker runs: every `workers`-th episode of a group, from its own first.
+struct WorkerPlan<'a> {
+    memory: &'a Memory,
+    variant: Variant,
+    latency: ReasonerLatency,
+    guard: Option<actor::GuardConfig>,
+    hv_count: usize,
+    scenario: ScenarioKind,
+    episodes: u64,
+    workers: u64,
+    seed: u64,
+    config: &'a WorldConfig,
+    on_episode: &'a (dyn Fn() + Sync),
+}
+
+/// A worker's episodes (numbered), its counts and its verdicts' scores.
+struct WorkerRun {
+    records: Vec<(u64, EpisodeRecord)>,
+    stats: crate::ActorStats,
+    score: VerdictScore,
+}
+
+impl WorkerPlan<'_> {
+    fn run(&self, first: u64, reasoner: &mut Reasoner) -> Result<WorkerRun> {
+        let mut policy = ActorReasoner::new(self.memory, reasoner, self.variant, self.latency);
         if let Some(config) = self.guard {
             policy = policy.with_guard(config);
         }
         let mut records = Vec::new();
         let mut score = VerdictScore::default();
-        for episode in 0..episodes {
+        for episode in (first..self.episodes).step_by(self.workers as usize) {
             let kind = EpisodeKind {
-                scenario,
+                scenario: self.scenario,
                 hv_count: self.hv_count,
                 style: None,
             };
-            let spec = EpisodeSpec::draw(kind, episode_seed(seed, episode))?;
-            let speech: Box<dyn sim::speech::InstructionSource> = match variant {
+            let spec = sim::episode_spec(kind, self.seed, episode, self.config)?;
+            let speech: Box<dyn sim::speech::InstructionSource> = match self.variant {
                 Variant::NoInstructions => Box::new(sim::speech::Silent),
                 _ => Box::new(sim::speech::ReferenceSpeech::from_book(
-                    config.phrase_book.as_ref(),
+                    self.config.phrase_book.as_ref(),
                 )),
             };
             policy.stats.verdicts.clear();
@@ -213,18 +289,22 @@ impl AgentSetup {
                 &mut policy,
                 RunOptions {
                     on_step: None,
-                    config,
+                    config: self.config,
                     full_length: false,
                     record_trajectory: false,
                     speech,
                 },
             )?;
             score.add(&policy.stats.verdicts, &spec, &run.record);
-            records.push(run.record);
-            on_episode();
+            records.push((episode, run.record));
+            (self.on_episode)();
         }
-        let report = AgentReport::of(scenario, variant, episodes, &policy.stats, &score);
-        Ok((records, report))
+        policy.stats.verdicts.clear();
+        Ok(WorkerRun {
+            records,
+            stats: std::mem::take(&mut policy.stats),
+            score,
+        })
     }
 }
 
@@ -239,6 +319,15 @@ struct VerdictScore {
 }
 
 impl VerdictScore {
+    fn merge(&mut self, other: &VerdictScore) {
+        for k in 0..3 {
+            self.style_correct[k] += other.style_correct[k];
+            self.style_total[k] += other.style_total[k];
+            self.intent_correct[k] += other.intent_correct[k];
+            self.intent_total[k] += other.intent_total[k];
+        }
+    }
+
     /// Scores one episode's `verdicts` (time, human, style, intent, as they landed).
     fn add(
         &mut self,

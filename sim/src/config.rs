@@ -41,6 +41,10 @@ pub struct WorldConfig {
     /// The spreads `humans = mixed` draws each human from.
     #[serde(default)]
     pub mixed_population: MixedPopulation,
+    /// A scripted encounter (`crate::script`) every episode of this world is, instead of a
+    /// drawn one.
+    #[serde(skip)]
+    pub encounter: Option<std::sync::Arc<crate::world::EpisodeSpec>>,
 }
 
 impl Default for WorldConfig {
@@ -67,6 +71,7 @@ impl Default for WorldConfig {
             keep_counterfactuals: false,
             humans: HumanPopulation::Reference,
             mixed_population: MixedPopulation::standard(),
+            encounter: None,
         }
     }
 }

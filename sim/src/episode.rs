@@ -48,6 +48,20 @@ pub enum SpecError {
 /// Rejection sampling of routes gives up after this many draws.
 const MAX_ROUTE_DRAWS: usize = 10_000;
 
+/// Episode `episode` of a run seeded with `run_seed`: drawn, or the world's scripted
+/// encounter when it has one.
+pub fn episode_spec(
+    kind: EpisodeKind,
+    run_seed: u64,
+    episode: u64,
+    config: &WorldConfig,
+) -> Result<EpisodeSpec, SpecError> {
+    match &config.encounter {
+        Some(spec) => Ok((**spec).clone()),
+        None => EpisodeSpec::draw(kind, episode_seed(run_seed, episode)),
+    }
+}
+
 /// Seed of episode `index` of a run seeded with `run_seed`.
 pub fn episode_seed(run_seed: u64, index: u64) -> u64 {
     derive_seed(&[run_seed, index])
@@ -101,6 +115,7 @@ impl EpisodeSpec {
                 start_s_m,
                 start_speed_mps: rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1),
                 enter_after_s: 0.0,
+                script: None,
             }
         };
         let av = vehicle(routes[0], &mut rng);
@@ -156,6 +171,7 @@ fn draw_platoon(
         start_s_m: 0.0,
         start_speed_mps: rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1),
         enter_after_s: 0.0,
+        script: None,
     };
     let speed = rng.uniform(START_SPEED_RANGE_MPS.0, START_SPEED_RANGE_MPS.1);
     // Offsets behind the front, front first.
@@ -177,6 +193,7 @@ fn draw_platoon(
                 start_s_m: front_m - behind,
                 start_speed_mps: speed,
                 enter_after_s: entry_s,
+                script: None,
             };
             (spec, kind.style.unwrap_or(drawn))
         })
@@ -231,6 +248,7 @@ fn draw_ring_stream(
         start_s_m: start(rng),
         start_speed_mps: speed(rng),
         enter_after_s: 0.0,
+        script: None,
     };
     let stream_start_m = start(rng);
     let mut enter_after_s = rng.uniform(RING_FIRST_ENTRY_S.0, RING_FIRST_ENTRY_S.1);
@@ -241,6 +259,7 @@ fn draw_ring_stream(
             start_s_m: stream_start_m,
             start_speed_mps: speed(rng),
             enter_after_s,
+            script: None,
         };
         let drawn = *rng.choose(DrivingStyle::ALL);
         hvs.push((spec, kind.style.unwrap_or(drawn)));
@@ -439,7 +458,7 @@ pub fn run_baseline_episode_observed<'a>(
     record_trajectory: bool,
     on_step: Option<&'a mut dyn FnMut(&World)>,
 ) -> Result<EpisodeRun, EpisodeError> {
-    let spec = EpisodeSpec::draw(kind, episode_seed(run_seed, episode))?;
+    let spec = episode_spec(kind, run_seed, episode, config)?;
     let mut driver = baseline.build();
     Ok(run_episode(
         &spec,

@@ -4,7 +4,7 @@
 //! Human drivers of three styles playing the game of `world_model::game` and speaking their
 //! intention ([`speech`]); the world that steps them ([`world`]); the paper's metrics
 //! ([`metrics`]) with their intervals and paired tests ([`stats`]); baseline AV policies
-//! ([`policy`]); seeded episodes ([`episode`]).
+//! ([`policy`]); seeded episodes ([`episode`]); scripted encounters ([`script`]).
 //!
 //! Everything is deterministic for a seed: no clocks, no hash maps, one spelled-out RNG.
 
@@ -16,14 +16,15 @@ pub mod metrics;
 pub mod policy;
 pub mod population;
 pub use world_model::rng;
+pub mod script;
 pub mod speech;
 pub mod stats;
 pub mod world;
 
 pub use config::WorldConfig;
 pub use episode::{
-    EpisodeError, EpisodeKind, EpisodeRun, RunOptions, episode_seed, run_baseline_episode,
-    run_baseline_episode_observed, run_episode,
+    EpisodeError, EpisodeKind, EpisodeRun, RunOptions, episode_seed, episode_spec,
+    run_baseline_episode, run_baseline_episode_observed, run_episode,
 };
 pub use metrics::{EpisodeMetrics, EpisodeRecord, Summary};
 pub use policy::{BaselineKind, Policy};

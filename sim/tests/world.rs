@@ -157,6 +157,7 @@ fn spec(av_route: &str, av_s: f64, hv_route: &str, hv_s: f64) -> EpisodeSpec {
             start_s_m: av_s,
             start_speed_mps: 0.0,
             enter_after_s: 0.0,
+            script: None,
         },
         hvs: vec![(
             VehicleSpec {
@@ -164,6 +165,7 @@ fn spec(av_route: &str, av_s: f64, hv_route: &str, hv_s: f64) -> EpisodeSpec {
                 start_s_m: hv_s,
                 start_speed_mps: 0.0,
                 enter_after_s: 0.0,
+                script: None,
             },
             DrivingStyle::General,
         )],

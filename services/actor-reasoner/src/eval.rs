@@ -99,6 +99,11 @@ pub struct AgentArgs {
     /// skipped).
     #[arg(long, default_value_t = ipc_schema::EhmiSource::default())]
     pub ehmi: ipc_schema::EhmiSource,
+    /// Actor-Reasoner episodes run on this many workers, each loading its own Reasoner
+    /// (default: one per core). With a measured latency the workers' model calls share the
+    /// cores and take longer than one alone: use 1 to measure a call's latency unloaded.
+    #[arg(long)]
+    pub workers: Option<usize>,
 }
 
 impl AgentArgs {
@@ -116,6 +121,7 @@ impl AgentArgs {
             guard: self.guard,
             ehmi: self.ehmi,
             humans,
+            workers: self.workers.unwrap_or_else(rayon::current_num_threads),
         }
     }
 }
@@ -183,6 +189,11 @@ pub struct EvalArgs {
     /// 70 ms an episode, the episode alone well under 1 ms.
     #[arg(long, default_value_t = 100)]
     pub observed_episodes: u64,
+    /// Run a scripted encounter (a TOML file, e.g. data/encounters/field-case.toml) instead of
+    /// drawn episodes: its scenario, humans and duration replace --scenario and --hvs; every
+    /// episode is the encounter.
+    #[arg(long)]
+    pub encounter: Option<PathBuf>,
 }
 
 /// Where `eval` writes while it runs: the progress bar, the JSON lines files.
@@ -284,11 +295,20 @@ fn plan_of(args: &EvalArgs) -> Result<EvalPlan> {
     for style in &mut world.game.styles {
         style.weights.ttc *= args.hv_caution_scale;
     }
+    let (scenarios, hv_count) = match &args.encounter {
+        Some(path) => {
+            let encounter = sim::script::Encounter::load(path)?;
+            world.max_steps = encounter.max_steps(world.dt_s);
+            world.encounter = Some(std::sync::Arc::new(encounter.spec()?));
+            (vec![encounter.scenario], encounter.humans.len())
+        }
+        None => (args.scenario.kinds(), args.hvs as usize),
+    };
     let mut policies = args.policy.clone();
     policies.dedup();
     let plan = EvalPlan {
-        scenarios: args.scenario.kinds(),
-        hv_count: args.hvs as usize,
+        scenarios,
+        hv_count,
         baselines: policies.iter().filter_map(|p| p.baseline()).collect(),
         variants: policies.iter().filter_map(|p| p.variant()).collect(),
         episodes: args.episodes,

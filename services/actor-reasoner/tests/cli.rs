@@ -173,6 +173,71 @@ fn bad_arguments_are_clear_errors() {
     );
 }
 
+/// The shipped field case runs through eval like any episode: its scripted human is in the
+/// episode written out, stops and speaks; a broken encounter file is refused naming what is
+/// wrong.
+#[test]
+fn eval_runs_a_scripted_encounter_and_refuses_a_broken_one() {
+    let dir = scratch("encounter");
+    let out = dir.join("field.jsonl");
+    let field_case = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../data/encounters/field-case.toml"
+    );
+    let stdout = succeeds(
+        cli()
+            .args([
+                "eval",
+                "--encounter",
+                field_case,
+                "--policy",
+                "idm,game",
+                "--episodes",
+                "2",
+                "--quiet",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    assert!(stdout.contains("| intersection | 1   | idm"), "{stdout}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out)
+        .expect("episodes written")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json"))
+        .collect();
+    assert_eq!(lines.len(), 4);
+    for line in &lines {
+        let human = &line["spec"]["hvs"][0][0];
+        assert_eq!(human["route"], "w2-straight");
+        assert_eq!(human["script"]["says"][0]["text"], "I will be slower");
+        let said = line["instructions"].as_array().map_or(0, Vec::len);
+        assert_eq!(said, 1, "{line}");
+    }
+    // Scripted: both episodes of a policy are the same.
+    assert_eq!(lines[0]["metrics"], lines[1]["metrics"]);
+    let broken = dir.join("broken.toml");
+    std::fs::write(
+        &broken,
+        std::fs::read_to_string(field_case)
+            .expect("field case")
+            .replace("w2-straight", "w9-straight"),
+    )
+    .expect("write");
+    let broken = broken.to_string_lossy().into_owned();
+    fails_with(
+        &[
+            "eval",
+            "--encounter",
+            &broken,
+            "--policy",
+            "idm",
+            "--episodes",
+            "1",
+        ],
+        "human 1: intersection has no route \"w9-straight\"",
+    );
+}
+
 #[test]
 fn bench_sim_reports_throughput() {
     let stdout = succeeds(cli().args(["bench", "sim", "--scenario", "merge", "--episodes", "20"]));

@@ -85,6 +85,56 @@ pub(super) fn draw_mixed(
 }
 
 impl World {
+    /// Every human's acceleration for this step into `hv_accel_buffer` (and the counterfactuals
+    /// or the ceiling's predictions, when kept); which humans the ceiling watches.
+    pub(super) fn decide_humans(&mut self) -> [bool; 1 + ipc_schema::MAX_OTHER_VEHICLES] {
+        let mut observed_by_ceiling = [false; 1 + ipc_schema::MAX_OTHER_VEHICLES];
+        for v in 1..self.vehicles.len() {
+            let draw = self.choice_rng.next_f64();
+            if self.vehicles[v].active && self.mixed[v].is_some() {
+                self.predict_ceiling(v);
+                observed_by_ceiling[v] = true;
+            }
+            let veh = &self.vehicles[v];
+            if let (true, Some(_), None) = (veh.active, veh.style, &self.mixed[v])
+                && self.counterfactual_accels_mps2.is_some()
+            {
+                let accels: [f64; 3] = std::array::from_fn(|k| {
+                    let style = DrivingStyle::ALL[k];
+                    let params = *self.config.game.style(style);
+                    let (mut s_m, mut speed_mps) = (veh.s_m, veh.speed_mps);
+                    kinematics::advance(
+                        &mut s_m,
+                        &mut speed_mps,
+                        self.human_decision(v, &params, draw),
+                        params.target_speed_mps,
+                        self.config.dt_s,
+                    )
+                });
+                if let Some(kept) = self.counterfactual_accels_mps2.as_mut() {
+                    kept[v] = accels;
+                }
+            }
+            if let (true, Some(script)) = (veh.active, &self.scripts[v]) {
+                self.hv_accel_buffer[v] =
+                    script.accel_mps2(self.time_s(), veh.speed_mps, self.config.dt_s);
+                continue;
+            }
+            self.hv_accel_buffer[v] = match (veh.active, veh.style, &self.mixed[v]) {
+                (true, _, Some(human)) => {
+                    let decided = self.mixed_decision(v, human, draw);
+                    self.carry_out(v, decided)
+                }
+                (true, Some(style), None) => {
+                    let params = *self.config.game.style(style);
+                    self.human_decision(v, &params, draw)
+                }
+                _ => 0.0,
+            };
+        }
+        observed_by_ceiling
+    }
+
     /// What mixed human `v` decides now (carried out after its reaction time).
     pub(super) fn mixed_decision(&self, v: usize, human: &MixedHuman, draw: f64) -> f64 {
         self.mixed_choices(v, &human.traits, &human.mind).pick(draw)

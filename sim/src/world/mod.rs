@@ -1,6 +1,7 @@
 //! The simulated world: one AV and its human-driven neighbours moving along their routes.
 
 mod humans;
+mod scripted;
 mod spec;
 
 pub use spec::{CollisionEvent, EpisodeSpec, InstructionEvent, SimError, VehicleSpec};
@@ -65,6 +66,8 @@ pub struct World {
     mixed: Vec<Option<humans::MixedHuman>>,
     /// Per vehicle, when it enters (`None`: it has entered).
     entering_at_s: Vec<Option<f64>>,
+    /// Per vehicle, the script a scripted human follows (`None`: a model decides).
+    scripts: Vec<Option<crate::script::HumanScript>>,
 }
 
 /// Vehicle `index` (the AV when `style` is `None`) at its start on its route, after checking
@@ -153,6 +156,8 @@ impl World {
             )?);
         }
         let mixed = humans::draw_mixed(spec, &config, &mut vehicles);
+        let (scripts, mixed) = scripted::scripts_of(spec, &mut vehicles, mixed)?;
+
         let entering_at_s: Vec<Option<f64>> = std::iter::once(&spec.av)
             .chain(spec.hvs.iter().map(|(v, _)| v))
             .map(|v| (v.enter_after_s > 0.0).then_some(v.enter_after_s))
@@ -174,6 +179,7 @@ impl World {
             counterfactual_accels_mps2,
             mixed,
             entering_at_s,
+            scripts,
         })
     }
 
@@ -311,7 +317,7 @@ impl World {
     /// humans of one style differ from each other (what a style would have done is then a
     /// distribution, not one acceleration).
     pub fn counterfactual_accels_mps2(&self) -> Option<&[[f64; 3]]> {
-        if self.mixed.iter().any(Option::is_some) {
+        if self.mixed.iter().any(Option::is_some) || self.scripts.iter().any(Option::is_some) {
             return None;
         }
         self.counterfactual_accels_mps2.as_deref()
@@ -429,51 +435,6 @@ impl World {
     }
 
     /// Advances the world by one step: the AV follows `command`, the humans play their game.
-    /// Every human's acceleration for this step into `hv_accel_buffer` (and the counterfactuals
-    /// or the ceiling's predictions, when kept); which humans the ceiling watches.
-    fn decide_humans(&mut self) -> [bool; 1 + ipc_schema::MAX_OTHER_VEHICLES] {
-        let mut observed_by_ceiling = [false; 1 + ipc_schema::MAX_OTHER_VEHICLES];
-        for v in 1..self.vehicles.len() {
-            let draw = self.choice_rng.next_f64();
-            if self.vehicles[v].active && self.mixed[v].is_some() {
-                self.predict_ceiling(v);
-                observed_by_ceiling[v] = true;
-            }
-            let veh = &self.vehicles[v];
-            if let (true, Some(_), None) = (veh.active, veh.style, &self.mixed[v])
-                && self.counterfactual_accels_mps2.is_some()
-            {
-                let accels: [f64; 3] = std::array::from_fn(|k| {
-                    let style = DrivingStyle::ALL[k];
-                    let params = *self.config.game.style(style);
-                    let (mut s_m, mut speed_mps) = (veh.s_m, veh.speed_mps);
-                    kinematics::advance(
-                        &mut s_m,
-                        &mut speed_mps,
-                        self.human_decision(v, &params, draw),
-                        params.target_speed_mps,
-                        self.config.dt_s,
-                    )
-                });
-                if let Some(kept) = self.counterfactual_accels_mps2.as_mut() {
-                    kept[v] = accels;
-                }
-            }
-            self.hv_accel_buffer[v] = match (veh.active, veh.style, &self.mixed[v]) {
-                (true, _, Some(human)) => {
-                    let decided = self.mixed_decision(v, human, draw);
-                    self.carry_out(v, decided)
-                }
-                (true, Some(style), None) => {
-                    let params = *self.config.game.style(style);
-                    self.human_decision(v, &params, draw)
-                }
-                _ => 0.0,
-            };
-        }
-        observed_by_ceiling
-    }
-
     pub fn step(&mut self, command: AvCommand) {
         self.new_instructions.clear();
         self.new_collisions.clear();
@@ -562,6 +523,10 @@ impl World {
         let time_s = self.time_s();
         for v in 1..self.vehicles.len() {
             if !self.vehicles[v].active {
+                continue;
+            }
+            if self.scripts[v].is_some() {
+                self.say_scripted(v);
                 continue;
             }
             if self.mixed[v].is_some() {

@@ -14,6 +14,10 @@ pub struct VehicleSpec {
     /// once); until then it is nowhere.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub enter_after_s: f64,
+    /// A human driven by a script instead of a model (`crate::script`); absent from drawn
+    /// episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub script: Option<crate::script::HumanScript>,
 }
 
 fn is_zero(x: &f64) -> bool {
