@@ -139,7 +139,7 @@ pub fn prepare_simulated_run(
     let prefix = format!("ardemo{}_", std::process::id());
     let v2v_port = free_port()?;
     let config_text = format!(
-        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
+        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
         memory = std::fs::canonicalize(&plan.memory)
             .with_context(|| format!("locating {}", plan.memory.display()))?
             .display()

@@ -39,7 +39,7 @@ fn load(config: &StackConfig) -> Result<Reasoner, ServiceError> {
         .clone()
         .unwrap_or_else(reasoner::loader::default_model_path);
     let llm = reasoner::loader::load_llm(&path, config.reasoner.weights);
-    let observer = reasoner::ObserverConfig::default();
+    let observer = reasoner::ObserverConfig::for_humans(config.reasoner.humans);
     let reasoner = match llm {
         Ok(llm) => Reasoner::new(llm, Some(understanding), reasoner_config, observer)
             .map_err(|e| ServiceError::Setup(format!("preparing the Reasoner: {e}")))?,

@@ -168,6 +168,10 @@ pub struct ReasonerSection {
     pub weights: WeightChoice,
     /// Scenes are fed to the evidence at most this often (the observer expects ~10 Hz).
     pub observe_period_ms: u64,
+    /// The population the style observer assumes the humans come from: `reference` (the
+    /// reference's humans) or `mixed` (it samples that population; set it with the
+    /// simulator's `[world] humans = "mixed"`).
+    pub humans: ipc_schema::HumanPopulation,
 }
 
 impl Default for ReasonerSection {
@@ -176,6 +180,7 @@ impl Default for ReasonerSection {
             model: None,
             weights: WeightChoice::default(),
             observe_period_ms: 100,
+            humans: ipc_schema::HumanPopulation::Reference,
         }
     }
 }
