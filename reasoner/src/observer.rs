@@ -106,7 +106,7 @@ impl ChoiceModel {
         let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         match *self {
             ChoiceModel::Boltzmann { beta } => {
-                let weights = rewards.map(|r| (beta * (r - best)).exp());
+                let weights = game::boltzmann_weights(rewards, beta);
                 let total: f64 = weights.iter().sum();
                 weights.map(|w| w / total)
             }
@@ -240,7 +240,7 @@ impl StyleObserver {
         let v = hv.speed_mps;
         let target = params.target_speed_mps;
         let dt = self.config.dt_s;
-        let realise = |a: f64| ((v + a * dt).clamp(0.0, target.max(v)) - v) / dt;
+        let realise = |a: f64| kinematics::realised_accel_mps2(v, a, target, dt);
         let free = [realise(game::GAME_ACTIONS_MPS2[1]); 4];
         let certain = [1.0, 0.0, 0.0, 0.0];
         let Some(d_conflict) = obs.hv_distance_to_conflict_m else {
@@ -370,14 +370,12 @@ impl StyleObserver {
         let me = heading_player(&obs.hv, t.params.target_speed_mps);
         let other = heading_player(&obs.opponent, obs.opponent.speed_mps.max(8.0));
         let (rewards, _) = game::expected_rewards(&me, &t.params, &other, &self.config.game);
-        let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let weights = rewards.map(|r| (t.rationality * (r - best)).exp());
+        let weights = game::boltzmann_weights(&rewards, t.rationality);
         let accels_mps2 = GAME_ACTIONS_MPS2.map(|choice| {
             let chosen = match (*intention, obs.front_to_stop_line_m) {
                 (Some(HvIntent::Rush), _) if !opponent_committed => t.accel_mps2,
                 (Some(HvIntent::Yield), Some(line)) if line >= 0.0 => -t.max_brake_mps2,
-                _ if choice > 0.0 => t.accel_mps2 * choice / 2.0,
-                _ => t.max_brake_mps2 * choice / 4.0,
+                _ => t.own_strength_mps2(choice),
             };
             match obs.front_to_stop_line_m {
                 Some(d) => game::approach_rule(chosen, v, d, t.max_brake_mps2),
@@ -420,14 +418,7 @@ impl StyleObserver {
         filter.predict(
             |traits, intention| self.sampled_choices(obs, traits, intention),
             |traits, accel_mps2| {
-                let (mut s_m, mut speed_mps) = (0.0, v);
-                kinematics::advance(
-                    &mut s_m,
-                    &mut speed_mps,
-                    accel_mps2,
-                    traits.params.target_speed_mps,
-                    dt_s,
-                )
+                kinematics::realised_accel_mps2(v, accel_mps2, traits.params.target_speed_mps, dt_s)
             },
         );
         filter.weigh(obs.realised_accel_mps2);

@@ -330,6 +330,13 @@ pub fn approach_rule(
     -needed.min(max_decel_mps2)
 }
 
+/// Unnormalised Boltzmann (maximum-entropy) weights exp(beta * (R - best)) of the four actions'
+/// expected rewards: what a boundedly rational human samples its choice from.
+pub fn boltzmann_weights(rewards: &[f64; 4], beta: f64) -> [f64; 4] {
+    let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    rewards.map(|r| (beta * (r - best)).exp())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -26,6 +26,13 @@ pub fn advance(s: &mut f64, v: &mut f64, accel_mps2: f64, v_max_mps: f64, dt_s: 
     (v1 - v0) / dt_s
 }
 
+/// The acceleration a vehicle at `speed_mps` realises over one step when told `accel_mps2`
+/// (what [`advance`] returns, without moving anything).
+pub fn realised_accel_mps2(speed_mps: f64, accel_mps2: f64, v_max_mps: f64, dt_s: f64) -> f64 {
+    let (mut s_m, mut v) = (0.0, speed_mps);
+    advance(&mut s_m, &mut v, accel_mps2, v_max_mps, dt_s)
+}
+
 /// Time to drive `distance_m` from speed `v` with constant acceleration `a`, saturating at
 /// `v_max`. A vehicle that stops short never arrives: [`TTCP_NEVER_S`].
 pub fn time_to_point(distance_m: f64, v: f64, a: f64, v_max: f64) -> f64 {

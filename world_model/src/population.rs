@@ -111,6 +111,18 @@ pub struct HumanTraits {
     pub reconsiders_after_s: Option<f64>,
 }
 
+impl HumanTraits {
+    /// One of the game's four actions (+2, 0, -2, -4 m/s^2) carried out with this human's own
+    /// strength: +2 becomes its acceleration, -2 and -4 half and all of its hardest braking.
+    pub fn own_strength_mps2(&self, action_mps2: f64) -> f64 {
+        if action_mps2 > 0.0 {
+            self.accel_mps2 * action_mps2 / 2.0
+        } else {
+            self.max_brake_mps2 * action_mps2 / 4.0
+        }
+    }
+}
+
 /// The `mixed` population: per-style spreads, in [`DrivingStyle::ALL`] order.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MixedPopulation {

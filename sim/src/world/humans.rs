@@ -155,12 +155,7 @@ impl World {
                 let weights = self.game_weights(v, &t.params, opponent, beta);
                 let standoff = self.goes_in_a_standoff(v, opponent);
                 let accels_mps2 = game::GAME_ACTIONS_MPS2.map(|choice| {
-                    // The reference's four actions, carried out with this human's own strength.
-                    let mut chosen = if choice > 0.0 {
-                        t.accel_mps2 * choice / 2.0
-                    } else {
-                        t.max_brake_mps2 * choice / 4.0
-                    };
+                    let mut chosen = t.own_strength_mps2(choice);
                     if opponent == 0 {
                         chosen = self.kept_intention(v, t, mind, chosen, front_to_line);
                     }
@@ -242,18 +237,12 @@ impl World {
         let Some(mut ceiling) = self.mixed[v].as_mut().and_then(|h| h.ceiling.take()) else {
             return;
         };
-        let (s_m, speed_mps, dt_s) = (
-            self.vehicles[v].s_m,
-            self.vehicles[v].speed_mps,
-            self.config.dt_s,
-        );
+        let (speed_mps, dt_s) = (self.vehicles[v].speed_mps, self.config.dt_s);
         ceiling.predict(
             |traits, mind| self.mixed_choices(v, traits, mind),
             |traits, accel_mps2| {
-                let (mut s_m, mut speed_mps) = (s_m, speed_mps);
-                kinematics::advance(
-                    &mut s_m,
-                    &mut speed_mps,
+                kinematics::realised_accel_mps2(
+                    speed_mps,
                     accel_mps2,
                     traits.params.target_speed_mps,
                     dt_s,

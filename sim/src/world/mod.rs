@@ -370,8 +370,7 @@ impl World {
             &self.player(opponent),
             &self.config.game,
         );
-        let best = rewards.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        rewards.map(|r| (beta * (r - best)).exp())
+        game::boltzmann_weights(&rewards, beta)
     }
 
     /// The opponent human `v` plays against: inside the junction (past its own line) it does
