@@ -3,6 +3,7 @@
 
 use crate::{EvalError, Result};
 use memory_index::MemoryStore;
+use sim::Policy as _;
 use sim::{EpisodeKind, WorldConfig};
 use std::io::Write;
 use std::path::PathBuf;
@@ -46,7 +47,7 @@ fn feature_pool(seed: u64) -> Result<Vec<memory_index::ScenarioFeatures>> {
                 config.clone(),
                 Box::new(sim::speech::ReferenceSpeech::default()),
             )?;
-            let mut policy = sim::BaselineKind::Idm.build();
+            let mut policy = sim::policy::PriorityIdm::default();
             policy.reset(&world);
             let mut intent = HvIntent::Unknown;
             while world.step_count() < config.max_steps && world.av().s_m < world.route_of(0).exit_s

@@ -421,6 +421,8 @@ pub enum EpisodeError {
     Spec(#[from] SpecError),
     #[error(transparent)]
     Sim(#[from] SimError),
+    #[error(transparent)]
+    Policy(#[from] crate::learned::ShippedPolicyError),
 }
 
 /// Draws episode `episode` of run seed `run_seed` and drives it with a baseline, the humans
@@ -459,7 +461,7 @@ pub fn run_baseline_episode_observed<'a>(
     on_step: Option<&'a mut dyn FnMut(&World)>,
 ) -> Result<EpisodeRun, EpisodeError> {
     let spec = episode_spec(kind, run_seed, episode, config)?;
-    let mut driver = baseline.build();
+    let mut driver = baseline.build()?;
     Ok(run_episode(
         &spec,
         episode,

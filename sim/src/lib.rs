@@ -4,7 +4,7 @@
 //! Human drivers of three styles playing the game of `world_model::game` and speaking their
 //! intention ([`speech`]); the world that steps them ([`world`]); the paper's metrics
 //! ([`metrics`]) with their intervals and paired tests ([`stats`]); baseline AV policies
-//! ([`policy`]); seeded episodes ([`episode`]); scripted encounters ([`script`]).
+//! ([`policy`]) and the learned one ([`learned`]); seeded episodes ([`episode`]); scripted encounters ([`script`]).
 //!
 //! Everything is deterministic for a seed: no clocks, no hash maps, one spelled-out RNG.
 
@@ -12,6 +12,7 @@
 
 pub mod config;
 pub mod episode;
+pub mod learned;
 pub mod metrics;
 pub mod policy;
 pub mod population;

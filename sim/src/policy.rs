@@ -23,25 +23,48 @@ pub enum BaselineKind {
     Idm,
     Game,
     Naive,
+    /// The actor-critic MLP trained with PPO and shipped in the repository (`crate::learned`).
+    Ppo,
 }
 
 impl BaselineKind {
-    pub const ALL: [BaselineKind; 3] = [BaselineKind::Idm, BaselineKind::Game, BaselineKind::Naive];
+    pub const ALL: [BaselineKind; 4] = [
+        BaselineKind::Idm,
+        BaselineKind::Game,
+        BaselineKind::Naive,
+        BaselineKind::Ppo,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
             BaselineKind::Idm => "idm",
             BaselineKind::Game => "game",
             BaselineKind::Naive => "naive",
+            BaselineKind::Ppo => "ppo",
         }
     }
 
-    pub fn build(self) -> Box<dyn Policy> {
-        match self {
+    /// The policy, ready to drive (the shipped PPO policy is parsed once per process).
+    pub fn build(self) -> Result<Box<dyn Policy>, crate::learned::ShippedPolicyError> {
+        Ok(match self {
             BaselineKind::Idm => Box::new(PriorityIdm::default()),
             BaselineKind::Game => Box::new(GamePolicy::default()),
             BaselineKind::Naive => Box::new(ConstantSpeed),
-        }
+            BaselineKind::Ppo => {
+                static SHIPPED: std::sync::OnceLock<
+                    Result<std::sync::Arc<crate::learned::ActorCritic>, String>,
+                > = std::sync::OnceLock::new();
+                let net = SHIPPED
+                    .get_or_init(|| {
+                        crate::learned::ActorCritic::shipped()
+                            .map(std::sync::Arc::new)
+                            .map_err(|e| e.to_string())
+                    })
+                    .clone()
+                    .map_err(crate::learned::ShippedPolicyError)?;
+                Box::new(crate::learned::LearnedPolicy::new(net))
+            }
+        })
     }
 }
 
@@ -51,7 +74,7 @@ impl std::str::FromStr for BaselineKind {
         BaselineKind::ALL
             .into_iter()
             .find(|k| k.as_str() == s)
-            .ok_or_else(|| format!("unknown policy {s:?} (expected one of: idm, game, naive)"))
+            .ok_or_else(|| format!("unknown policy {s:?} (expected one of: idm, game, naive, ppo)"))
     }
 }
 

@@ -19,6 +19,8 @@ pub enum PolicyArg {
     Game,
     /// Constant speed, never reacts.
     Naive,
+    /// The actor-critic MLP trained with PPO (`actor-reasoner ppo train`), shipped.
+    Ppo,
 }
 
 impl PolicyArg {
@@ -27,6 +29,7 @@ impl PolicyArg {
             PolicyArg::Idm => BaselineKind::Idm,
             PolicyArg::Game => BaselineKind::Game,
             PolicyArg::Naive => BaselineKind::Naive,
+            PolicyArg::Ppo => BaselineKind::Ppo,
         }
     }
 }
@@ -37,6 +40,8 @@ pub enum EvalPolicy {
     Idm,
     Game,
     Naive,
+    /// The actor-critic MLP trained with PPO, shipped in the repository.
+    Ppo,
     /// The Actor-Reasoner: the Actor from memory, the Reasoner in parallel.
     ActorReasoner,
     /// ...with silent humans.
@@ -55,6 +60,7 @@ impl EvalPolicy {
             EvalPolicy::Idm => Some(BaselineKind::Idm),
             EvalPolicy::Game => Some(BaselineKind::Game),
             EvalPolicy::Naive => Some(BaselineKind::Naive),
+            EvalPolicy::Ppo => Some(BaselineKind::Ppo),
             _ => None,
         }
     }

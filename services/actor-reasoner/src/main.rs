@@ -8,6 +8,7 @@ mod launch_cmd;
 mod memory_cmd;
 mod models_cmd;
 mod monitor_cmd;
+mod ppo_cmd;
 mod reason_cmd;
 mod record_cmd;
 mod report_cmd;
@@ -72,6 +73,11 @@ enum Command {
     Models {
         #[command(subcommand)]
         what: models_cmd::ModelsCommand,
+    },
+    /// The learned baseline: train the PPO policy, evaluate a policy file.
+    Ppo {
+        #[command(subcommand)]
+        what: ppo_cmd::PpoCommand,
     },
     /// Inspect and move memory files.
     Memory {
@@ -156,6 +162,7 @@ fn main() -> Result<()> {
         }
         Command::Calibrate(args) => calibrate::run(args),
         Command::Memory { what } => memory_cmd::run(what),
+        Command::Ppo { what } => ppo_cmd::run(what),
         Command::Reason(args) => reason_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Intent { what } => intent_cmd::run(what),

@@ -820,3 +820,79 @@ fn train_eval_and_report_on_a_small_scale() {
         "--name \"../x\"",
     );
 }
+
+#[test]
+fn ppo_trains_a_policy_file_that_ppo_eval_reads_and_eval_runs_the_shipped_one() {
+    let dir = scratch("ppo");
+    succeeds(
+        cli()
+            .args([
+                "ppo",
+                "train",
+                "--iterations",
+                "2",
+                "--episodes-per-iteration",
+                "12",
+            ])
+            .arg("--out")
+            .arg(&dir),
+    );
+    for file in [
+        "ppo.safetensors",
+        "learning-curve.csv",
+        "learning-curve.svg",
+        "ppo.json",
+    ] {
+        assert!(dir.join(file).is_file(), "ppo train wrote {file}");
+    }
+    let curve = std::fs::read_to_string(dir.join("learning-curve.csv")).expect("curve");
+    assert_eq!(
+        curve.lines().count(),
+        3,
+        "a header and two iterations:\n{curve}"
+    );
+    let table = succeeds(
+        cli()
+            .args([
+                "ppo",
+                "eval",
+                "--scenario",
+                "merge",
+                "--hvs",
+                "2",
+                "--episodes",
+                "6",
+            ])
+            .arg("--policy-file")
+            .arg(dir.join("ppo.safetensors")),
+    );
+    assert!(
+        table.contains("| merge") && table.contains("| ppo "),
+        "{table}"
+    );
+    let table = succeeds(cli().args([
+        "eval",
+        "--scenario",
+        "roundabout",
+        "--policy",
+        "idm,ppo",
+        "--episodes",
+        "8",
+        "--seed",
+        "9001",
+        "--quiet",
+    ]));
+    assert!(table.contains("| ppo "), "{table}");
+    fails_with(&["ppo", "eval", "--seed", "5"], "training seeds");
+    std::fs::write(dir.join("broken.safetensors"), b"\x02\0\0\0\0\0\0\0{}").expect("write");
+    let broken = dir.join("broken.safetensors");
+    fails_with(
+        &[
+            "ppo",
+            "eval",
+            "--policy-file",
+            broken.to_str().expect("utf-8 path"),
+        ],
+        "observation",
+    );
+}
