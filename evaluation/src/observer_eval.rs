@@ -332,6 +332,10 @@ pub struct ObserverScore {
     /// (counted only when the world kept counterfactuals; absent from older files).
     #[serde(default)]
     pub possible_styles: Vec<[[usize; 3]; 8]>,
+    /// The same counts split by episode parity (`[even, odd]`), from which the ceiling learns
+    /// on one half what it names on the other (absent from older files).
+    #[serde(default)]
+    pub possible_styles_by_half: Vec<[[[usize; 3]; 8]; 2]>,
     /// Per time, for a mixed population: humans the Bayes-optimal observer that knows the
     /// population scored, named right, and held at 99 % or more on their true style.
     #[serde(default)]
@@ -351,6 +355,7 @@ impl ObserverScore {
             style_total: vec![0; at_s.len()],
             intent_total: vec![0; at_s.len()],
             possible_styles: vec![[[0; 3]; 8]; at_s.len()],
+            possible_styles_by_half: vec![[[[0; 3]; 8]; 2]; at_s.len()],
             bayes_total: vec![0; at_s.len()],
             bayes_correct: vec![0; at_s.len()],
             bayes_pinned: vec![0; at_s.len()],
@@ -385,6 +390,10 @@ impl ObserverScore {
                     (run.possible_styles(id, at), self.possible_styles.get_mut(k))
                 {
                     counts[usize::from(mask & 0b111)][truth.code() as usize] += 1;
+                    if let Some(halves) = self.possible_styles_by_half.get_mut(k) {
+                        halves[(record.episode % 2) as usize][usize::from(mask & 0b111)]
+                            [truth.code() as usize] += 1;
+                    }
                 }
                 if let Some(posterior) = run.bayes_posterior(id, at)
                     && k < self.bayes_total.len()
@@ -428,6 +437,18 @@ impl ObserverScore {
                 mine.iter_mut().zip(theirs).for_each(|(m, t)| *m += t);
             }
         }
+        if self.possible_styles_by_half.len() == other.possible_styles_by_half.len() {
+            for (mine, theirs) in self
+                .possible_styles_by_half
+                .iter_mut()
+                .zip(&other.possible_styles_by_half)
+            {
+                let (mine, theirs) = (mine.iter_mut().flatten(), theirs.iter().flatten());
+                for (m, t) in mine.flatten().zip(theirs.flatten()) {
+                    *m += t;
+                }
+            }
+        }
         // Scores read from files written before the ceiling existed have none.
         if self.possible_styles.len() == other.possible_styles.len() {
             for (mine, theirs) in self.possible_styles.iter_mut().zip(&other.possible_styles) {
@@ -439,16 +460,40 @@ impl ObserverScore {
     }
 
     /// The ceiling on style accuracy at `at_s[k]` for any observer of motion. For the
-    /// reference's humans: the share a perfect observer gets by naming, for each set of styles
-    /// still possible, the style most often true in it (optimal for deterministic humans, whose
-    /// likelihood is 0 or 1). For a mixed population: the Bayes-optimal observer's share.
-    /// `None` without counterfactuals.
+    /// reference's humans: a perfect observer that knows, for each human, the set of styles its
+    /// motion is still consistent with, and names for each set the style most often true in
+    /// it, learned on the other half of the episodes (even against odd; ties, and sets the
+    /// other half never saw, by [`most_likely`]'s rule: general if possible). Learning the
+    /// choice on the scored episodes themselves would read the answers: in a set where the
+    /// styles are interchangeable (aggressive and general early on) it wins by sample noise
+    /// alone, 7 points at the roundabout on 300 episodes. For a mixed population: the
+    /// Bayes-optimal observer's share. `None` without counterfactuals.
     pub fn best_style_share(&self, k: usize) -> Option<f64> {
         if let (Some(&total), Some(&correct)) = (self.bayes_total.get(k), self.bayes_correct.get(k))
             && total > 0
         {
             return Some(correct as f64 / total as f64);
         }
+        let name = |mask: usize, learned: &[usize; 3]| {
+            let score = std::array::from_fn(|s| {
+                if mask & (1 << s) == 0 {
+                    -1.0
+                } else {
+                    learned[s] as f64
+                }
+            });
+            most_likely(&score)
+        };
+        if let Some([even, odd]) = self.possible_styles_by_half.get(k) {
+            let total: usize = even.iter().chain(odd).flatten().sum();
+            let named: usize = (0..8)
+                .map(|mask| even[mask][name(mask, &odd[mask])] + odd[mask][name(mask, &even[mask])])
+                .sum();
+            if total > 0 {
+                return Some(named as f64 / total as f64);
+            }
+        }
+        // Files written before the split: the in-sample choice they were reported with.
         let counts = self.possible_styles.get(k)?;
         let total: usize = counts.iter().flatten().sum();
         let best: usize = counts
@@ -505,4 +550,37 @@ pub fn confusion(runs: &[(ObserverRun, EpisodeRecord)], at_s: f64) -> [[usize; 3
         }
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ObserverScore;
+
+    #[test]
+    fn the_ceiling_learns_each_sets_choice_on_the_other_half() {
+        let mut score = ObserverScore::new(&[1.0]);
+        // {aggressive, general}: a majority that flips between the halves (noise); everyone
+        // still consistent with all three styles is conservative in both (a regularity).
+        let mut even = [[0usize; 3]; 8];
+        let mut odd = [[0usize; 3]; 8];
+        even[0b011] = [10, 5, 0];
+        odd[0b011] = [4, 6, 0];
+        even[0b111] = [0, 0, 8];
+        odd[0b111] = [0, 0, 7];
+        score.possible_styles_by_half = vec![[even, odd]];
+        // Even named by odd's choice (general: 5), odd by even's (aggressive: 4), then 8 + 7.
+        let share = score.best_style_share(0).expect("a ceiling");
+        assert!((share - 24.0 / 40.0).abs() < 1e-12, "{share}");
+        // The in-sample choice (max 14 + 15 of 40) would have read the answers.
+        assert!(share < 29.0 / 40.0);
+        // A set the other half never saw is named by the tie rule (general when possible).
+        let mut only_even = [[0usize; 3]; 8];
+        only_even[0b101] = [3, 0, 1];
+        score.possible_styles_by_half = vec![[only_even, [[0; 3]; 8]]];
+        let share = score.best_style_share(0).expect("a ceiling");
+        assert!(
+            (share - 3.0 / 4.0).abs() < 1e-12,
+            "aggressive first without general: {share}"
+        );
+    }
 }

@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 /// The observer table, with the sentence that says what its columns mean.
 pub fn observer_table(rows: &[ObserverRow]) -> String {
     let mut out = String::from(
-        "style observer alone (motion evidence, baseline runs, the first `--observed-episodes` of each row), accuracy at 1 / 2 / 3 s after the interaction began; ceiling: the best accuracy any observer of motion can reach by then (a perfect observer that knows the simulator's humans, replays every step under each style, and names the likeliest of the styles still possible; with mixed humans the Bayes-optimal observer that knows the population, estimated by replaying 200 humans drawn per style); pinned down: every other style ruled out (mixed: 99 % sure of the true style):\n\n\
+        "style observer alone (motion evidence, baseline runs, the first `--observed-episodes` of each row), accuracy at 1 / 2 / 3 s after the interaction began; ceiling: the best accuracy any observer of motion can reach by then (a perfect observer that knows the simulator's humans, replays every step under each style, and names for each set of styles still possible the one most often true in it, learned on the other half of the episodes; with mixed humans the Bayes-optimal observer that knows the population, estimated by replaying 200 humans drawn per style); pinned down: every other style ruled out (mixed: 99 % sure of the true style):\n\n\
          | scenario | policy | true style | humans | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | ceiling 1 s | ceiling 2 s | ceiling 3 s | ceiling by the end | pinned down by 3 s |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
