@@ -47,7 +47,7 @@ pub enum LoadError {
         #[source]
         source: LlmError,
     },
-    #[error("the embedder and intent model in {dir}: {source} (run `actor-reasoner models fetch`)")]
+    #[error("the embedder and intent model in {dir}: {source}{hint}", hint = fetch_hint(source))]
     Understanding {
         dir: PathBuf,
         #[source]
@@ -57,6 +57,15 @@ pub enum LoadError {
     LlmWeight(f64),
     #[error("preparing the Reasoner: {0}")]
     Reasoner(#[from] crate::ReasonerError),
+}
+
+/// The fix, unless the cause already names it.
+fn fetch_hint(cause: &intent::IntentError) -> &'static str {
+    if cause.to_string().contains("models fetch") {
+        ""
+    } else {
+        " (run `actor-reasoner models fetch`)"
+    }
 }
 
 /// What a Reasoner is made of: the one description the command line and the services fill.

@@ -273,6 +273,13 @@ impl Encounter {
             .round()
             .clamp(1.0, f64::from(u32::MAX)) as u32
     }
+
+    /// Makes every episode of `world` this encounter, for as long as it lasts.
+    pub fn apply_to(&self, world: &mut crate::WorldConfig) -> Result<(), ScriptError> {
+        world.encounter = Some(std::sync::Arc::new(self.spec()?));
+        world.max_steps = self.max_steps(world.dt_s);
+        Ok(())
+    }
 }
 
 /// A recorded trajectory: `time_s,speed_mps` per line (a header line and `#` comments allowed).

@@ -304,8 +304,7 @@ fn plan_of(args: &EvalArgs) -> Result<EvalPlan> {
     let (scenarios, hv_count) = match &args.encounter {
         Some(path) => {
             let encounter = sim::script::Encounter::load(path)?;
-            world.max_steps = encounter.max_steps(world.dt_s);
-            world.encounter = Some(std::sync::Arc::new(encounter.spec()?));
+            encounter.apply_to(&mut world)?;
             (vec![encounter.scenario], encounter.humans.len())
         }
         None => (args.scenario.kinds(), args.hvs as usize),

@@ -72,6 +72,10 @@ pub struct DemoArgs {
     /// Run perception, Actor and actuation at SCHED_FIFO priorities (needs CAP_SYS_NICE).
     #[arg(long)]
     pub realtime: bool,
+    /// Play a scripted encounter (a TOML file, e.g. data/encounters/field-case.toml) in every
+    /// episode instead of drawn ones: its scenario and humans replace --hvs.
+    #[arg(long)]
+    pub encounter: Option<PathBuf>,
 }
 
 pub fn demo(args: DemoArgs) -> Result<()> {
@@ -85,6 +89,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         humans: args.humans,
         train_episodes: args.train_episodes,
         realtime: args.realtime,
+        encounter: args.encounter,
     };
     Ok(launcher::demo::run(
         &plan,

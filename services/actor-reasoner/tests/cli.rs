@@ -149,7 +149,7 @@ fn bad_arguments_are_clear_errors() {
         ],
         "/nonexistent/memory.sqlite",
     );
-    fails_with(&["eval", "--policy", "ppo"], "invalid value 'ppo'");
+    fails_with(&["eval", "--policy", "dqn"], "invalid value 'dqn'");
     fails_with(&["eval", "--episodes", "0"], "--episodes");
     fails_with(&["eval", "--hvs", "4"], "--hvs");
     fails_with(

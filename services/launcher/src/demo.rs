@@ -119,6 +119,8 @@ pub struct RunPlan {
     pub train_episodes: u64,
     /// SCHED_FIFO for perception, Actor and actuation (needs CAP_SYS_NICE).
     pub realtime: bool,
+    /// A scripted encounter every episode plays (its scenario and humans replace `hvs`).
+    pub encounter: Option<PathBuf>,
 }
 
 /// Models fetched, memory built, and the run's configuration written (private iceoryx2
@@ -138,15 +140,28 @@ pub fn prepare_simulated_run(
     let _ = std::fs::remove_file(&summary_path);
     let prefix = format!("ardemo{}_", std::process::id());
     let v2v_port = free_port()?;
+    let (scenario, hvs, encounter) = match &plan.encounter {
+        Some(path) => {
+            let encounter = sim::script::Encounter::load(path)?;
+            let path = std::fs::canonicalize(path)
+                .with_context(|| format!("locating {}", path.display()))?;
+            let line = format!("encounter = {:?}\n", path.display().to_string());
+            (encounter.scenario, encounter.humans.len(), line)
+        }
+        None => (
+            ipc_schema::ScenarioKind::Intersection,
+            plan.hvs,
+            String::new(),
+        ),
+    };
     let config_text = format!(
-        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
+        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[map]\nscenario = \"{scenario}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n{encounter}\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
         memory = std::fs::canonicalize(&plan.memory)
             .with_context(|| format!("locating {}", plan.memory.display()))?
             .display()
             .to_string(),
         episodes = plan.episodes,
         seed = plan.seed,
-        hvs = plan.hvs,
         speed = plan.speed,
         humans = plan.humans,
         summary = summary_path.display().to_string(),

@@ -29,6 +29,8 @@ pub enum LaunchError {
     Load(#[from] reasoner::loader::LoadError),
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Encounter(#[from] sim::script::ScriptError),
 }
 
 pub type Result<T, E = LaunchError> = std::result::Result<T, E>;

@@ -357,6 +357,7 @@ pub fn run(args: &ProfileOptions, exe: &Path, out: &mut dyn Write) -> Result<()>
                 humans: ipc_schema::HumanPopulation::Reference,
                 train_episodes: 8,
                 realtime: args.realtime,
+                encounter: None,
             },
             out,
         )?;

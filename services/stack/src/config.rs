@@ -262,6 +262,9 @@ pub struct WorldSection {
     pub gn_btp_headers: bool,
     /// The simulated humans: `reference` or `mixed` (as `eval --humans`).
     pub humans: ipc_schema::HumanPopulation,
+    /// A scripted encounter (TOML, as `eval --encounter`) every episode plays instead of a
+    /// drawn one; its scenario must be `[map] scenario`, and its humans replace `hvs`.
+    pub encounter: Option<PathBuf>,
 }
 
 impl Default for WorldSection {
@@ -277,6 +280,7 @@ impl Default for WorldSection {
             station_id_base: 100,
             gn_btp_headers: false,
             humans: ipc_schema::HumanPopulation::Reference,
+            encounter: None,
         }
     }
 }

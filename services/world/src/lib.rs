@@ -11,7 +11,7 @@
 
 use ipc_schema::{ActuationState, ActuationStatus};
 use serde::{Deserialize, Serialize};
-use sim::{AvCommand, EpisodeKind, EpisodeRecord, EpisodeSpec, World, WorldConfig, episode_seed};
+use sim::{AvCommand, EpisodeKind, EpisodeRecord, World, WorldConfig};
 use stack::config::StackConfig;
 use stack::ipc::Ipc;
 use stack::service::{ServiceError, Supervision};
@@ -149,6 +149,33 @@ struct Stage<'a> {
     world_config: WorldConfig,
     /// Wall-clock time of one simulated step.
     step: Duration,
+    /// Humans per episode (`world.hvs`, or the encounter's).
+    hv_count: usize,
+}
+
+/// The simulator's settings from `[world]`, a scripted encounter loaded and checked against
+/// `[map] scenario`; and the number of humans per episode.
+pub fn world_of(config: &StackConfig) -> Result<(WorldConfig, usize), ServiceError> {
+    let w = &config.world;
+    let mut world = WorldConfig {
+        humans: w.humans,
+        ..WorldConfig::default()
+    };
+    let Some(path) = &w.encounter else {
+        return Ok((world, w.hvs));
+    };
+    let bad = |e: String| ServiceError::Setup(format!("[world] encounter {}: {e}", path.display()));
+    let encounter = sim::script::Encounter::load(path).map_err(|e| bad(e.to_string()))?;
+    if encounter.scenario != config.map.scenario {
+        return Err(bad(format!(
+            "the encounter is at the {}, the map ([map] scenario) is the {}",
+            encounter.scenario, config.map.scenario
+        )));
+    }
+    encounter
+        .apply_to(&mut world)
+        .map_err(|e| bad(e.to_string()))?;
+    Ok((world, encounter.humans.len()))
 }
 
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
@@ -168,10 +195,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         ),
         None => None,
     };
-    let world_config = WorldConfig {
-        humans: w.humans,
-        ..WorldConfig::default()
-    };
+    let (world_config, hv_count) = world_of(config)?;
     let mut stage = Stage {
         config,
         ipc: &ipc,
@@ -188,11 +212,18 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         supervision: Supervision::new("world"),
         step: Duration::from_secs_f64(world_config.dt_s / w.speed),
         world_config,
+        hv_count,
     };
-    stage.supervision.ready(&format!(
-        "{} episodes of {} with {} human(s), seed {}",
-        w.episodes, config.map.scenario, w.hvs, w.seed
-    ));
+    let what = match &w.encounter {
+        Some(path) => format!("the encounter {}", path.display()),
+        None => format!(
+            "{} with {hv_count} human(s), seed {}",
+            config.map.scenario, w.seed
+        ),
+    };
+    stage
+        .supervision
+        .ready(&format!("{} episodes of {what}", w.episodes));
     for episode in 0..w.episodes {
         let Some(summary) = stage.play(episode)? else {
             break;
@@ -227,15 +258,13 @@ impl Stage<'_> {
     /// One episode through the stack; `None` when the process is asked to stop.
     fn play(&mut self, episode: u64) -> Result<Option<EpisodeSummary>, ServiceError> {
         let w = &self.config.world;
-        let spec = EpisodeSpec::draw(
-            EpisodeKind {
-                scenario: self.config.map.scenario,
-                hv_count: w.hvs,
-                style: None,
-            },
-            episode_seed(w.seed, episode),
-        )
-        .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
+        let kind = EpisodeKind {
+            scenario: self.config.map.scenario,
+            hv_count: self.hv_count,
+            style: None,
+        };
+        let spec = sim::episode_spec(kind, w.seed, episode, &self.world_config)
+            .map_err(|e| ServiceError::Setup(format!("episode {episode}: {e}")))?;
         let speech = Box::new(sim::speech::ReferenceSpeech::from_book(
             self.world_config.phrase_book.as_ref(),
         ));
@@ -358,5 +387,48 @@ impl Stage<'_> {
                 ""
             }
         ));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::world_of;
+    use stack::config::StackConfig;
+
+    fn config(text: &str) -> StackConfig {
+        let config: StackConfig = toml::from_str(text).expect("a stack config");
+        config.validate().expect("valid");
+        config
+    }
+
+    fn field_case() -> String {
+        format!(
+            "{}/../../data/encounters/field-case.toml",
+            env!("CARGO_MANIFEST_DIR")
+        )
+    }
+
+    #[test]
+    fn an_encounter_replaces_the_drawn_episodes_and_must_be_on_the_map() {
+        let (world, hvs) = world_of(&config("[world]\nhvs = 3\n")).expect("drawn");
+        assert!(world.encounter.is_none());
+        assert_eq!((hvs, world.max_steps), (3, 200));
+        let text = format!("[world]\nhvs = 3\nencounter = {:?}\n", field_case());
+        let (world, hvs) = world_of(&config(&text)).expect("the field case");
+        assert!(world.encounter.is_some());
+        assert_eq!((hvs, world.max_steps), (1, 300), "one human, 30 s");
+        let text = format!(
+            "[map]\nscenario = \"roundabout\"\n[world]\nencounter = {:?}\n",
+            field_case()
+        );
+        let err = world_of(&config(&text)).expect_err("wrong map").to_string();
+        assert!(
+            err.contains("field-case.toml") && err.contains("roundabout"),
+            "{err}"
+        );
+        let err = world_of(&config("[world]\nencounter = \"/nonexistent/x.toml\"\n"))
+            .expect_err("missing file")
+            .to_string();
+        assert!(err.contains("/nonexistent/x.toml"), "{err}");
     }
 }
