@@ -207,10 +207,14 @@ pub fn run(plan: &RunPlan, exe: &Path, out: &mut dyn Write) -> Result<()> {
     let ipc = stack::ipc::Ipc::open("demo-watch", &config.ipc_settings())?;
     let mut watch = Watch::new(&ipc)?;
     supervisor.start(ServiceName::World)?;
+    let what = match &config.world.encounter {
+        Some(path) => format!("the scripted encounter {}", path.display()),
+        None => format!("intersection episode(s), seed {}", plan.seed),
+    };
     writeln!(
         out,
-        "simulating {} intersection episode(s), seed {}, {}x real time\n",
-        plan.episodes, plan.seed, plan.speed
+        "simulating {} x {what}, {}x real time\n",
+        plan.episodes, plan.speed
     )?;
     let world_status = loop {
         if stop_requested() {
