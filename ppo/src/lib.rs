@@ -126,7 +126,7 @@ pub struct Trained {
     pub curve: Vec<IterationRecord>,
 }
 
-/// The world of training episode `index` of an iteration: one of [`training_mixture`]'s.
+/// The default world with `humans` as its population.
 fn world_for(humans: HumanPopulation) -> WorldConfig {
     WorldConfig {
         humans,
@@ -335,15 +335,7 @@ pub fn evaluate(
                 episode,
                 kind.hv_count,
                 &mut driver,
-                sim::RunOptions {
-                    on_step: None,
-                    config,
-                    full_length: false,
-                    record_trajectory: false,
-                    speech: Box::new(sim::speech::ReferenceSpeech::from_book(
-                        config.phrase_book.as_ref(),
-                    )),
-                },
+                sim::RunOptions::plain(config),
             )?;
             Ok(run.record)
         })

@@ -184,15 +184,7 @@ pub fn sample_episode(
         episode,
         kind.hv_count,
         &mut sampler,
-        RunOptions {
-            on_step: None,
-            config,
-            full_length: false,
-            record_trajectory: false,
-            speech: Box::new(sim::speech::ReferenceSpeech::from_book(
-                config.phrase_book.as_ref(),
-            )),
-        },
+        RunOptions::plain(config),
     )?;
     let mut trace = sampler.trace;
     if let Some(last) = trace.rewards.last_mut() {

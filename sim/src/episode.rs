@@ -327,6 +327,22 @@ pub struct RunOptions<'a> {
     pub speech: Box<dyn InstructionSource>,
 }
 
+impl<'a> RunOptions<'a> {
+    /// An episode run to its end, unobserved and unrecorded, the humans speaking `config`'s
+    /// phrase book (the reference's sentences without one).
+    pub fn plain(config: &'a WorldConfig) -> Self {
+        Self {
+            on_step: None,
+            config,
+            full_length: false,
+            record_trajectory: false,
+            speech: Box::new(crate::speech::ReferenceSpeech::from_book(
+                config.phrase_book.as_ref(),
+            )),
+        }
+    }
+}
+
 /// One vehicle at one step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryPoint {
@@ -469,12 +485,9 @@ pub fn run_baseline_episode_observed<'a>(
         driver.as_mut(),
         RunOptions {
             on_step,
-            config,
             full_length,
             record_trajectory,
-            speech: Box::new(crate::speech::ReferenceSpeech::from_book(
-                config.phrase_book.as_ref(),
-            )),
+            ..RunOptions::plain(config)
         },
     )?)
 }

@@ -25,26 +25,19 @@ fn the_shipped_policy_loads_round_trips_and_drives_every_scenario() {
             hv_count: 1,
             style: None,
         };
-        let a = sim::run_baseline_episode(
-            kind,
-            BaselineKind::Ppo,
-            9001,
-            3,
-            &WorldConfig::default(),
-            false,
-            false,
-        )
-        .expect("episode");
-        let b = sim::run_baseline_episode(
-            kind,
-            BaselineKind::Ppo,
-            9001,
-            3,
-            &WorldConfig::default(),
-            false,
-            false,
-        )
-        .expect("episode");
+        let run = || {
+            sim::run_baseline_episode(
+                kind,
+                BaselineKind::Ppo,
+                9001,
+                3,
+                &WorldConfig::default(),
+                false,
+                false,
+            )
+            .expect("episode")
+        };
+        let (a, b) = (run(), run());
         assert_eq!(a.record, b.record, "{scenario}: the same episode twice");
         assert_eq!(a.record.policy, "ppo");
         assert!(
