@@ -121,6 +121,7 @@ fn synthetic_memory(
                         episode_seed: g.u64(),
                         step: (g.u64() % 200) as u32,
                         model_tag: "synthetic".into(),
+                        reflection: None,
                     },
                 },
             )?;

@@ -2,9 +2,10 @@
 //! Reasoner driving to build memories, and the style observer scored against the simulator's
 //! ground truth.
 //!
-//! - [`ReasonerDriver`]: the Reasoner drives the AV in training mode; its decisions pass the
-//!   insertion filter into the style block it inferred (the paper's Algorithm 1). [`train`]
-//!   runs it over seeded episodes into a memory file, resumably.
+//! - [`ReasonerDriver`]: the Reasoner drives the AV; its decisions pass the insertion filter
+//!   into the style block it inferred (the paper's Algorithm 1). [`train`] runs it over seeded
+//!   episodes on parallel workers into a memory file, resumably; [`reflection`] replays the
+//!   decisions of episodes that went wrong under the other actions ([`training_episode`]).
 //! - [`ActorReasoner`]: the Actor acts every step from the memory while the Reasoner runs in
 //!   parallel, its verdicts landing in simulated time as late as its latency makes them (the
 //!   paper's Algorithm 2); the ablations and the Reasoner-only driver are its variants.
@@ -29,17 +30,21 @@ pub mod phrases;
 pub mod plots;
 pub mod reasoner_driver;
 pub mod reasoner_styles;
+pub mod reflection;
 pub mod report;
 pub mod run_file;
 pub mod runner;
 pub mod tables;
 pub mod train;
+pub mod training_episode;
 
 pub use error::{EvalError, prepare_output};
 
 pub use actor_reasoner::{ActorReasoner, ActorStats, ReasonerLatency, Variant};
-pub use reasoner_driver::{DriverStats, ReasonerDriver};
-pub use train::{TrainError, TrainLock, TrainOptions, TrainProgress, train};
+pub use reasoner_driver::{DriverStats, EmbeddingCache, ReasonerDriver};
+pub use train::{
+    TrainError, TrainLock, TrainOptions, TrainProgress, TrainTotals, TrainWorker, train,
+};
 
 use memory_index::Experience;
 use reasoner::Verdict;

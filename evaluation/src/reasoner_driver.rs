@@ -1,51 +1,97 @@
 //! The Reasoner drives (training, the paper's Algorithm 1): every `reason_every_steps` steps it
-//! reads the scene and decides; the action is held in between. Each decision, once the next
-//! step shows whether it tightened the conflict, is offered to the memory's insertion filter.
+//! reads the scene and decides; the action is held in between. Each decision against a human
+//! becomes a candidate memory, with the conflict one step later written beside it so that the
+//! insertion filter can judge it when the episode is merged into the memory (in episode order,
+//! which keeps parallel training identical to serial).
+//!
+//! The same driver replays an episode for reflection: told to take another action at one of
+//! its decisions, it reproduces every earlier step exactly (the Reasoner and the simulator are
+//! deterministic) and decides on its own again afterwards.
 
 use crate::{Ears, experience_of};
 use actor::NO_CONFLICT_ACTION;
+use embedder::Embedder;
 use ipc_schema::{MetaAction, SceneFrame};
-use memory_index::{
-    InsertionDecision, InsertionPolicy, Memory, NewRecord, Provenance, ScenarioFeatures,
-    insertion::Candidate,
-};
+use memory_index::{NewRecord, Provenance, ScenarioFeatures};
 use reasoner::{Reasoner, Verdict};
 use sim::{AvCommand, Policy, World};
+use std::collections::HashMap;
 
-/// A decision waiting for the next step to judge it.
-struct Pending {
-    record: NewRecord,
-    opponent_id: u32,
-    delta_ttcp_now_s: f64,
+/// A decision offered to the memory once its episode is merged.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecisionCandidate {
+    pub record: NewRecord,
+    pub delta_ttcp_now_s: f64,
+    /// Delta TTCP one step later; `None` when the human left or the conflict was gone (the
+    /// decision resolved it).
+    pub delta_ttcp_next_s: Option<f64>,
+}
+
+/// One decision of an episode, as reflection needs it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DecisionLog {
+    /// The step the decision was taken at (its action held for `reason_every_steps`).
+    pub step: u32,
+    pub time_s: f64,
+    pub action: MetaAction,
+    /// The human decided against (`None`: no conflict ahead).
+    pub opponent_id: Option<u32>,
+    /// This decision's entry in [`ReasonerDriver::candidates`], if it made one.
+    pub candidate: Option<usize>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct DriverStats {
     pub decisions: u32,
-    pub kept: u32,
-    pub skipped_tightens: u32,
-    pub skipped_duplicate: u32,
     /// Decisions without a conflict ahead (nothing to remember).
     pub no_conflict: u32,
     pub fallbacks: u32,
     pub reasoner_ns: Vec<u64>,
 }
 
+/// Experience embeddings by text: a worker embeds each distinct experience once (the texts
+/// repeat: intent, style, words and display from small sets).
+#[derive(Debug, Default)]
+pub struct EmbeddingCache {
+    by_text: HashMap<String, Option<Vec<f32>>>,
+}
+
+impl EmbeddingCache {
+    /// The unit embedding of `text` (`None`: the embedder failed or gave a zero vector).
+    pub fn embed(&mut self, embedder: &Embedder, text: &str) -> Option<Vec<f32>> {
+        if let Some(known) = self.by_text.get(text) {
+            return known.clone();
+        }
+        let embedded = embedder
+            .embed_one(text)
+            .ok()
+            .and_then(|mut e| memory_index::record::normalise(&mut e).then_some(e));
+        self.by_text.insert(text.to_string(), embedded.clone());
+        embedded
+    }
+}
+
 pub struct ReasonerDriver<'a> {
     reasoner: &'a mut Reasoner,
-    /// The memory so far: insertion decisions compare against it (and against this episode's
-    /// kept records, which are pushed into it with provisional ids).
-    memory: &'a mut Memory,
-    policy: InsertionPolicy,
+    /// `None`: a replay, which records nothing.
+    embeddings: Option<&'a mut EmbeddingCache>,
     reason_every_steps: u32,
     episode_seed: u64,
+    /// The kinematic envelope the verdict's action passes before it is taken and remembered.
+    envelope: Option<actor::GuardConfig>,
+    /// Take these actions at these decisions (by their index in the episode) instead of the
+    /// verdicts'.
+    replace: Vec<(usize, MetaAction)>,
     ears: Ears,
     action: MetaAction,
     previous: Option<Verdict>,
-    pending: Option<Pending>,
-    next_provisional_id: u64,
-    pub kept: Vec<NewRecord>,
+    /// The candidate waiting for the next step, and its human.
+    pending: Option<(usize, u32)>,
+    pub candidates: Vec<DecisionCandidate>,
+    pub decisions: Vec<DecisionLog>,
     pub stats: DriverStats,
+    /// How far the AV had driven along its route at the last step seen (m).
+    pub av_progress_m: f64,
 }
 
 fn delta_ttcp_of(scene: &SceneFrame, vehicle_id: u32) -> Option<f64> {
@@ -56,72 +102,100 @@ fn delta_ttcp_of(scene: &SceneFrame, vehicle_id: u32) -> Option<f64> {
 }
 
 impl<'a> ReasonerDriver<'a> {
-    pub fn new(
+    /// A driver that records its decisions as candidate memories.
+    pub fn recording(
         reasoner: &'a mut Reasoner,
-        memory: &'a mut Memory,
-        policy: InsertionPolicy,
+        embeddings: &'a mut EmbeddingCache,
+        reason_every_steps: u32,
+        episode_seed: u64,
+    ) -> Self {
+        Self::new(reasoner, Some(embeddings), reason_every_steps, episode_seed)
+    }
+
+    /// A driver that records nothing (a replay).
+    pub fn replaying(reasoner: &'a mut Reasoner, reason_every_steps: u32) -> Self {
+        Self::new(reasoner, None, reason_every_steps, 0)
+    }
+
+    /// Passes every verdict's action through the kinematic envelope (`actor::guard`, planned
+    /// over the driver's hold time) before it is taken and remembered.
+    pub fn with_envelope(mut self, config: actor::GuardConfig) -> Self {
+        self.envelope = Some(actor::GuardConfig {
+            step_s: 0.1 * f64::from(self.reason_every_steps),
+            ..config
+        });
+        self
+    }
+
+    /// Takes `action` at decision `decision` (its index in the episode) whatever the verdict.
+    pub fn replacing(mut self, decision: usize, action: MetaAction) -> Self {
+        self.replace.retain(|(d, _)| *d != decision);
+        self.replace.push((decision, action));
+        self
+    }
+
+    fn new(
+        reasoner: &'a mut Reasoner,
+        embeddings: Option<&'a mut EmbeddingCache>,
         reason_every_steps: u32,
         episode_seed: u64,
     ) -> Self {
         Self {
             reasoner,
-            memory,
-            policy,
+            embeddings,
             reason_every_steps: reason_every_steps.max(1),
             episode_seed,
+            replace: Vec::new(),
+            envelope: None,
             ears: Ears::default(),
             action: MetaAction::Idle,
             previous: None,
             pending: None,
-            next_provisional_id: u64::MAX / 2,
-            kept: Vec::new(),
+            candidates: Vec::new(),
+            decisions: Vec::new(),
             stats: DriverStats::default(),
+            av_progress_m: 0.0,
         }
     }
 
-    /// Judges the pending decision against the conflict one step later.
+    /// Writes the conflict one step after the pending decision beside it.
     fn settle(&mut self, scene: &SceneFrame) {
-        let Some(p) = self.pending.take() else {
-            return;
-        };
-        let Some(delta_next) = delta_ttcp_of(scene, p.opponent_id) else {
-            // The human left or the conflict is gone: the decision resolved it.
-            self.keep(p.record);
-            return;
-        };
-        let candidate = Candidate {
-            scenario: p.record.provenance.scenario,
-            block_style: p.record.block_style,
-            features: &p.record.features,
-            embedding: &p.record.embedding,
-            action: p.record.action,
-            delta_ttcp_now_s: p.delta_ttcp_now_s,
-            delta_ttcp_next_s: delta_next,
-        };
-        match self.policy.decide(self.memory, &candidate) {
-            InsertionDecision::Keep => self.keep(p.record),
-            InsertionDecision::SkipTightens => self.stats.skipped_tightens += 1,
-            InsertionDecision::SkipDuplicate { .. } => self.stats.skipped_duplicate += 1,
-        }
-    }
-
-    fn keep(&mut self, record: NewRecord) {
-        if self
-            .memory
-            .push(self.next_provisional_id, record.clone())
-            .is_ok()
-        {
-            self.next_provisional_id += 1;
-            self.stats.kept += 1;
-            self.kept.push(record);
+        if let Some((index, opponent_id)) = self.pending.take() {
+            self.candidates[index].delta_ttcp_next_s = delta_ttcp_of(scene, opponent_id);
         }
     }
 
     fn decide(&mut self, world: &World, scene: &SceneFrame) -> MetaAction {
+        let mut log = DecisionLog {
+            step: world.step_count(),
+            time_s: world.time_s(),
+            action: NO_CONFLICT_ACTION,
+            opponent_id: None,
+            candidate: None,
+        };
+        let action = self.decide_logged(world, scene, &mut log);
+        let index = self.decisions.len();
+        let action = self
+            .replace
+            .iter()
+            .find(|(decision, _)| *decision == index)
+            .map_or(action, |(_, replaced)| *replaced);
+        log.action = action;
+        self.decisions.push(log);
+        action
+    }
+
+    fn decide_logged(
+        &mut self,
+        world: &World,
+        scene: &SceneFrame,
+        log: &mut DecisionLog,
+    ) -> MetaAction {
         let Some((index, opponent_id)) = world_model::opponent_of(scene) else {
             self.stats.no_conflict += 1;
             return NO_CONFLICT_ACTION;
         };
+        log.opponent_id = Some(opponent_id);
         let said = self.ears.latest(opponent_id).map(str::to_string);
         let verdict =
             match self
@@ -135,33 +209,41 @@ impl<'a> ReasonerDriver<'a> {
         self.stats.decisions += 1;
         self.stats.fallbacks += u32::from(verdict.is_fallback());
         self.stats.reasoner_ns.push(verdict.latency.total_ns);
-        let action = verdict.action;
-        let experience = experience_of(&verdict);
-        let embedding = self.reasoner.understanding().and_then(|u| {
-            let mut e = u.embedder.embed_one(&experience.text()).ok()?;
-            memory_index::record::normalise(&mut e).then_some(e)
-        });
-        let features = ScenarioFeatures::from_scene(scene, index, verdict.intent);
-        if let (Some(embedding), Ok(features), Some(delta_now)) =
-            (embedding, features, delta_ttcp_of(scene, opponent_id))
-        {
-            self.pending = Some(Pending {
-                record: NewRecord {
-                    block_style: verdict.style,
-                    features,
-                    experience,
-                    embedding,
-                    action,
-                    provenance: Provenance {
-                        scenario: world.scenario().kind,
-                        episode_seed: self.episode_seed,
-                        step: world.step_count(),
-                        model_tag: verdict.model_tag.clone(),
+        let action = match &self.envelope {
+            Some(config) => actor::guard(scene, verdict.action, config).0,
+            None => verdict.action,
+        };
+        if let Some(cache) = self.embeddings.as_deref_mut() {
+            let experience = experience_of(&verdict);
+            let embedding = self
+                .reasoner
+                .understanding()
+                .and_then(|u| cache.embed(&u.embedder, &experience.text()));
+            let features = ScenarioFeatures::from_scene(scene, index, verdict.intent);
+            if let (Some(embedding), Ok(features), Some(delta_now)) =
+                (embedding, features, delta_ttcp_of(scene, opponent_id))
+            {
+                log.candidate = Some(self.candidates.len());
+                self.pending = Some((self.candidates.len(), opponent_id));
+                self.candidates.push(DecisionCandidate {
+                    record: NewRecord {
+                        block_style: verdict.style,
+                        features,
+                        experience,
+                        embedding,
+                        action,
+                        provenance: Provenance {
+                            scenario: world.scenario().kind,
+                            episode_seed: self.episode_seed,
+                            step: world.step_count(),
+                            model_tag: verdict.model_tag.clone(),
+                            reflection: None,
+                        },
                     },
-                },
-                opponent_id,
-                delta_ttcp_now_s: delta_now,
-            });
+                    delta_ttcp_now_s: delta_now,
+                    delta_ttcp_next_s: None,
+                });
+            }
         }
         self.previous = Some(verdict);
         action
@@ -179,10 +261,13 @@ impl Policy for ReasonerDriver<'_> {
         self.action = MetaAction::Idle;
         self.previous = None;
         self.pending = None;
+        self.candidates.clear();
+        self.decisions.clear();
     }
 
     fn act(&mut self, world: &World) -> AvCommand {
         self.ears.listen(world);
+        self.av_progress_m = world.av().s_m;
         let scene = world.scene_frame(u64::from(world.step_count()));
         // The simulator's own frames cannot be malformed; a failure would only lose evidence.
         let _ = self.reasoner.observe(&scene);

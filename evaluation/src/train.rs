@@ -1,28 +1,113 @@
-//! Training a memory: the Reasoner drives seeded episodes against one human of random style;
-//! the kept decisions go to the store one episode per transaction, and a progress file next to
-//! the memory says which episodes are done, so an interrupted run resumes without losing or
-//! duplicating records.
+//! Training a memory: the Reasoner drives seeded episodes of every scenario, human count and
+//! population asked for, balanced by the humans' style, on parallel workers; each episode that
+//! went wrong is reflected on (`reflection`). Episodes are merged into the memory in their
+//! order, one transaction each, by the insertion filter, so a run on several workers writes the
+//! same memory as on one; a progress file next to the memory says which episodes are done, so
+//! an interrupted run resumes without losing or duplicating records.
 
-use crate::reasoner_driver::{DriverStats, ReasonerDriver};
-use ipc_schema::ScenarioKind;
-use memory_index::{InsertionPolicy, Memory, MemoryStore, RetrievalConfig, StoreError};
+use crate::reasoner_driver::{DriverStats, EmbeddingCache};
+use crate::reflection::ReflectionSettings;
+use crate::training_episode::{EpisodePlan, EpisodeTraining, TrainingCells};
+use ipc_schema::{HumanPopulation, ScenarioKind};
+use memory_index::{
+    InsertionDecision, InsertionPolicy, Memory, MemoryStore, NewRecord, RetrievalConfig,
+    StoreError, insertion::Candidate,
+};
+use rayon::prelude::*;
 use reasoner::Reasoner;
 use serde::{Deserialize, Serialize};
-use sim::{EpisodeKind, EpisodeSpec, RunOptions, WorldConfig, episode_seed, run_episode};
+use sim::metrics::Outcome;
+use sim::{EpisodeKind, WorldConfig, episode_seed};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
     pub scenarios: Vec<ScenarioKind>,
-    /// Episodes per scenario.
+    /// Episodes per scenario, spread over its kinds in turn ([`TrainingCells`]).
     pub episodes: u64,
     pub seed: u64,
     /// The Reasoner decides every this many 0.1 s steps (the action is held in between).
     pub reason_every_steps: u32,
     pub insertion: InsertionPolicy,
-    pub world: WorldConfig,
+    /// The world of each population trained against (its phrase book among the rest).
+    pub worlds: Vec<(HumanPopulation, WorldConfig)>,
+    /// Human counts to train with (`None`: every count each scenario supports).
+    pub hv_counts: Option<Vec<usize>>,
+    pub reflection: ReflectionSettings,
+    /// The kinematic envelope around the Reasoner's actions while it trains.
+    pub envelope: Option<actor::GuardConfig>,
     pub retrieval: RetrievalConfig,
+}
+
+impl TrainOptions {
+    /// `episodes` per scenario of `scenarios` against the reference's humans, every human
+    /// count, a Reasoner call every 0.5 s, reflection on, the default filter and retrieval.
+    pub fn new(scenarios: Vec<ScenarioKind>, episodes: u64, seed: u64) -> Self {
+        Self {
+            scenarios,
+            episodes,
+            seed,
+            reason_every_steps: 5,
+            insertion: InsertionPolicy::default(),
+            worlds: vec![(HumanPopulation::Reference, WorldConfig::default())],
+            hv_counts: None,
+            reflection: ReflectionSettings::default(),
+            envelope: Some(actor::GuardConfig::default()),
+            retrieval: RetrievalConfig::default(),
+        }
+    }
+
+    /// What a resumed run must share with the run that began the memory, besides the seed.
+    fn settings_text(&self) -> String {
+        let populations: Vec<&str> = self.worlds.iter().map(|(p, _)| p.as_str()).collect();
+        let counts = self.hv_counts.as_ref().map_or_else(
+            || "all".to_string(),
+            |c| {
+                c.iter()
+                    .map(|n| n.to_string())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            },
+        );
+        format!(
+            "humans {}; human counts {counts}; envelope {}; reflection {}",
+            populations.join(","),
+            if self.envelope.is_some() { "on" } else { "off" },
+            if self.reflection.enabled {
+                format!("on, {} decisions", self.reflection.max_decisions)
+            } else {
+                "off".to_string()
+            }
+        )
+    }
+
+    fn cells(&self, scenario: ScenarioKind) -> TrainingCells {
+        let populations: Vec<HumanPopulation> = self.worlds.iter().map(|(p, _)| *p).collect();
+        TrainingCells::new(scenario, self.hv_counts.as_deref(), &populations)
+    }
+
+    fn world(&self, humans: HumanPopulation) -> Option<&WorldConfig> {
+        self.worlds
+            .iter()
+            .find(|(p, _)| *p == humans)
+            .map(|(_, w)| w)
+    }
+}
+
+/// A Reasoner of its own per parallel worker, with the experience embeddings it computed.
+pub struct TrainWorker {
+    pub reasoner: Reasoner,
+    pub embeddings: EmbeddingCache,
+}
+
+impl TrainWorker {
+    pub fn new(reasoner: Reasoner) -> Self {
+        Self {
+            reasoner,
+            embeddings: EmbeddingCache::default(),
+        }
+    }
 }
 
 /// What the progress file records (checked on resume against the options).
@@ -31,18 +116,38 @@ struct ProgressFile {
     seed: u64,
     reason_every_steps: u32,
     model_tag: String,
+    /// [`TrainOptions::settings_text`]; absent from files of earlier versions.
+    #[serde(default)]
+    settings: Option<String>,
     /// Episodes done per scenario (always a prefix 0..n).
     done: BTreeMap<String, u64>,
+}
+
+/// Counts over a run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainTotals {
+    pub kept: u64,
+    pub skipped: u64,
+    /// Episodes per outcome: success, collision, deadlock, timeout.
+    pub outcomes: [u64; 4],
+    pub dangerous_episodes: u64,
+    pub reflected: u64,
+    pub corrected: u64,
+    pub replays: u64,
+    /// Unreflected records removed because a reflected one contradicted them.
+    pub removed: u64,
 }
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainProgress {
     pub scenario: ScenarioKind,
     pub episode: u64,
+    pub kind: EpisodeKind,
+    pub humans: HumanPopulation,
+    pub outcome: Outcome,
     pub episodes_done: u64,
     pub episodes_total: u64,
-    pub kept: u64,
-    pub skipped: u64,
+    pub totals: TrainTotals,
     pub last: DriverStats,
     /// Episodes found already done when the run started.
     pub resumed_from: u64,
@@ -64,6 +169,8 @@ pub enum TrainError {
     Busy { path: PathBuf, lock: PathBuf },
     #[error("lock file {path}: {detail}")]
     Lock { path: PathBuf, detail: String },
+    #[error("{0}")]
+    Invalid(String),
 }
 
 /// The lock file of a memory file under training.
@@ -149,6 +256,17 @@ fn resumed_progress(
 ) -> Result<ProgressFile, TrainError> {
     Ok(match read_progress(progress_file)? {
         Some(p) => {
+            let settings = options.settings_text();
+            if p.settings.as_ref().is_some_and(|s| *s != settings) {
+                return Err(TrainError::Progress {
+                    path: progress_file.to_path_buf(),
+                    detail: format!(
+                        "this memory was trained with {}, this run asks for {settings}; \
+                         resume with the same settings or train into a new file",
+                        p.settings.unwrap_or_default()
+                    ),
+                });
+            }
             if p.seed != options.seed || p.reason_every_steps != options.reason_every_steps {
                 return Err(TrainError::Progress {
                     path: progress_file.to_path_buf(),
@@ -165,6 +283,7 @@ fn resumed_progress(
             seed: options.seed,
             reason_every_steps: options.reason_every_steps,
             model_tag: reasoner.model_tag(),
+            settings: Some(options.settings_text()),
             done: BTreeMap::new(),
         },
     })
@@ -191,98 +310,221 @@ fn count_written_episodes(progress: &mut ProgressFile, memory: &Memory, options:
     }
 }
 
-/// One training episode: the records the insertion filter kept, and the driver's counts.
-fn train_episode(
-    reasoner: &mut Reasoner,
+/// Offers an episode's candidates to the memory in their order and writes the kept ones in one
+/// transaction; a reflected record first removes the unreflected ones it contradicts.
+fn merge_episode(
+    store: &mut MemoryStore,
     memory: &mut Memory,
-    options: &TrainOptions,
-    scenario: ScenarioKind,
-    episode: u64,
-) -> Result<(Vec<memory_index::NewRecord>, DriverStats), TrainError> {
-    let seed = episode_seed(options.seed, episode);
-    let kind = EpisodeKind {
-        scenario,
-        hv_count: 1,
-        style: None,
-    };
-    let spec = EpisodeSpec::draw(kind, seed).map_err(sim::EpisodeError::from)?;
-    let mut driver = ReasonerDriver::new(
-        reasoner,
-        memory,
-        options.insertion,
-        options.reason_every_steps,
-        seed,
-    );
-    run_episode(
-        &spec,
-        episode,
-        1,
-        &mut driver,
-        RunOptions {
-            on_step: None,
-            config: &options.world,
-            full_length: false,
-            record_trajectory: false,
-            speech: Box::new(sim::speech::ReferenceSpeech::from_book(
-                options.world.phrase_book.as_ref(),
-            )),
-        },
-    )?;
-    Ok((std::mem::take(&mut driver.kept), driver.stats.clone()))
+    policy: &InsertionPolicy,
+    episode: &EpisodeTraining,
+    totals: &mut TrainTotals,
+) -> Result<(), TrainError> {
+    // Provisional ids for this episode's records until the store numbers them.
+    const PROVISIONAL: u64 = u64::MAX / 2;
+    let mut kept: Vec<NewRecord> = Vec::new();
+    let mut removed: Vec<u64> = Vec::new();
+    for c in &episode.candidates {
+        let candidate = Candidate {
+            scenario: c.record.provenance.scenario,
+            block_style: c.record.block_style,
+            features: &c.record.features,
+            embedding: &c.record.embedding,
+            action: c.record.action,
+            delta_ttcp_now_s: c.delta_ttcp_now_s,
+            // The human left or the conflict is gone: the decision resolved it.
+            delta_ttcp_next_s: c.delta_ttcp_next_s.unwrap_or(f64::INFINITY),
+            reflected: c.record.provenance.reflection.is_some(),
+        };
+        match policy.decide(memory, &candidate) {
+            InsertionDecision::Keep => {}
+            _ => {
+                totals.skipped += 1;
+                continue;
+            }
+        }
+        if candidate.reflected {
+            let contradicted = policy.contradicted_by(memory, &candidate);
+            if !contradicted.is_empty() {
+                memory.retain(|r| !contradicted.contains(&r.id));
+                let provisional: Vec<u64> = contradicted
+                    .iter()
+                    .filter(|id| **id >= PROVISIONAL)
+                    .map(|id| id - PROVISIONAL)
+                    .collect();
+                // This episode's own records are dropped before they are written.
+                let mut position = 0u64;
+                kept.retain(|_| {
+                    position += 1;
+                    !provisional.contains(&(position - 1))
+                });
+                removed.extend(contradicted.iter().filter(|id| **id < PROVISIONAL));
+                renumber_provisional(memory, kept.len(), PROVISIONAL);
+            }
+        }
+        memory
+            .push(PROVISIONAL + kept.len() as u64, c.record.clone())
+            .map_err(|e| TrainError::Invalid(format!("a trained record was refused: {e}")))?;
+        kept.push(c.record.clone());
+    }
+    if !removed.is_empty() {
+        totals.removed += store.remove(&removed)? as u64;
+    }
+    let ids = store.append(&kept)?;
+    memory.set_last_ids(&ids);
+    totals.kept += kept.len() as u64;
+    Ok(())
 }
 
-/// Trains into `store`, resuming from its progress file; `on_episode` is called after each
-/// episode (progress bars).
+/// After records of this episode were dropped, numbers its remaining provisional records again
+/// 0, 1, ... in their order (they are the memory's last `count`).
+fn renumber_provisional(memory: &mut Memory, count: usize, base: u64) {
+    let ids: Vec<u64> = (0..count as u64).map(|i| base + i).collect();
+    memory.set_last_ids(&ids);
+}
+
+fn add_episode(totals: &mut TrainTotals, episode: &EpisodeTraining) {
+    let slot = match episode.metrics.outcome {
+        Outcome::Success => 0,
+        Outcome::Collision => 1,
+        Outcome::Deadlock => 2,
+        Outcome::Timeout => 3,
+    };
+    totals.outcomes[slot] += 1;
+    totals.dangerous_episodes +=
+        u64::from(episode.metrics.interactions.iter().any(|i| i.dangerous));
+    totals.reflected += u64::from(episode.reflected);
+    totals.corrected += u64::from(episode.corrected);
+    totals.replays += u64::from(episode.replays);
+}
+
+/// The episodes still to run, scenario by scenario interleaved: (scenario, episode).
+fn remaining_episodes(progress: &ProgressFile, options: &TrainOptions) -> Vec<(ScenarioKind, u64)> {
+    let mut jobs = Vec::new();
+    for episode in 0..options.episodes {
+        for scenario in &options.scenarios {
+            let done = progress.done.get(scenario.as_str()).copied().unwrap_or(0);
+            if episode >= done {
+                jobs.push((*scenario, episode));
+            }
+        }
+    }
+    jobs
+}
+
+/// Trains into `store` on `workers` (one Reasoner each), resuming from its progress file;
+/// `on_episode` is called after each episode is merged (progress bars).
 pub fn train(
     store: &mut MemoryStore,
-    reasoner: &mut Reasoner,
+    workers: &mut [TrainWorker],
     options: &TrainOptions,
     mut on_episode: impl FnMut(&TrainProgress),
-) -> Result<u64, TrainError> {
+) -> Result<TrainTotals, TrainError> {
+    let Some(first) = workers.first() else {
+        return Err(TrainError::Invalid(
+            "training needs at least one worker".into(),
+        ));
+    };
+    let cells: Vec<(ScenarioKind, TrainingCells)> = options
+        .scenarios
+        .iter()
+        .map(|s| (*s, options.cells(*s)))
+        .collect();
+    for (scenario, c) in &cells {
+        if c.is_empty() {
+            return Err(TrainError::Invalid(format!(
+                "no episodes of {scenario} match the human counts and populations asked for"
+            )));
+        }
+    }
+    for (humans, _) in &options.worlds {
+        if options.worlds.iter().filter(|(p, _)| p == humans).count() > 1 {
+            return Err(TrainError::Invalid(format!(
+                "population {humans} given twice"
+            )));
+        }
+    }
     let _lock = TrainLock::acquire(store.path())?;
     let progress_file = progress_path(store.path());
-    let mut progress = resumed_progress(&progress_file, options, reasoner)?;
+    let mut progress = resumed_progress(&progress_file, options, &first.reasoner)?;
     let mut memory = store.load(options.retrieval)?;
     count_written_episodes(&mut progress, &memory, options);
     // Written now, so that the settings are bound to this memory even before an episode ends.
     write_progress(&progress_file, &progress)?;
-    // Only this run's scenarios count: a memory may hold others trained by earlier runs.
-    let resumed_from: u64 = options
-        .scenarios
-        .iter()
-        .map(|s| {
-            let done = progress.done.get(s.as_str()).copied().unwrap_or(0);
-            done.min(options.episodes)
-        })
-        .sum();
+    let jobs = remaining_episodes(&progress, options);
     let total = options.episodes * options.scenarios.len() as u64;
+    let resumed_from = total - jobs.len() as u64;
     let mut episodes_done = resumed_from;
-    let (mut kept, mut skipped) = (0u64, 0u64);
-    for scenario in &options.scenarios {
-        let key = scenario.as_str().to_string();
-        let start = progress.done.get(&key).copied().unwrap_or(0);
-        for episode in start..options.episodes {
-            let (records, stats) =
-                train_episode(reasoner, &mut memory, options, *scenario, episode)?;
-            store.append(&records)?;
-            progress.done.insert(key.clone(), episode + 1);
+    let mut totals = TrainTotals::default();
+    // Enough episodes per batch to keep every worker busy; merged in order after each batch.
+    let batch = workers.len() * 4;
+    for chunk in jobs.chunks(batch) {
+        let trained = run_batch(workers, chunk, &cells, options)?;
+        for ((scenario, episode), result) in chunk.iter().zip(trained) {
+            merge_episode(store, &mut memory, &options.insertion, &result, &mut totals)?;
+            progress
+                .done
+                .insert(scenario.as_str().to_string(), episode + 1);
             write_progress(&progress_file, &progress)?;
-            // Reload so the in-memory ids are the store's (the driver used provisional ones).
-            memory = store.load(options.retrieval)?;
-            kept += u64::from(stats.kept);
-            skipped += u64::from(stats.skipped_tightens + stats.skipped_duplicate);
+            add_episode(&mut totals, &result);
             episodes_done += 1;
             on_episode(&TrainProgress {
                 scenario: *scenario,
-                episode,
+                episode: *episode,
+                kind: result.kind,
+                humans: result.humans,
+                outcome: result.metrics.outcome,
                 episodes_done,
                 episodes_total: total,
-                kept,
-                skipped,
-                last: stats,
+                totals: totals.clone(),
+                last: result.stats,
                 resumed_from,
             });
         }
     }
-    Ok(kept)
+    Ok(totals)
+}
+
+/// Runs `chunk` on the workers, worker w taking every w-th episode; the results in `chunk`'s
+/// order.
+fn run_batch(
+    workers: &mut [TrainWorker],
+    chunk: &[(ScenarioKind, u64)],
+    cells: &[(ScenarioKind, TrainingCells)],
+    options: &TrainOptions,
+) -> Result<Vec<EpisodeTraining>, TrainError> {
+    let n = workers.len();
+    let per_worker: Vec<Vec<(usize, EpisodeTraining)>> = workers
+        .par_iter_mut()
+        .enumerate()
+        .map(|(w, worker)| {
+            let mut done = Vec::new();
+            for (j, (scenario, episode)) in chunk.iter().enumerate().skip(w).step_by(n) {
+                let scenario_cells = cells
+                    .iter()
+                    .find(|(s, _)| s == scenario)
+                    .map(|(_, c)| c)
+                    .ok_or_else(|| TrainError::Invalid(format!("{scenario} has no cells")))?;
+                let (_, humans) = scenario_cells.of(*episode);
+                let world = options.world(humans).ok_or_else(|| {
+                    TrainError::Invalid(format!("no world for the {humans} population"))
+                })?;
+                let plan = EpisodePlan {
+                    scenario: *scenario,
+                    episode: *episode,
+                    run_seed: options.seed,
+                    cells: scenario_cells,
+                    world,
+                    reason_every_steps: options.reason_every_steps,
+                    reflection: options.reflection,
+                    imposed: Vec::new(),
+                    envelope: options.envelope,
+                };
+                done.push((j, plan.train(&mut worker.reasoner, &mut worker.embeddings)?));
+            }
+            Ok(done)
+        })
+        .collect::<Result<_, TrainError>>()?;
+    let mut all: Vec<(usize, EpisodeTraining)> = per_worker.into_iter().flatten().collect();
+    all.sort_by_key(|(j, _)| *j);
+    Ok(all.into_iter().map(|(_, t)| t).collect())
 }

@@ -1,11 +1,11 @@
 //! Training a memory with the real Reasoner (default model), resuming it, and driving with the
 //! Actor-Reasoner from it. Kept short: few episodes, a Reasoner call every few seconds.
 
-use evaluation::{ActorReasoner, ReasonerLatency, TrainOptions, Variant, train};
+use evaluation::{ActorReasoner, ReasonerLatency, TrainOptions, TrainWorker, Variant, train};
 use intent::Understanding;
 use ipc_schema::ScenarioKind;
 use llm::Llm;
-use memory_index::{InsertionPolicy, MemoryStore, RetrievalConfig};
+use memory_index::{MemoryStore, RetrievalConfig};
 use model_fetch::{SMOLLM2_GGUF, default_cache_dir};
 use reasoner::ObserverConfig;
 use reasoner::{Reasoner, ReasonerConfig, ReasonerMode};
@@ -31,13 +31,15 @@ fn reasoner(mode: ReasonerMode) -> Reasoner {
 
 fn options(episodes: u64) -> TrainOptions {
     TrainOptions {
-        scenarios: vec![ScenarioKind::Merge],
-        episodes,
-        seed: 5,
         reason_every_steps: 30,
-        insertion: InsertionPolicy::default(),
-        world: WorldConfig::default(),
-        retrieval: RetrievalConfig::default(),
+        hv_counts: Some(vec![1]),
+        // Training mode asks the model for its reasoning (seconds a call): no replays here
+        // (tests/reflection.rs replays in deployment mode).
+        reflection: evaluation::reflection::ReflectionSettings {
+            enabled: false,
+            ..Default::default()
+        },
+        ..TrainOptions::new(vec![ScenarioKind::Merge], episodes, 5)
     }
 }
 
@@ -59,7 +61,7 @@ fn training_resumes_without_losing_or_duplicating_and_the_actor_drives_from_it()
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("tmp");
     let path = dir.join("memory.sqlite");
-    let mut trainer = reasoner(ReasonerMode::Training);
+    let mut trainer = [TrainWorker::new(reasoner(ReasonerMode::Training))];
 
     let mut store = MemoryStore::open_or_create(&path, 384).expect("store");
     let mut seen = Vec::new();

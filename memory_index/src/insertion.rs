@@ -7,9 +7,15 @@
 //! block already holds a record with the same action within `duplicate_scenario_distance`
 //! (weighted Manhattan) and `duplicate_text_distance` (squared L2 between unit embeddings,
 //! the reference's Chroma metric: 0.8 means cosine above 0.6).
+//!
+//! Reflected decisions (training replayed them and kept the best action) outrank the rest: a
+//! reflected candidate is always kept, and the unreflected records it contradicts (the same
+//! near-duplicate distances, another action) are what [`InsertionPolicy::contradicted_by`]
+//! names for removal; an unreflected candidate that contradicts a reflected record is skipped.
 
 use crate::features::ScenarioFeatures;
 use crate::memory::{Memory, dot};
+use crate::record::MemoryRecord;
 use ipc_schema::{DrivingStyle, MetaAction, ScenarioKind};
 use serde::{Deserialize, Serialize};
 
@@ -40,6 +46,10 @@ pub enum InsertionDecision {
     SkipDuplicate {
         record_id: u64,
     },
+    /// A reflected record like it chose another action.
+    SkipContradicts {
+        record_id: u64,
+    },
 }
 
 /// A training decision offered to the memory.
@@ -53,32 +63,57 @@ pub struct Candidate<'a> {
     pub action: MetaAction,
     pub delta_ttcp_now_s: f64,
     pub delta_ttcp_next_s: f64,
+    /// Its action was chosen by reflection.
+    pub reflected: bool,
 }
 
 impl InsertionPolicy {
     pub fn decide(&self, memory: &Memory, c: &Candidate) -> InsertionDecision {
+        if c.reflected {
+            return InsertionDecision::Keep;
+        }
         let loose = c.delta_ttcp_now_s.abs() > self.loose_conflict_s;
         let tightens = c.delta_ttcp_next_s.abs() < c.delta_ttcp_now_s.abs();
         if !loose && tightens {
             return InsertionDecision::SkipTightens;
         }
-        let weights = memory.config().weights;
-        // Training-time only: a scan of the block is fine next to a Reasoner call.
-        for r in memory.records() {
-            if r.provenance.scenario != c.scenario
-                || r.block_style != c.block_style
-                || r.action != c.action
-            {
-                continue;
-            }
-            if r.features.distance(c.features, &weights) >= self.duplicate_scenario_distance {
-                continue;
-            }
-            let text_distance = 2.0 - 2.0 * dot(memory.embedding(r.experience_index), c.embedding);
-            if text_distance < self.duplicate_text_distance {
-                return InsertionDecision::SkipDuplicate { record_id: r.id };
+        let mut duplicate = None;
+        for r in self.near_duplicates(memory, c) {
+            if r.action == c.action {
+                duplicate.get_or_insert(r.id);
+            } else if r.provenance.reflection.is_some() {
+                return InsertionDecision::SkipContradicts { record_id: r.id };
             }
         }
-        InsertionDecision::Keep
+        match duplicate {
+            Some(record_id) => InsertionDecision::SkipDuplicate { record_id },
+            None => InsertionDecision::Keep,
+        }
+    }
+
+    /// The unreflected records a candidate contradicts: near duplicates that chose another
+    /// action (what consolidation removes when the candidate is reflected).
+    pub fn contradicted_by(&self, memory: &Memory, c: &Candidate) -> Vec<u64> {
+        self.near_duplicates(memory, c)
+            .filter(|r| r.action != c.action && r.provenance.reflection.is_none())
+            .map(|r| r.id)
+            .collect()
+    }
+
+    /// Records of the candidate's block within both near-duplicate distances.
+    fn near_duplicates<'m>(
+        &self,
+        memory: &'m Memory,
+        c: &Candidate<'m>,
+    ) -> impl Iterator<Item = &'m MemoryRecord> {
+        let weights = memory.config().weights;
+        // Training-time only: a scan of the block is fine next to a Reasoner call.
+        memory.records().iter().filter(move |r| {
+            r.provenance.scenario == c.scenario
+                && r.block_style == c.block_style
+                && r.features.distance(c.features, &weights) < self.duplicate_scenario_distance
+                && 2.0 - 2.0 * dot(memory.embedding(r.experience_index), c.embedding)
+                    < self.duplicate_text_distance
+        })
     }
 }

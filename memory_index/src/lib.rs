@@ -18,12 +18,15 @@ pub mod kdtree;
 pub mod memory;
 pub mod record;
 mod row_codec;
+mod schema;
 pub mod store;
 pub mod transfer;
 
 pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 pub use insertion::{InsertionDecision, InsertionPolicy};
 pub use memory::{Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode};
-pub use record::{Experience, MemoryRecord, NewRecord, Provenance, RecordJson};
+pub use record::{
+    Experience, MemoryRecord, NewRecord, Provenance, RecordJson, Reflection, ReplayOutcome,
+};
 pub use store::{MemoryStore, StoreError};
 pub use transfer::{TransferError, export_jsonl, import_jsonl};

@@ -222,6 +222,21 @@ impl Memory {
         Ok(())
     }
 
+    /// Gives the last `ids.len()` records pushed the ids the store assigned them (they were
+    /// pushed with provisional ids so that the records after them could be judged against them).
+    pub fn set_last_ids(&mut self, ids: &[u64]) {
+        let start = self.records.len().saturating_sub(ids.len());
+        for (record, id) in self.records[start..].iter_mut().zip(ids) {
+            record.id = *id;
+        }
+    }
+
+    /// Keeps only the records `keep` accepts and rebuilds the indexes (their experiences stay).
+    pub fn retain(&mut self, keep: impl FnMut(&MemoryRecord) -> bool) {
+        self.records.retain(keep);
+        self.rebuild();
+    }
+
     /// Rebuilds every block's indexes from the records.
     pub fn rebuild(&mut self) {
         let mut blocks = vec![Block::default(); KINDS * STYLE_SLOTS];

@@ -49,13 +49,62 @@ fn said_meaning(intent: HvIntent) -> &'static str {
 }
 
 /// Where a memory came from.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
     pub scenario: ScenarioKind,
     pub episode_seed: u64,
     pub step: u32,
     /// Which Reasoner model made the decision.
     pub model_tag: String,
+    /// Set when training replayed this decision because its episode went wrong: the action
+    /// kept is the best of those replayed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflection: Option<Reflection>,
+}
+
+/// A decision revisited by counterfactual replay: the episode run again from that decision
+/// under each action (the simulator is deterministic), each outcome written down.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reflection {
+    /// The action the Reasoner took.
+    pub original: MetaAction,
+    /// Every action tried, the original's own episode included.
+    pub outcomes: Vec<ReplayOutcome>,
+}
+
+/// How an episode ended when one decision took `action`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayOutcome {
+    pub action: MetaAction,
+    pub collision: bool,
+    pub dangerous_interactions: u32,
+    /// A deadlock, or the step limit reached before the exit.
+    pub stalled: bool,
+    /// When the AV reached its exit (`None`: it did not).
+    pub exit_time_s: Option<f64>,
+    /// How far the AV drove along its route (what tells two stalled outcomes apart).
+    pub progress_m: f64,
+}
+
+impl ReplayOutcome {
+    /// Safety first (collision, then dangerous interactions, then stalling), then time, then
+    /// the distance driven: the lower the key, the better the outcome.
+    pub fn rank_key(&self) -> (bool, u32, bool, f64, f64) {
+        (
+            self.collision,
+            self.dangerous_interactions,
+            self.stalled,
+            self.exit_time_s.unwrap_or(f64::INFINITY),
+            -self.progress_m,
+        )
+    }
+
+    /// Strictly better than `other` by [`ReplayOutcome::rank_key`].
+    pub fn is_better_than(&self, other: &ReplayOutcome) -> bool {
+        self.rank_key()
+            .partial_cmp(&other.rank_key())
+            .is_some_and(|o| o == std::cmp::Ordering::Less)
+    }
 }
 
 /// A memory before it is stored.

@@ -37,6 +37,8 @@ pub(crate) struct RecordRow<'a> {
     pub(crate) model_tag: &'a str,
     /// `None`: a row without it (schema 1), whose checksum never covered it.
     pub(crate) said_intent: Option<u8>,
+    /// `None`: an unreflected record, or a row older than schema 3.
+    pub(crate) reflection: Option<&'a str>,
 }
 
 impl RecordRow<'_> {
@@ -59,6 +61,9 @@ impl RecordRow<'_> {
         h.update(&self.step.to_le_bytes());
         if let Some(code) = self.said_intent {
             h.update(&[code]);
+        }
+        if let Some(text) = self.reflection {
+            h.update(text.as_bytes());
         }
         h.finalize() as i64
     }

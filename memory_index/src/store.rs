@@ -8,6 +8,8 @@
 //! - Schema 2 added each record's understood intent of the human's words (`said_intent`).
 //!   Version-1 files are read as they are (their records without it); opening one to append
 //!   upgrades it in place in one transaction (a nullable column; old rows keep their checksums).
+//! - Schema 3 added what training's reflection found for a record (`reflection`, JSON: the
+//!   original action and each replayed action's outcome), upgraded the same way.
 //! - Every row carries a CRC-32 of its content, checked on load, and `PRAGMA quick_check` runs
 //!   at open, so a flipped byte or a truncated file is an error naming the file, never a panic
 //!   or a silently smaller memory.
@@ -16,6 +18,7 @@ use crate::features::{SCENARIO_DIM, ScenarioFeatures};
 use crate::memory::{Memory, RetrievalConfig};
 use crate::record::{Experience, NewRecord, Provenance};
 use crate::row_codec::{RecordRow, bytes_f32, experience_crc, f32_bytes};
+use crate::schema::{SCHEMA, UPGRADE_1_TO_2, UPGRADE_2_TO_3};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
 use rusqlite::{Connection, OpenFlags, params};
 use std::collections::HashMap;
@@ -23,7 +26,7 @@ use std::path::{Path, PathBuf};
 
 /// "ARME": Actor-Reasoner MEmory.
 pub const APPLICATION_ID: i32 = 0x4152_4D45;
-pub const SCHEMA_VERSION: i32 = 2;
+pub const SCHEMA_VERSION: i32 = 3;
 /// The oldest schema this build still reads.
 pub const OLDEST_READABLE_VERSION: i32 = 1;
 
@@ -54,37 +57,6 @@ pub enum StoreError {
         source: rusqlite::Error,
     },
 }
-
-/// Version 1 -> 2: the understood intent of the words; NULL for the rows already there.
-const UPGRADE_1_TO_2: &str = "ALTER TABLE records ADD COLUMN said_intent INTEGER;";
-
-const SCHEMA: &str = "
-CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE experiences (
-    id INTEGER PRIMARY KEY,
-    text TEXT NOT NULL UNIQUE,
-    embedding BLOB NOT NULL,
-    crc INTEGER NOT NULL
-);
-CREATE TABLE records (
-    id INTEGER PRIMARY KEY,
-    scenario INTEGER NOT NULL,
-    block_style INTEGER NOT NULL,
-    features BLOB NOT NULL,
-    experience_id INTEGER NOT NULL REFERENCES experiences(id),
-    intent INTEGER NOT NULL,
-    style INTEGER NOT NULL,
-    instruction TEXT NOT NULL,
-    ehmi TEXT NOT NULL,
-    action INTEGER NOT NULL,
-    episode_seed INTEGER NOT NULL,
-    step INTEGER NOT NULL,
-    model_tag TEXT NOT NULL,
-    crc INTEGER NOT NULL,
-    said_intent INTEGER
-);
-CREATE INDEX records_by_block ON records (scenario, block_style);
-";
 
 pub struct MemoryStore {
     conn: Connection,
@@ -207,13 +179,17 @@ impl MemoryStore {
         if !flags.contains(OpenFlags::SQLITE_OPEN_READ_ONLY) {
             conn.pragma_update(None, "synchronous", "FULL")
                 .map_err(|e| classify(path, e))?;
-            if version == 1 {
+            for (from, upgrade) in [(1, UPGRADE_1_TO_2), (2, UPGRADE_2_TO_3)] {
+                if version != from {
+                    continue;
+                }
+                let to = from + 1;
                 conn.execute_batch(&format!(
-                    "BEGIN IMMEDIATE; {UPGRADE_1_TO_2} PRAGMA user_version = 2; COMMIT;"
+                    "BEGIN IMMEDIATE; {upgrade} PRAGMA user_version = {to}; COMMIT;"
                 ))
                 .map_err(|e| classify(path, e))?;
-                tracing::info!(path = %path.display(), "memory schema upgraded from version 1 to 2");
-                version = 2;
+                tracing::info!(path = %path.display(), "memory schema upgraded from version {from} to {to}");
+                version = to;
             }
         }
         let dim_text: String = conn
@@ -303,8 +279,8 @@ impl MemoryStore {
                 .map_err(|e| classify(&path, e))?;
             let mut insert_rec = tx
                 .prepare_cached(
-                    "INSERT INTO records (scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc, said_intent)
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+                    "INSERT INTO records (scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc, said_intent, reflection)
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
                 )
                 .map_err(|e| classify(&path, e))?;
             for r in records {
@@ -335,6 +311,15 @@ impl MemoryStore {
                     }
                 };
                 let features = f32_bytes(&r.features.0);
+                let reflection = match &r.provenance.reflection {
+                    None => None,
+                    Some(reflection) => Some(serde_json::to_string(reflection).map_err(|e| {
+                        StoreError::BadRecord {
+                            path: path.clone(),
+                            detail: format!("reflection: {e}"),
+                        }
+                    })?),
+                };
                 let row = RecordRow {
                     scenario: r.provenance.scenario.code(),
                     block_style: r.block_style.code(),
@@ -349,6 +334,7 @@ impl MemoryStore {
                     step: r.provenance.step as i64,
                     model_tag: &r.provenance.model_tag,
                     said_intent: r.experience.said_intent.map(HvIntent::code),
+                    reflection: reflection.as_deref(),
                 };
                 insert_rec
                     .execute(params![
@@ -365,7 +351,8 @@ impl MemoryStore {
                         row.step,
                         row.model_tag,
                         row.crc(),
-                        row.said_intent
+                        row.said_intent,
+                        row.reflection
                     ])
                     .map_err(|e| classify(&path, e))?;
                 ids.push(tx.last_insert_rowid() as u64);
@@ -374,6 +361,30 @@ impl MemoryStore {
         tx.commit().map_err(|e| classify(&path, e))?;
         self.experience_ids.extend(new_experiences);
         Ok(ids)
+    }
+
+    /// Deletes the records with these ids in one transaction (consolidation); ids not in the
+    /// file are ignored. Returns how many were deleted.
+    pub fn remove(&mut self, ids: &[u64]) -> Result<usize, StoreError> {
+        let path = self.path.clone();
+        let tx = self.conn.transaction().map_err(|e| classify(&path, e))?;
+        let mut deleted = 0;
+        {
+            let mut delete = tx
+                .prepare_cached("DELETE FROM records WHERE id = ?1")
+                .map_err(|e| classify(&path, e))?;
+            for &id in ids {
+                let id = i64::try_from(id).map_err(|_| StoreError::BadRecord {
+                    path: path.clone(),
+                    detail: format!("record id {id} is out of range"),
+                })?;
+                deleted += delete
+                    .execute(params![id])
+                    .map_err(|e| classify(&path, e))?;
+            }
+        }
+        tx.commit().map_err(|e| classify(&path, e))?;
+        Ok(deleted)
     }
 
     /// Reads every record, checks it, and builds the in-memory indexes.
@@ -385,9 +396,14 @@ impl MemoryStore {
         } else {
             "NULL"
         };
+        let reflection_column = if self.version >= 3 {
+            "reflection"
+        } else {
+            "NULL"
+        };
         let mut stmt = self
             .conn
-            .prepare(&format!("SELECT id, scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc, {said_intent_column} FROM records ORDER BY id"))
+            .prepare(&format!("SELECT id, scenario, block_style, features, experience_id, intent, style, instruction, ehmi, action, episode_seed, step, model_tag, crc, {said_intent_column}, {reflection_column} FROM records ORDER BY id"))
             .map_err(self.sqlite())?;
         let mut rows = stmt.query([]).map_err(self.sqlite())?;
         while let Some(row) = rows.next().map_err(self.sqlite())? {
@@ -467,6 +483,7 @@ impl MemoryStore {
                     .map_err(|_| corrupt(format!("record {id}: said_intent holds {v}")))?,
             ),
         };
+        let reflection_text: Option<String> = row.get(15).map_err(self.sqlite())?;
         let check = RecordRow {
             scenario,
             block_style,
@@ -481,11 +498,16 @@ impl MemoryStore {
             step,
             model_tag: &model_tag,
             said_intent,
+            reflection: reflection_text.as_deref(),
         };
         if check.crc() != crc {
             return Err(corrupt(format!("record {id}: checksum mismatch")));
         }
         let bad_code = |e: ipc_schema::SchemaError| corrupt(format!("record {id}: {e}"));
+        let reflection = reflection_text
+            .map(|text| serde_json::from_str(&text))
+            .transpose()
+            .map_err(|e| corrupt(format!("record {id}: reflection: {e}")))?;
         let features = bytes_f32(&features_blob)
             .filter(|f| f.len() == SCENARIO_DIM)
             .map(|f| ScenarioFeatures(std::array::from_fn(|k| f[k])))
@@ -521,6 +543,7 @@ impl MemoryStore {
                 step: u32::try_from(step)
                     .map_err(|_| corrupt(format!("record {id}: step {step}")))?,
                 model_tag,
+                reflection,
             },
         };
         Ok((id, record))

@@ -155,6 +155,7 @@ fn one(
             episode_seed: 1,
             step: 0,
             model_tag: "t".into(),
+            reflection: None,
         },
     }
 }
@@ -340,6 +341,7 @@ fn insertion_filter_follows_the_reference_rule() {
         action,
         delta_ttcp_now_s: now,
         delta_ttcp_next_s: next,
+        reflected: false,
     };
     use memory_index::insertion;
     // Tight conflict made tighter: skipped.
@@ -380,5 +382,48 @@ fn insertion_filter_follows_the_reference_rule() {
             &candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Slower, 8.0, 8.0)
         ),
         InsertionDecision::Keep
+    );
+    // A reflected candidate is kept whatever it does to the conflict, and names the
+    // unreflected near duplicates it contradicts.
+    let reflected = insertion::Candidate {
+        reflected: true,
+        ..candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Slower, 2.0, 1.0)
+    };
+    assert_eq!(policy.decide(&memory, &reflected), InsertionDecision::Keep);
+    assert_eq!(policy.contradicted_by(&memory, &reflected), vec![1]);
+    let agreeing = insertion::Candidate {
+        reflected: true,
+        ..candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Faster, 2.0, 1.0)
+    };
+    assert!(policy.contradicted_by(&memory, &agreeing).is_empty());
+    // Once a reflected record is stored, an unreflected candidate that contradicts it is
+    // skipped, and the reflected record is never named for removal.
+    let mut record = one(
+        [-1.0, 20.5, 3.0, 5.0, 0.0],
+        DrivingStyle::General,
+        MetaAction::Slower,
+        "I will stop",
+        1,
+    );
+    record.provenance.reflection = Some(memory_index::Reflection {
+        original: MetaAction::Faster,
+        outcomes: Vec::new(),
+    });
+    memory.push(2, record).expect("push");
+    assert_eq!(
+        policy.decide(
+            &memory,
+            &candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Faster, 8.0, 8.0)
+        ),
+        InsertionDecision::SkipContradicts { record_id: 2 }
+    );
+    let faster_reflected = insertion::Candidate {
+        reflected: true,
+        ..candidate([-1.0, 21.0, 3.0, 5.0, 0.0], MetaAction::Faster, 8.0, 8.0)
+    };
+    assert!(
+        policy
+            .contradicted_by(&memory, &faster_reflected)
+            .is_empty()
     );
 }

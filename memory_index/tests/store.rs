@@ -182,7 +182,9 @@ fn version_one_file(path: &std::path::Path, n: usize) -> Vec<NewRecord> {
         .append(&records)
         .expect("append");
     let c = rusqlite::Connection::open(path).expect("open");
-    c.execute_batch("ALTER TABLE records DROP COLUMN said_intent; PRAGMA user_version = 1;")
+    c.execute_batch(
+        "ALTER TABLE records DROP COLUMN said_intent; ALTER TABLE records DROP COLUMN reflection;\n         PRAGMA user_version = 1;",
+    )
         .expect("downgrade");
     records
 }
@@ -212,8 +214,10 @@ fn a_version_one_file_is_read_as_it_is_and_upgraded_when_appended_to() {
     writer.append(std::slice::from_ref(&new)).expect("append");
     drop(writer);
     let upgraded = MemoryStore::open_read_only(&path).expect("reopen");
-    assert_eq!(upgraded.version(), 2);
-    let memory = upgraded.load(RetrievalConfig::default()).expect("load v2");
+    assert_eq!(upgraded.version(), memory_index::store::SCHEMA_VERSION);
+    let memory = upgraded
+        .load(RetrievalConfig::default())
+        .expect("load upgraded");
     assert_eq!(memory.len(), 51);
     let last = &memory.records()[50];
     assert_eq!(last.experience, new.experience);
@@ -237,11 +241,67 @@ fn a_version_one_file_is_read_as_it_is_and_upgraded_when_appended_to() {
     filled(&future, 3);
     rusqlite::Connection::open(&future)
         .expect("open")
-        .execute_batch("PRAGMA user_version = 3;")
+        .execute_batch("PRAGMA user_version = 4;")
         .expect("bump");
     let e = error_of(&future);
     assert!(
-        e.contains("future.sqlite") && e.contains("schema version 3"),
+        e.contains("future.sqlite") && e.contains("schema version 4"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_reflection_survives_the_file_is_checksummed_and_records_can_be_removed() {
+    use ipc_schema::MetaAction;
+    use memory_index::{Reflection, ReplayOutcome};
+    let dir = scratch("reflection");
+    let path = dir.join("memory.sqlite");
+    let mut g = Gen(11);
+    let plain = record(&mut g, ScenarioKind::Intersection, false);
+    let mut reflected = record(&mut g, ScenarioKind::Intersection, false);
+    let outcome = |action, collision, exit_time_s| ReplayOutcome {
+        action,
+        collision,
+        dangerous_interactions: 0,
+        stalled: false,
+        exit_time_s,
+        progress_m: 120.0,
+    };
+    reflected.provenance.reflection = Some(Reflection {
+        original: MetaAction::Faster,
+        outcomes: vec![
+            outcome(MetaAction::Faster, true, None),
+            outcome(MetaAction::Slower, false, Some(9.5)),
+            outcome(MetaAction::Idle, false, Some(8.25)),
+        ],
+    });
+    let mut store = MemoryStore::create(&path, DIM).expect("create");
+    let ids = store
+        .append(&[plain.clone(), reflected.clone(), plain.clone()])
+        .expect("append");
+    let memory = store.load(RetrievalConfig::default()).expect("load");
+    assert_eq!(memory.records()[1].provenance, reflected.provenance);
+    assert_eq!(memory.records()[0].provenance.reflection, None);
+    // Removing deletes those records only, whatever ids are asked for.
+    assert_eq!(store.remove(&[ids[0], 999_999]).expect("remove"), 1);
+    let memory = store.load(RetrievalConfig::default()).expect("reload");
+    assert_eq!(
+        memory.records().iter().map(|r| r.id).collect::<Vec<_>>(),
+        vec![ids[1], ids[2]]
+    );
+    drop(store);
+    // The reflection is covered by the row checksum.
+    {
+        let c = rusqlite::Connection::open(&path).expect("open");
+        c.execute(
+            "UPDATE records SET reflection = replace(reflection, '9.5', '1.5') WHERE id = ?1",
+            [ids[1] as i64],
+        )
+        .expect("tamper");
+    }
+    let e = error_of(&path);
+    assert!(
+        e.contains(&format!("record {}: checksum mismatch", ids[1])),
         "{e}"
     );
 }

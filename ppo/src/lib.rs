@@ -17,10 +17,11 @@ use candle_core::{Device, Tensor};
 use candle_nn::Optimizer;
 use ipc_schema::HumanPopulation;
 use rayon::prelude::*;
-use rollout::{Rewards, Trajectory, advantages, sample_episode, training_mixture};
+use rollout::{Rewards, Trajectory, advantages, sample_episode};
 use serde::{Deserialize, Serialize};
 use sim::learned::{ActorCritic, OBSERVATION_DIM};
 use sim::rng::Rng;
+use sim::training_mixture;
 use sim::{EpisodeRecord, WorldConfig};
 
 /// Training runs on run seeds below this; evaluation on any other.

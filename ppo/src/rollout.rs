@@ -4,7 +4,6 @@
 //! The episodes are the simulator's own (`sim::run_episode`), so a training episode ends,
 //! and is measured, exactly as an evaluated one.
 
-use ipc_schema::{HumanPopulation, ScenarioKind};
 use sim::learned::{ACTIONS, ActorCritic, OBSERVATION_DIM, decides_at, observe};
 use sim::rng::{Rng, derive_seed};
 use sim::world::AvCommand;
@@ -39,31 +38,6 @@ impl Default for Rewards {
             stalled: -2.0,
         }
     }
-}
-
-/// The episodes training draws from: every scenario with each human count it supports, both
-/// human populations, in equal shares.
-pub fn training_mixture() -> Vec<(EpisodeKind, HumanPopulation)> {
-    let mut out = Vec::new();
-    for (scenario, counts) in [
-        (ScenarioKind::Intersection, &[1usize, 3][..]),
-        (ScenarioKind::Roundabout, &[1, 2, 3][..]),
-        (ScenarioKind::Merge, &[1, 2, 3][..]),
-    ] {
-        for &hv_count in counts {
-            for humans in [HumanPopulation::Reference, HumanPopulation::Mixed] {
-                out.push((
-                    EpisodeKind {
-                        scenario,
-                        hv_count,
-                        style: None,
-                    },
-                    humans,
-                ));
-            }
-        }
-    }
-    out
 }
 
 /// One sampled episode, decision by decision.

@@ -252,7 +252,13 @@ impl Reasoner {
 
     /// Forgets every human (a new encounter); the model and its cached prefix stay.
     pub fn reset(&mut self) {
-        self.tracker = EvidenceTracker::new(self.tracker.config().clone());
+        self.reset_with(self.tracker.config().clone());
+    }
+
+    /// Forgets every human and reads the next ones with `observer` (training meets humans of
+    /// both populations with one Reasoner).
+    pub fn reset_with(&mut self, observer: ObserverConfig) {
+        self.tracker = EvidenceTracker::new(observer);
         self.heard.clear();
     }
 

@@ -6,7 +6,7 @@ use crate::policy::Policy;
 use crate::rng::{Rng, derive_seed};
 use crate::speech::InstructionSource;
 use crate::world::{EpisodeSpec, SimError, VehicleSpec, World};
-use ipc_schema::{DrivingStyle, ScenarioKind};
+use ipc_schema::{DrivingStyle, HumanPopulation, ScenarioKind};
 use serde::{Deserialize, Serialize};
 use world_model::scenario::Scenario;
 
@@ -60,6 +60,31 @@ pub fn episode_spec(
         Some(spec) => Ok((**spec).clone()),
         None => EpisodeSpec::draw(kind, episode_seed(run_seed, episode)),
     }
+}
+
+/// The episodes training draws from (the PPO baseline's and the memory's): every scenario with
+/// each human count it supports, both human populations, in equal shares.
+pub fn training_mixture() -> Vec<(EpisodeKind, HumanPopulation)> {
+    let mut out = Vec::new();
+    for (scenario, counts) in [
+        (ScenarioKind::Intersection, &[1usize, 3][..]),
+        (ScenarioKind::Roundabout, &[1, 2, 3][..]),
+        (ScenarioKind::Merge, &[1, 2, 3][..]),
+    ] {
+        for &hv_count in counts {
+            for humans in [HumanPopulation::Reference, HumanPopulation::Mixed] {
+                out.push((
+                    EpisodeKind {
+                        scenario,
+                        hv_count,
+                        style: None,
+                    },
+                    humans,
+                ));
+            }
+        }
+    }
+    out
 }
 
 /// Seed of episode `index` of a run seeded with `run_seed`.

@@ -25,7 +25,7 @@ pub mod world;
 pub use config::WorldConfig;
 pub use episode::{
     EpisodeError, EpisodeKind, EpisodeRun, RunOptions, episode_seed, episode_spec,
-    run_baseline_episode, run_baseline_episode_observed, run_episode,
+    run_baseline_episode, run_baseline_episode_observed, run_episode, training_mixture,
 };
 pub use metrics::{EpisodeMetrics, EpisodeRecord, Summary};
 pub use policy::{BaselineKind, Policy};

@@ -71,6 +71,7 @@ pub fn record(g: &mut Gen, scenario: ScenarioKind, quantised: bool) -> NewRecord
             episode_seed: g.next(),
             step: (g.next() % 200) as u32,
             model_tag: "test".into(),
+            reflection: None,
         },
     }
 }

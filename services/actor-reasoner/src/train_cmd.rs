@@ -1,24 +1,50 @@
 //! `actor-reasoner train`: the Reasoner drives against simulated humans and its kept decisions
-//! become the Actor's memory (the paper's Algorithm 1). Resumable.
+//! become the Actor's memory (the paper's Algorithm 1), on every core, with the decisions of
+//! episodes that went wrong reflected on by replay. Resumable.
 
 use crate::ScenarioArg;
+use crate::intent_cmd::HumanArgs;
 use crate::reason_cmd::ReasonerArgs;
 use anyhow::{Context, Result, bail};
-use clap::Args;
-use evaluation::{TrainOptions, train};
+use clap::{Args, ValueEnum};
+use evaluation::reflection::ReflectionSettings;
+use evaluation::{TrainOptions, TrainProgress, TrainWorker, train};
 use indicatif::{ProgressBar, ProgressStyle};
-use memory_index::{InsertionPolicy, MemoryStore, RetrievalConfig};
+use ipc_schema::{CorpusSplit, HumanPopulation};
+use memory_index::MemoryStore;
+use rayon::prelude::*;
 use std::path::PathBuf;
+use std::time::Instant;
+
+/// Which human populations training meets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum TrainHumans {
+    /// The reference's humans and the mixed population, in equal shares.
+    Both,
+    Reference,
+    Mixed,
+}
+
+impl TrainHumans {
+    fn populations(self) -> Vec<HumanPopulation> {
+        match self {
+            TrainHumans::Both => vec![HumanPopulation::Reference, HumanPopulation::Mixed],
+            TrainHumans::Reference => vec![HumanPopulation::Reference],
+            TrainHumans::Mixed => vec![HumanPopulation::Mixed],
+        }
+    }
+}
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// The scenario to train on, or all three.
     #[arg(long, value_enum, default_value = "all")]
     pub scenario: ScenarioArg,
-    /// Episodes per scenario.
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Episodes per scenario, spread in turn over its human counts, the populations and the
+    /// three styles (so every style gets a third).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: u64,
-    /// Seed of the training episodes.
+    /// Seed of the training episodes (keep evaluation seeds apart from it).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// The memory file (created, or resumed where an earlier run stopped).
@@ -27,46 +53,149 @@ pub struct TrainArgs {
     /// The Reasoner decides every this many 0.1 s steps; the AV holds its action in between.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
     pub reason_every_steps: u32,
+    /// Only these human counts (comma-separated; default: every count each scenario supports:
+    /// 1 and 3 at the intersection, 1 to 3 at the roundabout and the merge).
+    #[arg(long, value_delimiter = ',')]
+    pub hvs: Option<Vec<usize>>,
+    /// The human populations met: both (default), reference or mixed.
+    #[arg(long, value_enum, default_value = "both")]
+    pub humans: TrainHumans,
+    /// The humans' phrasings from this corpus TSV (`default`: the shipped one) instead of each
+    /// population's own (the reference's sentences, the shipped corpus for mixed humans).
+    #[arg(long)]
+    pub phrases: Option<String>,
+    /// Which split's phrasings the humans speak (default: train).
+    #[arg(long)]
+    pub phrases_split: Option<CorpusSplit>,
+    /// Skip reflection (replaying the decisions of episodes that went wrong).
+    #[arg(long)]
+    pub no_reflection: bool,
+    /// Decisions replayed per episode that went wrong, the latest first.
+    #[arg(long, default_value_t = ReflectionSettings::default().max_decisions)]
+    pub reflect_decisions: usize,
+    /// Who writes the eHMI text stored in the experiences: `rule` (the action's fixed
+    /// sentence, no language-model call in deployment mode) or `model`.
+    #[arg(long, default_value = "rule")]
+    pub ehmi: ipc_schema::EhmiSource,
+    /// Episodes run in parallel on this many workers, each with its own Reasoner (default: one
+    /// per core). The memory is the same whatever the count.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub workers: Option<u64>,
+    /// Let the Reasoner's actions stand as they are, without the kinematic envelope that
+    /// otherwise checks each of them in training (actor/src/guard.rs).
+    #[arg(long)]
+    pub no_envelope: bool,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
     #[command(flatten)]
     pub reasoner: ReasonerArgs,
-    #[command(flatten)]
-    pub humans: crate::intent_cmd::HumanArgs,
 }
 
-pub fn run(mut args: TrainArgs) -> Result<()> {
-    // Training asks the model for its reasoning and scores every field.
-    args.reasoner.mode = reasoner::ReasonerMode::Training;
-    let phrase_book = args.humans.book(ipc_schema::CorpusSplit::Train)?;
+impl TrainArgs {
+    fn options(&self) -> Result<TrainOptions> {
+        let mut worlds = Vec::new();
+        for humans in self.humans.populations() {
+            let speech = HumanArgs {
+                humans,
+                phrases: self.phrases.clone(),
+                phrases_split: self.phrases_split,
+            };
+            let world = sim::WorldConfig {
+                phrase_book: speech.book(CorpusSplit::Train)?,
+                humans,
+                ..sim::WorldConfig::default()
+            };
+            worlds.push((humans, world));
+        }
+        Ok(TrainOptions {
+            reason_every_steps: self.reason_every_steps,
+            worlds,
+            hv_counts: self.hvs.clone(),
+            envelope: (!self.no_envelope).then(actor::GuardConfig::default),
+            reflection: ReflectionSettings {
+                enabled: !self.no_reflection,
+                max_decisions: self.reflect_decisions,
+            },
+            ..TrainOptions::new(self.scenario.kinds(), self.episodes, self.seed)
+        })
+    }
+}
+
+/// One line about the episode just merged and the run so far.
+fn progress_line(p: &TrainProgress) -> String {
+    let t = &p.totals;
+    let done = (p.episodes_done - p.resumed_from).max(1) as f64;
+    format!(
+        "{} {}hv {} {} ep {}: {:?}; run: success {:.1} %, {} records kept, {} skipped, {} decisions reflected ({} corrected, {} removed)",
+        p.scenario,
+        p.kind.hv_count,
+        p.humans,
+        p.kind.style.map_or("drawn", |s| s.as_str()),
+        p.episode,
+        p.outcome,
+        100.0 * t.outcomes[0] as f64 / done,
+        t.kept,
+        t.skipped,
+        t.reflected,
+        t.corrected,
+        t.removed
+    )
+}
+
+/// What a finished run did.
+fn summary(
+    memory: &std::path::Path,
+    totals: &evaluation::TrainTotals,
+    elapsed_s: f64,
+    workers: usize,
+) -> String {
+    let episodes: u64 = totals.outcomes.iter().sum();
+    let [success, collision, deadlock, timeout] = totals.outcomes;
+    format!(
+        "trained {}: {episodes} episodes in {elapsed_s:.0} s on {workers} workers ({:.2} episodes/s); \
+         outcomes {success} success / {collision} collision / {deadlock} deadlock / {timeout} timeout, \
+         {} with a dangerous interaction; {} records kept ({:.1} per episode), {} skipped; \
+         {} decisions reflected by {} replays, {} corrected, {} contradicted records removed",
+        memory.display(),
+        episodes as f64 / elapsed_s.max(1e-9),
+        totals.dangerous_episodes,
+        totals.kept,
+        totals.kept as f64 / episodes.max(1) as f64,
+        totals.skipped,
+        totals.reflected,
+        totals.replays,
+        totals.corrected,
+        totals.removed,
+    )
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let options = args.options()?;
     crate::prepare_output(&args.memory)?;
     // Refused now rather than after loading the models if another trainer holds this memory
     // (`train` itself holds the lock for the whole run).
     drop(evaluation::TrainLock::acquire(&args.memory)?);
     let spec = reasoner::loader::ReasonerSpec {
-        humans: args.humans.humans,
+        ehmi: args.ehmi,
         ..args.reasoner.spec()
     };
-    let mut reasoner = reasoner::loader::load_reasoner(&spec)?;
-    let Some(dim) = reasoner.understanding().map(|u| u.embedder.dim()) else {
+    let workers = args
+        .workers
+        .map_or_else(rayon::current_num_threads, |w| w as usize);
+    let mut workers: Vec<TrainWorker> = (0..workers)
+        .into_par_iter()
+        .map(|_| reasoner::loader::load_reasoner(&spec).map(TrainWorker::new))
+        .collect::<Result<_, _>>()?;
+    let Some(dim) = workers
+        .first()
+        .and_then(|w| w.reasoner.understanding())
+        .map(|u| u.embedder.dim())
+    else {
         bail!("training needs the embedder (run `actor-reasoner models fetch`)");
     };
     let mut store = MemoryStore::open_or_create(&args.memory, dim)
         .with_context(|| format!("opening the memory {}", args.memory.display()))?;
-    let options = TrainOptions {
-        scenarios: args.scenario.kinds(),
-        episodes: args.episodes,
-        seed: args.seed,
-        reason_every_steps: args.reason_every_steps,
-        insertion: InsertionPolicy::default(),
-        world: sim::WorldConfig {
-            phrase_book,
-            humans: args.humans.humans,
-            ..sim::WorldConfig::default()
-        },
-        retrieval: RetrievalConfig::default(),
-    };
     let total = options.episodes * options.scenarios.len() as u64;
     let progress = if args.quiet {
         ProgressBar::hidden()
@@ -74,14 +203,17 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
         ProgressBar::new(total)
     };
     progress.set_style(
-        ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} episodes (eta {eta})")
+        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} episodes (eta {eta}) {msg}")
             .map_err(|e| anyhow::anyhow!("progress template: {e}"))?
             .progress_chars("=> "),
     );
+    let started = Instant::now();
     let mut first = true;
-    let kept = train(&mut store, &mut reasoner, &options, |p| {
+    let mut last_log = Instant::now();
+    let totals = train(&mut store, &mut workers, &options, |p| {
         if first {
-            progress.set_position(p.episodes_done - 1);
+            progress.set_position(p.resumed_from);
+            progress.reset_eta();
             if p.resumed_from > 0 {
                 progress.println(format!(
                     "resumed: {} episodes were already done",
@@ -90,27 +222,28 @@ pub fn run(mut args: TrainArgs) -> Result<()> {
             }
             first = false;
         }
-        let mean_ms = if p.last.reasoner_ns.is_empty() {
-            0.0
-        } else {
-            p.last.reasoner_ns.iter().sum::<u64>() as f64 / p.last.reasoner_ns.len() as f64 / 1e6
-        };
         progress.set_position(p.episodes_done);
-        let line = format!(
-            "{} ep {}: kept {} skipped {} (this episode: {} decisions, Reasoner {:.0} ms mean)",
-            p.scenario, p.episode, p.kept, p.skipped, p.last.decisions, mean_ms
-        );
-        // Under systemd or nohup there is no bar to look at: one log line per episode.
-        if !args.quiet && !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        let line = progress_line(p);
+        // Under systemd or nohup there is no bar to look at: a log line every 10 s.
+        if !args.quiet
+            && !std::io::IsTerminal::is_terminal(&std::io::stderr())
+            && (last_log.elapsed().as_secs() >= 10 || p.episodes_done == p.episodes_total)
+        {
             tracing::info!("{}/{} episodes; {line}", p.episodes_done, p.episodes_total);
+            last_log = Instant::now();
         }
         progress.set_message(line);
     })?;
     progress.finish_and_clear();
     println!(
-        "trained {}: {kept} records kept in this run; the memory now holds {} records",
-        args.memory.display(),
-        store.count()?
+        "{}",
+        summary(
+            &args.memory,
+            &totals,
+            started.elapsed().as_secs_f64(),
+            workers.len()
+        )
     );
+    println!("the memory now holds {} records", store.count()?);
     Ok(())
 }

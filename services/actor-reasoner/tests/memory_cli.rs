@@ -55,6 +55,7 @@ fn write_jsonl(path: &std::path::Path, n: usize) {
                     episode_seed: i as u64,
                     step: (i % 200) as u32,
                     model_tag: "cli-test".into(),
+                    reflection: None,
                 },
             },
         };

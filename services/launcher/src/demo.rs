@@ -5,7 +5,7 @@
 use crate::error::{Context, Result, bail};
 use crate::supervisor::{Supervisor, install_stop_handler, stop_requested};
 use ipc_schema::{ActorCommand, ActuationState, HopStage, ReasonerVerdict, ScenarioKind};
-use memory_index::{InsertionPolicy, MemoryStore, RetrievalConfig};
+use memory_index::MemoryStore;
 use stack::service::ServiceName;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -52,7 +52,7 @@ fn ensure_memory(memory: &Path, train_episodes: u64, seed: u64, out: &mut dyn Wr
         "building a memory: the Reasoner drives {train_episodes} intersection episodes (resumable)"
     )?;
     evaluation::prepare_output(memory)?;
-    let mut reasoner = reasoner::loader::load_reasoner(&reasoner::loader::ReasonerSpec {
+    let reasoner = reasoner::loader::load_reasoner(&reasoner::loader::ReasonerSpec {
         weights: ipc_schema::WeightChoice::F32,
         ..reasoner::loader::ReasonerSpec::deployment()
     })?;
@@ -61,21 +61,21 @@ fn ensure_memory(memory: &Path, train_episodes: u64, seed: u64, out: &mut dyn Wr
     };
     let mut store = MemoryStore::open_or_create(memory, dim)?;
     let options = evaluation::TrainOptions {
-        scenarios: vec![ScenarioKind::Intersection],
-        episodes: train_episodes,
+        hv_counts: Some(vec![1]),
         // Training episodes are drawn apart from the evaluated ones.
-        seed: seed.wrapping_add(1_000),
-        reason_every_steps: 5,
-        insertion: InsertionPolicy::default(),
-        world: sim::WorldConfig::default(),
-        retrieval: RetrievalConfig::default(),
+        ..evaluation::TrainOptions::new(
+            vec![ScenarioKind::Intersection],
+            train_episodes,
+            seed.wrapping_add(1_000),
+        )
     };
     let started = Instant::now();
-    evaluation::train(&mut store, &mut reasoner, &options, |p| {
+    let mut workers = [evaluation::TrainWorker::new(reasoner)];
+    evaluation::train(&mut store, &mut workers, &options, |p| {
         let _ = writeln!(
             out,
             "  episode {}/{}: {} records kept so far",
-            p.episodes_done, p.episodes_total, p.kept
+            p.episodes_done, p.episodes_total, p.totals.kept
         );
     })
     .map_err(evaluation::EvalError::from)?;

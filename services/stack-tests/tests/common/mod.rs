@@ -5,7 +5,7 @@
 #![allow(dead_code)]
 
 use ipc_schema::ScenarioKind;
-use memory_index::{InsertionPolicy, MemoryStore, RetrievalConfig};
+use memory_index::MemoryStore;
 use std::collections::HashMap;
 use std::io::BufRead;
 use std::path::PathBuf;
@@ -68,7 +68,7 @@ pub fn memory() -> PathBuf {
             let understanding =
                 intent::Understanding::load_default(&cache, None).expect("embedder");
             let dim = understanding.embedder.dim();
-            let mut reasoner = reasoner::Reasoner::new(
+            let reasoner = reasoner::Reasoner::new(
                 llm,
                 Some(understanding),
                 reasoner::ReasonerConfig::default(),
@@ -77,15 +77,11 @@ pub fn memory() -> PathBuf {
             .expect("reasoner");
             let mut store = MemoryStore::open_or_create(&path, dim).expect("store");
             let options = evaluation::TrainOptions {
-                scenarios: vec![ScenarioKind::Intersection],
-                episodes: 4,
-                seed: 7,
-                reason_every_steps: 5,
-                insertion: InsertionPolicy::default(),
-                world: sim::WorldConfig::default(),
-                retrieval: RetrievalConfig::default(),
+                hv_counts: Some(vec![1]),
+                ..evaluation::TrainOptions::new(vec![ScenarioKind::Intersection], 4, 7)
             };
-            evaluation::train(&mut store, &mut reasoner, &options, |_| {}).expect("training");
+            let mut workers = [evaluation::TrainWorker::new(reasoner)];
+            evaluation::train(&mut store, &mut workers, &options, |_| {}).expect("training");
             assert!(
                 store.count().expect("count") > 0,
                 "training kept no records"

@@ -1,0 +1,207 @@
+//! One training episode: which episode it is (scenario, human count, population, the humans'
+//! style, balanced in turn), the Reasoner driving it, and reflection on it when it went wrong.
+
+use crate::reasoner_driver::{
+    DecisionCandidate, DecisionLog, DriverStats, EmbeddingCache, ReasonerDriver,
+};
+use crate::reflection::{self, ReflectionSettings};
+use ipc_schema::{DrivingStyle, HumanPopulation, MetaAction, ScenarioKind};
+use memory_index::{Reflection, ReplayOutcome};
+use reasoner::Reasoner;
+use sim::{EpisodeKind, EpisodeMetrics, EpisodeSpec, RunOptions, WorldConfig, episode_seed};
+
+/// The kinds of episode a scenario is trained on, in the order its episodes take them: the
+/// humans' style turns fastest, so every prefix of a run is balanced by style.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainingCells {
+    cells: Vec<(EpisodeKind, HumanPopulation)>,
+}
+
+impl TrainingCells {
+    /// `scenario`'s share of the training mixture, restricted to `hv_counts` (every count
+    /// the scenario supports when `None`) and `populations`.
+    pub fn new(
+        scenario: ScenarioKind,
+        hv_counts: Option<&[usize]>,
+        populations: &[HumanPopulation],
+    ) -> Self {
+        let mixture: Vec<(EpisodeKind, HumanPopulation)> = sim::training_mixture()
+            .into_iter()
+            .filter(|(kind, humans)| {
+                kind.scenario == scenario
+                    && hv_counts.is_none_or(|c| c.contains(&kind.hv_count))
+                    && populations.contains(humans)
+            })
+            .collect();
+        let mut cells = Vec::with_capacity(mixture.len() * DrivingStyle::ALL.len());
+        for (kind, humans) in mixture {
+            for style in DrivingStyle::ALL {
+                cells.push((
+                    EpisodeKind {
+                        style: Some(*style),
+                        ..kind
+                    },
+                    humans,
+                ));
+            }
+        }
+        // Style fastest: [A, G, C] of the first kind, then of the next.
+        Self { cells }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    pub fn len(&self) -> usize {
+        self.cells.len()
+    }
+
+    /// The kind of episode `episode` of this scenario.
+    pub fn of(&self, episode: u64) -> (EpisodeKind, HumanPopulation) {
+        self.cells[(episode % self.cells.len() as u64) as usize]
+    }
+}
+
+/// What one training episode produced.
+#[derive(Clone, Debug)]
+pub struct EpisodeTraining {
+    pub kind: EpisodeKind,
+    pub humans: HumanPopulation,
+    pub metrics: EpisodeMetrics,
+    /// Its decisions as candidate memories, the reflected ones with their best action.
+    pub candidates: Vec<DecisionCandidate>,
+    /// Every decision taken, in order.
+    pub decisions: Vec<DecisionLog>,
+    pub stats: DriverStats,
+    /// Decisions replayed, and how many of them a replayed action beat.
+    pub reflected: u32,
+    pub corrected: u32,
+    /// Episodes run for reflection.
+    pub replays: u32,
+}
+
+/// Everything an episode needs besides the Reasoner.
+pub struct EpisodePlan<'a> {
+    pub scenario: ScenarioKind,
+    pub episode: u64,
+    pub run_seed: u64,
+    pub cells: &'a TrainingCells,
+    pub world: &'a WorldConfig,
+    pub reason_every_steps: u32,
+    pub reflection: ReflectionSettings,
+    /// Decisions whose action is imposed instead of the Reasoner's (a constructed mistake to
+    /// study what reflection makes of it; empty in training).
+    pub imposed: Vec<(usize, MetaAction)>,
+    /// The kinematic envelope around the Reasoner's actions (`None`: its actions as they are).
+    pub envelope: Option<actor::GuardConfig>,
+}
+
+impl EpisodePlan<'_> {
+    fn run(
+        &self,
+        spec: &EpisodeSpec,
+        driver: &mut ReasonerDriver<'_>,
+    ) -> Result<EpisodeMetrics, sim::world::SimError> {
+        let hv_count = spec.hvs.len();
+        let run = sim::run_episode(
+            spec,
+            self.episode,
+            hv_count,
+            driver,
+            RunOptions::plain(self.world),
+        )?;
+        Ok(run.record.metrics)
+    }
+
+    /// Drives the episode, then reflects on it if it went wrong.
+    pub fn train(
+        &self,
+        reasoner: &mut Reasoner,
+        embeddings: &mut EmbeddingCache,
+    ) -> Result<EpisodeTraining, crate::train::TrainError> {
+        let (kind, humans) = self.cells.of(self.episode);
+        let seed = episode_seed(self.run_seed, self.episode);
+        let spec = EpisodeSpec::draw(kind, seed).map_err(sim::EpisodeError::from)?;
+        // The observer that knows this episode's population (kept by the resets of its replays).
+        reasoner.reset_with(reasoner::ObserverConfig::for_humans(humans));
+        let mut driver =
+            ReasonerDriver::recording(reasoner, embeddings, self.reason_every_steps, seed);
+        for (decision, action) in &self.imposed {
+            driver = driver.replacing(*decision, *action);
+        }
+        if let Some(config) = self.envelope {
+            driver = driver.with_envelope(config);
+        }
+        let metrics = self.run(&spec, &mut driver)?;
+        let mut out = EpisodeTraining {
+            kind,
+            humans,
+            metrics,
+            candidates: std::mem::take(&mut driver.candidates),
+            decisions: Vec::new(),
+            stats: driver.stats.clone(),
+            reflected: 0,
+            corrected: 0,
+            replays: 0,
+        };
+        out.decisions = std::mem::take(&mut driver.decisions);
+        let progress_m = driver.av_progress_m;
+        drop(driver);
+        if !(self.reflection.enabled && reflection::went_wrong(&out.metrics)) {
+            return Ok(out);
+        }
+        let decisions = std::mem::take(&mut out.decisions);
+        let revisit = reflection::decisions_to_revisit(
+            &decisions,
+            &out.metrics,
+            self.reflection.max_decisions,
+        );
+        for index in revisit {
+            let original = decisions[index].action;
+            let mut outcomes = vec![reflection::outcome_of(original, &out.metrics, progress_m)];
+            for action in reflection::alternatives(original) {
+                outcomes.push(self.replay(reasoner, &spec, index, action)?);
+                out.replays += 1;
+            }
+            let Some(best) = reflection::best_outcome(&outcomes).copied() else {
+                continue;
+            };
+            let Some(candidate) = decisions[index]
+                .candidate
+                .and_then(|c| out.candidates.get_mut(c))
+            else {
+                continue;
+            };
+            out.reflected += 1;
+            out.corrected += u32::from(best.action != original);
+            candidate.record.action = best.action;
+            candidate.record.provenance.reflection = Some(Reflection { original, outcomes });
+        }
+        out.decisions = decisions;
+        Ok(out)
+    }
+
+    fn replay(
+        &self,
+        reasoner: &mut Reasoner,
+        spec: &EpisodeSpec,
+        decision: usize,
+        action: MetaAction,
+    ) -> Result<ReplayOutcome, crate::train::TrainError> {
+        let mut driver = ReasonerDriver::replaying(reasoner, self.reason_every_steps);
+        for (imposed, imposed_action) in &self.imposed {
+            driver = driver.replacing(*imposed, *imposed_action);
+        }
+        if let Some(config) = self.envelope {
+            driver = driver.with_envelope(config);
+        }
+        let mut driver = driver.replacing(decision, action);
+        let metrics = self.run(spec, &mut driver)?;
+        Ok(reflection::outcome_of(
+            action,
+            &metrics,
+            driver.av_progress_m,
+        ))
+    }
+}
