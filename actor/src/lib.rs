@@ -102,7 +102,7 @@ impl<'m> Actor<'m> {
         if text != self.experience_text {
             let started = Instant::now();
             let embedded = embedder.and_then(|e| {
-                let mut v = e.embed_one(&text).ok()?;
+                let mut v = e.embed_cached(&text).ok()?;
                 memory_index::record::normalise(&mut v).then_some(v)
             });
             decision.embed_ns = Some(started.elapsed().as_nanos() as u64);

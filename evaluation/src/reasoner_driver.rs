@@ -10,12 +10,10 @@
 
 use crate::{Ears, experience_of};
 use actor::NO_CONFLICT_ACTION;
-use embedder::Embedder;
 use ipc_schema::{MetaAction, SceneFrame};
 use memory_index::{NewRecord, Provenance, ScenarioFeatures};
 use reasoner::{Reasoner, Verdict};
 use sim::{AvCommand, Policy, World};
-use std::collections::HashMap;
 
 /// A decision offered to the memory once its episode is merged.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,32 +47,10 @@ pub struct DriverStats {
     pub reasoner_ns: Vec<u64>,
 }
 
-/// Experience embeddings by text: a worker embeds each distinct experience once (the texts
-/// repeat: intent, style, words and display from small sets).
-#[derive(Debug, Default)]
-pub struct EmbeddingCache {
-    by_text: HashMap<String, Option<Vec<f32>>>,
-}
-
-impl EmbeddingCache {
-    /// The unit embedding of `text` (`None`: the embedder failed or gave a zero vector).
-    pub fn embed(&mut self, embedder: &Embedder, text: &str) -> Option<Vec<f32>> {
-        if let Some(known) = self.by_text.get(text) {
-            return known.clone();
-        }
-        let embedded = embedder
-            .embed_one(text)
-            .ok()
-            .and_then(|mut e| memory_index::record::normalise(&mut e).then_some(e));
-        self.by_text.insert(text.to_string(), embedded.clone());
-        embedded
-    }
-}
-
 pub struct ReasonerDriver<'a> {
     reasoner: &'a mut Reasoner,
-    /// `None`: a replay, which records nothing.
-    embeddings: Option<&'a mut EmbeddingCache>,
+    /// False: a replay, which records nothing.
+    recording: bool,
     reason_every_steps: u32,
     episode_seed: u64,
     /// The kinematic envelope the verdict's action passes before it is taken and remembered.
@@ -92,6 +68,8 @@ pub struct ReasonerDriver<'a> {
     pub stats: DriverStats,
     /// How far the AV had driven along its route at the last step seen (m).
     pub av_progress_m: f64,
+    /// The action held now was imposed (see [`ReasonerDriver::replacing`]).
+    holds_imposed: bool,
 }
 
 fn delta_ttcp_of(scene: &SceneFrame, vehicle_id: u32) -> Option<f64> {
@@ -105,16 +83,15 @@ impl<'a> ReasonerDriver<'a> {
     /// A driver that records its decisions as candidate memories.
     pub fn recording(
         reasoner: &'a mut Reasoner,
-        embeddings: &'a mut EmbeddingCache,
         reason_every_steps: u32,
         episode_seed: u64,
     ) -> Self {
-        Self::new(reasoner, Some(embeddings), reason_every_steps, episode_seed)
+        Self::new(reasoner, true, reason_every_steps, episode_seed)
     }
 
     /// A driver that records nothing (a replay).
     pub fn replaying(reasoner: &'a mut Reasoner, reason_every_steps: u32) -> Self {
-        Self::new(reasoner, None, reason_every_steps, 0)
+        Self::new(reasoner, false, reason_every_steps, 0)
     }
 
     /// Passes every verdict's action through the kinematic envelope (`actor::guard`, planned
@@ -127,6 +104,11 @@ impl<'a> ReasonerDriver<'a> {
         self
     }
 
+    /// Whether the action held now was imposed rather than decided.
+    pub fn holds_imposed_action(&self) -> bool {
+        self.holds_imposed
+    }
+
     /// Takes `action` at decision `decision` (its index in the episode) whatever the verdict.
     pub fn replacing(mut self, decision: usize, action: MetaAction) -> Self {
         self.replace.retain(|(d, _)| *d != decision);
@@ -136,13 +118,13 @@ impl<'a> ReasonerDriver<'a> {
 
     fn new(
         reasoner: &'a mut Reasoner,
-        embeddings: Option<&'a mut EmbeddingCache>,
+        recording: bool,
         reason_every_steps: u32,
         episode_seed: u64,
     ) -> Self {
         Self {
             reasoner,
-            embeddings,
+            recording,
             reason_every_steps: reason_every_steps.max(1),
             episode_seed,
             replace: Vec::new(),
@@ -155,6 +137,7 @@ impl<'a> ReasonerDriver<'a> {
             decisions: Vec::new(),
             stats: DriverStats::default(),
             av_progress_m: 0.0,
+            holds_imposed: false,
         }
     }
 
@@ -175,11 +158,13 @@ impl<'a> ReasonerDriver<'a> {
         };
         let action = self.decide_logged(world, scene, &mut log);
         let index = self.decisions.len();
-        let action = self
+        let imposed = self
             .replace
             .iter()
             .find(|(decision, _)| *decision == index)
-            .map_or(action, |(_, replaced)| *replaced);
+            .map(|(_, replaced)| *replaced);
+        self.holds_imposed = imposed.is_some();
+        let action = imposed.unwrap_or(action);
         log.action = action;
         self.decisions.push(log);
         action
@@ -213,12 +198,13 @@ impl<'a> ReasonerDriver<'a> {
             Some(config) => actor::guard(scene, verdict.action, config).0,
             None => verdict.action,
         };
-        if let Some(cache) = self.embeddings.as_deref_mut() {
+        if self.recording {
             let experience = experience_of(&verdict);
-            let embedding = self
-                .reasoner
-                .understanding()
-                .and_then(|u| cache.embed(&u.embedder, &experience.text()));
+            // Experience texts repeat (intent, style, words and display from small sets).
+            let embedding = self.reasoner.understanding().and_then(|u| {
+                let mut e = u.embedder.embed_cached(&experience.text()).ok()?;
+                memory_index::record::normalise(&mut e).then_some(e)
+            });
             let features = ScenarioFeatures::from_scene(scene, index, verdict.intent);
             if let (Some(embedding), Ok(features), Some(delta_now)) =
                 (embedding, features, delta_ttcp_of(scene, opponent_id))
@@ -263,6 +249,7 @@ impl Policy for ReasonerDriver<'_> {
         self.pending = None;
         self.candidates.clear();
         self.decisions.clear();
+        self.holds_imposed = false;
     }
 
     fn act(&mut self, world: &World) -> AvCommand {

@@ -5,9 +5,9 @@
 //! same memory as on one; a progress file next to the memory says which episodes are done, so
 //! an interrupted run resumes without losing or duplicating records.
 
-use crate::reasoner_driver::{DriverStats, EmbeddingCache};
+use crate::reasoner_driver::DriverStats;
 use crate::reflection::ReflectionSettings;
-use crate::training_episode::{EpisodePlan, EpisodeTraining, TrainingCells};
+use crate::training_episode::{Driving, EpisodePlan, EpisodeTraining, TrainingCells};
 use ipc_schema::{HumanPopulation, ScenarioKind};
 use memory_index::{
     InsertionDecision, InsertionPolicy, Memory, MemoryStore, NewRecord, RetrievalConfig,
@@ -37,6 +37,10 @@ pub struct TrainOptions {
     pub reflection: ReflectionSettings,
     /// The kinematic envelope around the Reasoner's actions while it trains.
     pub envelope: Option<actor::GuardConfig>,
+    /// Rounds after the first in which the Actor drives from the memory as it stood when the
+    /// round began, the Reasoner labelling the states it reaches (0: the Reasoner drives
+    /// throughout). A scenario's episodes are split evenly between the rounds.
+    pub actor_rounds: u32,
     pub retrieval: RetrievalConfig,
 }
 
@@ -54,6 +58,7 @@ impl TrainOptions {
             hv_counts: None,
             reflection: ReflectionSettings::default(),
             envelope: Some(actor::GuardConfig::default()),
+            actor_rounds: 2,
             retrieval: RetrievalConfig::default(),
         }
     }
@@ -71,9 +76,10 @@ impl TrainOptions {
             },
         );
         format!(
-            "humans {}; human counts {counts}; envelope {}; reflection {}",
+            "humans {}; human counts {counts}; envelope {}; actor rounds {}; reflection {}",
             populations.join(","),
             if self.envelope.is_some() { "on" } else { "off" },
+            self.actor_rounds,
             if self.reflection.enabled {
                 format!("on, {} decisions", self.reflection.max_decisions)
             } else {
@@ -87,6 +93,12 @@ impl TrainOptions {
         TrainingCells::new(scenario, self.hv_counts.as_deref(), &populations)
     }
 
+    /// The round episode `episode` of a scenario belongs to (0: the Reasoner drives).
+    fn round_of(&self, episode: u64) -> u64 {
+        let rounds = u64::from(self.actor_rounds) + 1;
+        (episode * rounds / self.episodes.max(1)).min(rounds - 1)
+    }
+
     fn world(&self, humans: HumanPopulation) -> Option<&WorldConfig> {
         self.worlds
             .iter()
@@ -98,14 +110,24 @@ impl TrainOptions {
 /// A Reasoner of its own per parallel worker, with the experience embeddings it computed.
 pub struct TrainWorker {
     pub reasoner: Reasoner,
-    pub embeddings: EmbeddingCache,
+    /// The Reasoner beside the Actor when the Actor drives (rounds after the first).
+    pub actor_reasoner: Option<Reasoner>,
 }
 
 impl TrainWorker {
+    /// A worker for runs where only the Reasoner drives.
     pub fn new(reasoner: Reasoner) -> Self {
         Self {
             reasoner,
-            embeddings: EmbeddingCache::default(),
+            actor_reasoner: None,
+        }
+    }
+
+    /// A worker for runs where the Actor drives in later rounds.
+    pub fn with_actor(reasoner: Reasoner, actor_reasoner: Reasoner) -> Self {
+        Self {
+            actor_reasoner: Some(actor_reasoner),
+            ..Self::new(reasoner)
         }
     }
 }
@@ -419,30 +441,12 @@ pub fn train(
     options: &TrainOptions,
     mut on_episode: impl FnMut(&TrainProgress),
 ) -> Result<TrainTotals, TrainError> {
+    let cells = checked_cells(workers, options)?;
     let Some(first) = workers.first() else {
         return Err(TrainError::Invalid(
             "training needs at least one worker".into(),
         ));
     };
-    let cells: Vec<(ScenarioKind, TrainingCells)> = options
-        .scenarios
-        .iter()
-        .map(|s| (*s, options.cells(*s)))
-        .collect();
-    for (scenario, c) in &cells {
-        if c.is_empty() {
-            return Err(TrainError::Invalid(format!(
-                "no episodes of {scenario} match the human counts and populations asked for"
-            )));
-        }
-    }
-    for (humans, _) in &options.worlds {
-        if options.worlds.iter().filter(|(p, _)| p == humans).count() > 1 {
-            return Err(TrainError::Invalid(format!(
-                "population {humans} given twice"
-            )));
-        }
-    }
     let _lock = TrainLock::acquire(store.path())?;
     let progress_file = progress_path(store.path());
     let mut progress = resumed_progress(&progress_file, options, &first.reasoner)?;
@@ -457,31 +461,84 @@ pub fn train(
     let mut totals = TrainTotals::default();
     // Enough episodes per batch to keep every worker busy; merged in order after each batch.
     let batch = workers.len() * 4;
-    for chunk in jobs.chunks(batch) {
-        let trained = run_batch(workers, chunk, &cells, options)?;
-        for ((scenario, episode), result) in chunk.iter().zip(trained) {
-            merge_episode(store, &mut memory, &options.insertion, &result, &mut totals)?;
-            progress
-                .done
-                .insert(scenario.as_str().to_string(), episode + 1);
-            write_progress(&progress_file, &progress)?;
-            add_episode(&mut totals, &result);
-            episodes_done += 1;
-            on_episode(&TrainProgress {
-                scenario: *scenario,
-                episode: *episode,
-                kind: result.kind,
-                humans: result.humans,
-                outcome: result.metrics.outcome,
-                episodes_done,
-                episodes_total: total,
-                totals: totals.clone(),
-                last: result.stats,
-                resumed_from,
-            });
+    let mut jobs = jobs.as_slice();
+    while !jobs.is_empty() {
+        // One round at a time: the Actor of a round drives from the memory as it began.
+        let round = options.round_of(jobs[0].1);
+        let in_round = jobs
+            .iter()
+            .take_while(|(_, e)| options.round_of(*e) == round)
+            .count();
+        let (this_round, later) = jobs.split_at(in_round);
+        jobs = later;
+        let snapshot = (round > 0).then(|| {
+            let mut m = memory.clone();
+            m.rebuild();
+            m
+        });
+        for chunk in this_round.chunks(batch) {
+            let trained = run_batch(workers, chunk, &cells, options, snapshot.as_ref())?;
+            for ((scenario, episode), result) in chunk.iter().zip(trained) {
+                merge_episode(store, &mut memory, &options.insertion, &result, &mut totals)?;
+                progress
+                    .done
+                    .insert(scenario.as_str().to_string(), episode + 1);
+                write_progress(&progress_file, &progress)?;
+                add_episode(&mut totals, &result);
+                episodes_done += 1;
+                on_episode(&TrainProgress {
+                    scenario: *scenario,
+                    episode: *episode,
+                    kind: result.kind,
+                    humans: result.humans,
+                    outcome: result.metrics.outcome,
+                    episodes_done,
+                    episodes_total: total,
+                    totals: totals.clone(),
+                    last: result.stats,
+                    resumed_from,
+                });
+            }
         }
     }
     Ok(totals)
+}
+
+/// Each scenario's training cells, after checking the options and the workers fit them.
+fn checked_cells(
+    workers: &[TrainWorker],
+    options: &TrainOptions,
+) -> Result<Vec<(ScenarioKind, TrainingCells)>, TrainError> {
+    if workers.is_empty() {
+        return Err(TrainError::Invalid(
+            "training needs at least one worker".into(),
+        ));
+    }
+    if options.actor_rounds > 0 && workers.iter().any(|w| w.actor_reasoner.is_none()) {
+        return Err(TrainError::Invalid(
+            "the Actor drives in later rounds: every worker needs a Reasoner for it".into(),
+        ));
+    }
+    for (humans, _) in &options.worlds {
+        if options.worlds.iter().filter(|(p, _)| p == humans).count() > 1 {
+            return Err(TrainError::Invalid(format!(
+                "population {humans} given twice"
+            )));
+        }
+    }
+    let cells: Vec<(ScenarioKind, TrainingCells)> = options
+        .scenarios
+        .iter()
+        .map(|s| (*s, options.cells(*s)))
+        .collect();
+    for (scenario, c) in &cells {
+        if c.is_empty() {
+            return Err(TrainError::Invalid(format!(
+                "no episodes of {scenario} match the human counts and populations asked for"
+            )));
+        }
+    }
+    Ok(cells)
 }
 
 /// Runs `chunk` on the workers, worker w taking every w-th episode; the results in `chunk`'s
@@ -491,6 +548,7 @@ fn run_batch(
     chunk: &[(ScenarioKind, u64)],
     cells: &[(ScenarioKind, TrainingCells)],
     options: &TrainOptions,
+    actor_memory: Option<&Memory>,
 ) -> Result<Vec<EpisodeTraining>, TrainError> {
     let n = workers.len();
     let per_worker: Vec<Vec<(usize, EpisodeTraining)>> = workers
@@ -519,7 +577,11 @@ fn run_batch(
                     imposed: Vec::new(),
                     envelope: options.envelope,
                 };
-                done.push((j, plan.train(&mut worker.reasoner, &mut worker.embeddings)?));
+                let driving = match (actor_memory, worker.actor_reasoner.as_mut()) {
+                    (Some(memory), Some(reasoner)) => Driving::Actor { memory, reasoner },
+                    _ => Driving::Reasoner,
+                };
+                done.push((j, plan.train(&mut worker.reasoner, driving)?));
             }
             Ok(done)
         })

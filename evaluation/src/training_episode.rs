@@ -1,14 +1,16 @@
 //! One training episode: which episode it is (scenario, human count, population, the humans'
 //! style, balanced in turn), the Reasoner driving it, and reflection on it when it went wrong.
 
-use crate::reasoner_driver::{
-    DecisionCandidate, DecisionLog, DriverStats, EmbeddingCache, ReasonerDriver,
-};
+use crate::actor_reasoner::{ActorReasoner, ReasonerLatency, Variant};
+use crate::reasoner_driver::{DecisionCandidate, DecisionLog, DriverStats, ReasonerDriver};
 use crate::reflection::{self, ReflectionSettings};
 use ipc_schema::{DrivingStyle, HumanPopulation, MetaAction, ScenarioKind};
-use memory_index::{Reflection, ReplayOutcome};
+use memory_index::{Memory, Reflection, ReplayOutcome};
 use reasoner::Reasoner;
-use sim::{EpisodeKind, EpisodeMetrics, EpisodeSpec, RunOptions, WorldConfig, episode_seed};
+use sim::{
+    AvCommand, EpisodeKind, EpisodeMetrics, EpisodeSpec, Policy, RunOptions, World, WorldConfig,
+    episode_seed,
+};
 
 /// The kinds of episode a scenario is trained on, in the order its episodes take them: the
 /// humans' style turns fastest, so every prefix of a run is balanced by style.
@@ -97,20 +99,75 @@ pub struct EpisodePlan<'a> {
     pub envelope: Option<actor::GuardConfig>,
 }
 
+/// Who drives a training episode.
+pub enum Driving<'m, 'r> {
+    /// The Reasoner, whose decisions are the memories.
+    Reasoner,
+    /// The Actor from this memory (with a Reasoner of its own for its verdicts), while the
+    /// Reasoner labels every state the Actor reaches with the decision it would take there: the
+    /// memory learns the situations its own Actor gets into (DAgger, Ross et al. 2011).
+    Actor {
+        memory: &'m Memory,
+        reasoner: &'r mut Reasoner,
+    },
+}
+
+/// The Actor drives, the Reasoner labels; an imposed decision of the Reasoner's is driven for
+/// its hold (what reflection replays).
+struct Labelled<'d, 'a, 'b> {
+    teacher: &'d mut ReasonerDriver<'a>,
+    actor: ActorReasoner<'b>,
+}
+
+impl Policy for Labelled<'_, '_, '_> {
+    fn name(&self) -> &'static str {
+        "actor-labelled"
+    }
+
+    fn reset(&mut self, world: &World) {
+        self.teacher.reset(world);
+        self.actor.reset(world);
+    }
+
+    fn act(&mut self, world: &World) -> AvCommand {
+        let taught = self.teacher.act(world);
+        let driven = self.actor.act(world);
+        if self.teacher.holds_imposed_action() {
+            taught
+        } else {
+            driven
+        }
+    }
+}
+
+/// How late the Actor's verdicts land while it drives in training (fixed, so that training
+/// reproduces exactly).
+pub const TRAINING_VERDICT_LATENCY_S: f64 = 0.3;
+
 impl EpisodePlan<'_> {
     fn run(
         &self,
         spec: &EpisodeSpec,
         driver: &mut ReasonerDriver<'_>,
+        driving: &mut Driving<'_, '_>,
     ) -> Result<EpisodeMetrics, sim::world::SimError> {
         let hv_count = spec.hvs.len();
-        let run = sim::run_episode(
-            spec,
-            self.episode,
-            hv_count,
-            driver,
-            RunOptions::plain(self.world),
-        )?;
+        let options = RunOptions::plain(self.world);
+        let run = match driving {
+            Driving::Reasoner => sim::run_episode(spec, self.episode, hv_count, driver, options)?,
+            Driving::Actor { memory, reasoner } => {
+                let mut policy = Labelled {
+                    teacher: driver,
+                    actor: ActorReasoner::new(
+                        memory,
+                        reasoner,
+                        Variant::Full,
+                        ReasonerLatency::FixedS(TRAINING_VERDICT_LATENCY_S),
+                    ),
+                };
+                sim::run_episode(spec, self.episode, hv_count, &mut policy, options)?
+            }
+        };
         Ok(run.record.metrics)
     }
 
@@ -118,56 +175,78 @@ impl EpisodePlan<'_> {
     pub fn train(
         &self,
         reasoner: &mut Reasoner,
-        embeddings: &mut EmbeddingCache,
+        mut driving: Driving<'_, '_>,
     ) -> Result<EpisodeTraining, crate::train::TrainError> {
         let (kind, humans) = self.cells.of(self.episode);
         let seed = episode_seed(self.run_seed, self.episode);
         let spec = EpisodeSpec::draw(kind, seed).map_err(sim::EpisodeError::from)?;
-        // The observer that knows this episode's population (kept by the resets of its replays).
-        reasoner.reset_with(reasoner::ObserverConfig::for_humans(humans));
-        let mut driver =
-            ReasonerDriver::recording(reasoner, embeddings, self.reason_every_steps, seed);
+        // The observers that know this episode's population (kept by the resets of replays).
+        let observer = reasoner::ObserverConfig::for_humans(humans);
+        reasoner.reset_with(observer.clone());
+        if let Driving::Actor { reasoner, .. } = &mut driving {
+            reasoner.reset_with(observer);
+        }
+        let mut driver = ReasonerDriver::recording(reasoner, self.reason_every_steps, seed);
         for (decision, action) in &self.imposed {
             driver = driver.replacing(*decision, *action);
         }
         if let Some(config) = self.envelope {
             driver = driver.with_envelope(config);
         }
-        let metrics = self.run(&spec, &mut driver)?;
+        let metrics = self.run(&spec, &mut driver, &mut driving)?;
         let mut out = EpisodeTraining {
             kind,
             humans,
             metrics,
             candidates: std::mem::take(&mut driver.candidates),
-            decisions: Vec::new(),
+            decisions: std::mem::take(&mut driver.decisions),
             stats: driver.stats.clone(),
             reflected: 0,
             corrected: 0,
             replays: 0,
         };
-        out.decisions = std::mem::take(&mut driver.decisions);
         let progress_m = driver.av_progress_m;
         drop(driver);
-        if !(self.reflection.enabled && reflection::went_wrong(&out.metrics)) {
-            return Ok(out);
+        if self.reflection.enabled && reflection::went_wrong(&out.metrics) {
+            self.reflect(reasoner, &mut driving, &spec, &mut out, progress_m)?;
         }
-        let decisions = std::mem::take(&mut out.decisions);
+        Ok(out)
+    }
+
+    /// Replays each decision that led to what went wrong under the other actions (under every
+    /// action when the Actor drove: what happened was the Actor's doing, not the label's) and
+    /// keeps the best in its record.
+    fn reflect(
+        &self,
+        reasoner: &mut Reasoner,
+        driving: &mut Driving<'_, '_>,
+        spec: &EpisodeSpec,
+        out: &mut EpisodeTraining,
+        progress_m: f64,
+    ) -> Result<(), crate::train::TrainError> {
+        let actor_drove = matches!(driving, Driving::Actor { .. });
         let revisit = reflection::decisions_to_revisit(
-            &decisions,
+            &out.decisions,
             &out.metrics,
             self.reflection.max_decisions,
         );
         for index in revisit {
-            let original = decisions[index].action;
-            let mut outcomes = vec![reflection::outcome_of(original, &out.metrics, progress_m)];
+            let original = out.decisions[index].action;
+            let mut outcomes = Vec::new();
+            if actor_drove {
+                outcomes.push(self.replay(reasoner, driving, spec, index, original)?);
+                out.replays += 1;
+            } else {
+                outcomes.push(reflection::outcome_of(original, &out.metrics, progress_m));
+            }
             for action in reflection::alternatives(original) {
-                outcomes.push(self.replay(reasoner, &spec, index, action)?);
+                outcomes.push(self.replay(reasoner, driving, spec, index, action)?);
                 out.replays += 1;
             }
             let Some(best) = reflection::best_outcome(&outcomes).copied() else {
                 continue;
             };
-            let Some(candidate) = decisions[index]
+            let Some(candidate) = out.decisions[index]
                 .candidate
                 .and_then(|c| out.candidates.get_mut(c))
             else {
@@ -178,13 +257,14 @@ impl EpisodePlan<'_> {
             candidate.record.action = best.action;
             candidate.record.provenance.reflection = Some(Reflection { original, outcomes });
         }
-        out.decisions = decisions;
-        Ok(out)
+        Ok(())
     }
 
-    fn replay(
+    /// The outcome of the episode with `action` imposed at decision `decision`.
+    pub fn replay(
         &self,
         reasoner: &mut Reasoner,
+        driving: &mut Driving<'_, '_>,
         spec: &EpisodeSpec,
         decision: usize,
         action: MetaAction,
@@ -197,7 +277,7 @@ impl EpisodePlan<'_> {
             driver = driver.with_envelope(config);
         }
         let mut driver = driver.replacing(decision, action);
-        let metrics = self.run(spec, &mut driver)?;
+        let metrics = self.run(spec, &mut driver, driving)?;
         Ok(reflection::outcome_of(
             action,
             &metrics,

@@ -2,8 +2,8 @@
 //! default models, deployment mode, the rule's eHMI sentences).
 
 use evaluation::reflection::ReflectionSettings;
-use evaluation::training_episode::{EpisodePlan, TrainingCells};
-use evaluation::{EmbeddingCache, TrainOptions, TrainWorker, train};
+use evaluation::training_episode::{Driving, EpisodePlan, TrainingCells};
+use evaluation::{TrainOptions, TrainWorker, train};
 use ipc_schema::{EhmiSource, HumanPopulation, MetaAction, ScenarioKind, WeightChoice};
 use memory_index::{MemoryStore, RetrievalConfig};
 use reasoner::Reasoner;
@@ -47,7 +47,10 @@ fn parallel_training_writes_the_same_memory_as_serial() {
     };
     let dir = scratch("parallel");
     let mut memories = Vec::new();
-    let mut workers: Vec<TrainWorker> = (0..2).map(|_| TrainWorker::new(reasoner())).collect();
+    // Rounds after the first are driven by the Actor from the memory so far (three rounds).
+    let mut workers: Vec<TrainWorker> = (0..2)
+        .map(|_| TrainWorker::with_actor(reasoner(), reasoner()))
+        .collect();
     for count in [1, 2] {
         let path = dir.join(format!("memory-{count}.sqlite"));
         let mut store = MemoryStore::open_or_create(&path, 384).expect("store");
@@ -101,7 +104,6 @@ fn parallel_training_writes_the_same_memory_as_serial() {
 #[test]
 fn reflection_corrects_an_imposed_decision_that_caused_a_collision() {
     let mut reasoner = reasoner();
-    let mut embeddings = EmbeddingCache::default();
     let cells = TrainingCells::new(
         ScenarioKind::Intersection,
         Some(&[1]),
@@ -127,14 +129,14 @@ fn reflection_corrects_an_imposed_decision_that_caused_a_collision() {
     let mut found = None;
     'search: for episode in 0..60 {
         let own = plan(episode, Vec::new(), false)
-            .train(&mut reasoner, &mut embeddings)
+            .train(&mut reasoner, Driving::Reasoner)
             .expect("episode");
         for (index, d) in own.decisions.iter().enumerate() {
             if d.candidate.is_none() || d.action == MetaAction::Faster {
                 continue;
             }
             let imposed = plan(episode, vec![(index, MetaAction::Faster)], false)
-                .train(&mut reasoner, &mut embeddings)
+                .train(&mut reasoner, Driving::Reasoner)
                 .expect("imposed");
             if imposed.metrics.collision.is_some() {
                 found = Some((episode, index));
@@ -144,7 +146,7 @@ fn reflection_corrects_an_imposed_decision_that_caused_a_collision() {
     }
     let (episode, index) = found.expect("some imposed FASTER collides in 60 episodes");
     let reflected = plan(episode, vec![(index, MetaAction::Faster)], true)
-        .train(&mut reasoner, &mut embeddings)
+        .train(&mut reasoner, Driving::Reasoner)
         .expect("reflected");
     assert!(reflected.metrics.collision.is_some());
     assert!(reflected.reflected > 0 && reflected.replays >= 2 * reflected.reflected);
@@ -174,7 +176,7 @@ fn reflection_corrects_an_imposed_decision_that_caused_a_collision() {
     assert!(!chosen.collision, "{reflection:?}");
     // The replay of the chosen action is the episode the Reasoner drives with it there.
     let again = plan(episode, vec![(index, candidate.record.action)], false)
-        .train(&mut reasoner, &mut embeddings)
+        .train(&mut reasoner, Driving::Reasoner)
         .expect("again");
     assert_eq!(again.metrics.collision.is_some(), chosen.collision);
     assert_eq!(again.metrics.time_to_exit_s, chosen.exit_time_s);

@@ -33,6 +33,7 @@ fn options(episodes: u64) -> TrainOptions {
     TrainOptions {
         reason_every_steps: 30,
         hv_counts: Some(vec![1]),
+        actor_rounds: 0,
         // Training mode asks the model for its reasoning (seconds a call): no replays here
         // (tests/reflection.rs replays in deployment mode).
         reflection: evaluation::reflection::ReflectionSettings {

@@ -4,6 +4,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use candle_transformers::models::bert::{BertModel, Config, DTYPE};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use tokenizers::{PaddingParams, PaddingStrategy, Tokenizer, TruncationParams};
 
@@ -33,7 +34,13 @@ pub struct Embedder {
     tokenizer: Tokenizer,
     device: Device,
     dim: usize,
+    /// [`Embedder::embed_cached`]'s embeddings by text.
+    cache: std::sync::Mutex<HashMap<String, Vec<f32>>>,
 }
+
+/// Texts [`Embedder::embed_cached`] keeps before it starts afresh (the experience texts and
+/// phrasings of a run number in the hundreds; a flood of new words cannot grow it further).
+pub const CACHED_TEXTS: usize = 4096;
 
 fn read(path: &Path) -> Result<Vec<u8>, EmbedderError> {
     std::fs::read(path).map_err(|e| EmbedderError::Missing {
@@ -101,6 +108,7 @@ impl Embedder {
             tokenizer,
             device,
             dim,
+            cache: Default::default(),
         })
     }
 
@@ -150,5 +158,28 @@ impl Embedder {
     /// One text.
     pub fn embed_one(&self, text: &str) -> Result<Vec<f32>, EmbedderError> {
         Ok(self.embed(&[text])?.pop().unwrap_or_default())
+    }
+
+    /// [`Embedder::embed_one`], remembered: a text met again (an experience, a phrasing) is
+    /// not run through the model again. At most [`CACHED_TEXTS`] texts are kept.
+    pub fn embed_cached(&self, text: &str) -> Result<Vec<f32>, EmbedderError> {
+        // A poisoned lock only means another thread panicked mid-insert: the map is still whole.
+        let lookup = |cache: &std::sync::Mutex<HashMap<String, Vec<f32>>>| {
+            cache
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .get(text)
+                .cloned()
+        };
+        if let Some(known) = lookup(&self.cache) {
+            return Ok(known);
+        }
+        let embedded = self.embed_one(text)?;
+        let mut cache = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        if cache.len() >= CACHED_TEXTS {
+            cache.clear();
+        }
+        cache.insert(text.to_string(), embedded.clone());
+        Ok(embedded)
     }
 }

@@ -87,3 +87,14 @@ fn a_missing_model_is_a_clear_error() {
         "{text}"
     );
 }
+
+#[test]
+fn a_cached_embedding_is_the_embedding() {
+    let e = embedder();
+    for text in ["after you", "I am not stopping", "after you"] {
+        assert_eq!(
+            e.embed_cached(text).expect("cached"),
+            e.embed_one(text).expect("embed")
+        );
+    }
+}

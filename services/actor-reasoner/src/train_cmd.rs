@@ -85,6 +85,10 @@ pub struct TrainArgs {
     /// otherwise checks each of them in training (actor/src/guard.rs).
     #[arg(long)]
     pub no_envelope: bool,
+    /// Rounds after the first in which the Actor drives from the memory built so far and the
+    /// Reasoner labels what it meets (0: the Reasoner drives every episode).
+    #[arg(long, default_value_t = 2)]
+    pub actor_rounds: u32,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -113,6 +117,7 @@ impl TrainArgs {
             worlds,
             hv_counts: self.hvs.clone(),
             envelope: (!self.no_envelope).then(actor::GuardConfig::default),
+            actor_rounds: self.actor_rounds,
             reflection: ReflectionSettings {
                 enabled: !self.no_reflection,
                 max_decisions: self.reflect_decisions,
@@ -170,6 +175,31 @@ fn summary(
     )
 }
 
+/// One worker per core (or as asked), each with its Reasoner, and a second one for the Actor
+/// when the Actor drives in later rounds.
+fn load_workers(
+    spec: &reasoner::loader::ReasonerSpec,
+    count: Option<u64>,
+    actor_drives: bool,
+) -> Result<Vec<TrainWorker>> {
+    let actor_spec = reasoner::loader::ReasonerSpec {
+        mode: reasoner::ReasonerMode::Deployment,
+        ..spec.clone()
+    };
+    let count = count.map_or_else(rayon::current_num_threads, |w| w as usize);
+    (0..count)
+        .into_par_iter()
+        .map(|_| -> Result<TrainWorker> {
+            let reasoner = reasoner::loader::load_reasoner(spec)?;
+            Ok(if actor_drives {
+                TrainWorker::with_actor(reasoner, reasoner::loader::load_reasoner(&actor_spec)?)
+            } else {
+                TrainWorker::new(reasoner)
+            })
+        })
+        .collect()
+}
+
 pub fn run(args: TrainArgs) -> Result<()> {
     let options = args.options()?;
     crate::prepare_output(&args.memory)?;
@@ -180,13 +210,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         ehmi: args.ehmi,
         ..args.reasoner.spec()
     };
-    let workers = args
-        .workers
-        .map_or_else(rayon::current_num_threads, |w| w as usize);
-    let mut workers: Vec<TrainWorker> = (0..workers)
-        .into_par_iter()
-        .map(|_| reasoner::loader::load_reasoner(&spec).map(TrainWorker::new))
-        .collect::<Result<_, _>>()?;
+    let mut workers = load_workers(&spec, args.workers, options.actor_rounds > 0)?;
     let Some(dim) = workers
         .first()
         .and_then(|w| w.reasoner.understanding())

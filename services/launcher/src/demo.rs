@@ -62,6 +62,7 @@ fn ensure_memory(memory: &Path, train_episodes: u64, seed: u64, out: &mut dyn Wr
     let mut store = MemoryStore::open_or_create(memory, dim)?;
     let options = evaluation::TrainOptions {
         hv_counts: Some(vec![1]),
+        actor_rounds: 0,
         // Training episodes are drawn apart from the evaluated ones.
         ..evaluation::TrainOptions::new(
             vec![ScenarioKind::Intersection],

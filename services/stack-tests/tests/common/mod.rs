@@ -78,6 +78,7 @@ pub fn memory() -> PathBuf {
             let mut store = MemoryStore::open_or_create(&path, dim).expect("store");
             let options = evaluation::TrainOptions {
                 hv_counts: Some(vec![1]),
+                actor_rounds: 0,
                 ..evaluation::TrainOptions::new(vec![ScenarioKind::Intersection], 4, 7)
             };
             let mut workers = [evaluation::TrainWorker::new(reasoner)];
