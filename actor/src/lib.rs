@@ -10,7 +10,7 @@
 #![forbid(unsafe_code)]
 
 pub mod belief;
-pub mod guard;
+pub use world_model::guard;
 
 pub use belief::HeldBelief;
 pub use guard::{GuardConfig, GuardOverride, guard};

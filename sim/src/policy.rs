@@ -25,14 +25,18 @@ pub enum BaselineKind {
     Naive,
     /// The actor-critic MLP trained with PPO and shipped in the repository (`crate::learned`).
     Ppo,
+    /// The kinematic guard (`world_model::guard`) around a constant cruise: what the guard
+    /// alone achieves.
+    Guard,
 }
 
 impl BaselineKind {
-    pub const ALL: [BaselineKind; 4] = [
+    pub const ALL: [BaselineKind; 5] = [
         BaselineKind::Idm,
         BaselineKind::Game,
         BaselineKind::Naive,
         BaselineKind::Ppo,
+        BaselineKind::Guard,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -41,6 +45,7 @@ impl BaselineKind {
             BaselineKind::Game => "game",
             BaselineKind::Naive => "naive",
             BaselineKind::Ppo => "ppo",
+            BaselineKind::Guard => "guard",
         }
     }
 
@@ -50,6 +55,7 @@ impl BaselineKind {
             BaselineKind::Idm => Box::new(PriorityIdm::default()),
             BaselineKind::Game => Box::new(GamePolicy::default()),
             BaselineKind::Naive => Box::new(ConstantSpeed),
+            BaselineKind::Guard => Box::new(GuardedCruise::default()),
             BaselineKind::Ppo => {
                 static SHIPPED: std::sync::OnceLock<
                     Result<std::sync::Arc<crate::learned::ActorCritic>, String>,
@@ -74,7 +80,9 @@ impl std::str::FromStr for BaselineKind {
         BaselineKind::ALL
             .into_iter()
             .find(|k| k.as_str() == s)
-            .ok_or_else(|| format!("unknown policy {s:?} (expected one of: idm, game, naive, ppo)"))
+            .ok_or_else(|| {
+                format!("unknown policy {s:?} (expected one of: idm, game, naive, ppo, guard)")
+            })
     }
 }
 
@@ -88,6 +96,37 @@ impl Policy for ConstantSpeed {
     }
     fn act(&mut self, _world: &World) -> AvCommand {
         AvCommand::Meta(ipc_schema::MetaAction::Idle)
+    }
+}
+
+/// Cruises at the speed limit (FASTER below it, IDLE at it) inside the kinematic guard, which
+/// yields, defers braking and drives off as it does around the Actor; each override counted.
+#[derive(Clone, Debug, Default)]
+pub struct GuardedCruise {
+    pub config: world_model::guard::GuardConfig,
+    /// Overrides by kind (yield, defer braking, go) and the steps driven.
+    pub overrides: [u64; 3],
+    pub steps: u64,
+}
+
+impl Policy for GuardedCruise {
+    fn name(&self) -> &'static str {
+        "guard"
+    }
+
+    fn act(&mut self, world: &World) -> AvCommand {
+        let scene = world.scene_frame(u64::from(world.step_count()));
+        let cruise = if scene.ego.speed_mps < self.config.av_speed_limit_mps - 0.05 {
+            ipc_schema::MetaAction::Faster
+        } else {
+            ipc_schema::MetaAction::Idle
+        };
+        let (action, changed) = world_model::guard::guard(&scene, cruise, &self.config);
+        self.steps += 1;
+        if let Some(why) = changed {
+            self.overrides[why as usize] += 1;
+        }
+        AvCommand::Meta(action)
     }
 }
 

@@ -266,3 +266,78 @@ fn humans_speak_by_the_reference_rule() {
     assert_eq!(said[0].intent, ipc_schema::HvIntent::Yield);
     assert!(sim::speech::REFERENCE_YIELD_PHRASES.contains(&said[0].text.as_str()));
 }
+
+/// The `guard` baseline (the kinematic guard around a constant cruise) and the guard's
+/// counts: it drives the reference's one-human episodes without a collision, and it is the
+/// guard doing it (a constant cruise alone collides).
+#[test]
+fn the_guard_around_a_cruise_drives_safely_and_counts_what_it_changed() {
+    use sim::policy::GuardedCruise;
+    for scenario in ScenarioKind::ALL {
+        let kind = EpisodeKind {
+            scenario: *scenario,
+            hv_count: 1,
+            style: None,
+        };
+        let (mut successes, mut naive_collisions) = (0, 0);
+        for episode in 0..100 {
+            let guarded = sim::run_baseline_episode(
+                kind,
+                BaselineKind::Guard,
+                21,
+                episode,
+                &WorldConfig::default(),
+                false,
+                false,
+            )
+            .expect("guard episode");
+            assert!(
+                guarded.record.metrics.collision.is_none(),
+                "{scenario} {episode}"
+            );
+            successes += usize::from(guarded.record.metrics.success);
+            let naive = sim::run_baseline_episode(
+                kind,
+                BaselineKind::Naive,
+                21,
+                episode,
+                &WorldConfig::default(),
+                false,
+                false,
+            )
+            .expect("naive episode");
+            naive_collisions += usize::from(naive.record.metrics.collision.is_some());
+        }
+        assert!(successes >= 95, "{scenario}: {successes} of 100");
+        assert!(
+            naive_collisions > 0,
+            "{scenario}: the cruise alone never collided"
+        );
+    }
+    // Its overrides are counted by kind, and it only ever changes the cruise's action.
+    let spec = EpisodeSpec::draw(
+        EpisodeKind {
+            scenario: ScenarioKind::Intersection,
+            hv_count: 1,
+            style: Some(DrivingStyle::Aggressive),
+        },
+        3,
+    )
+    .expect("spec");
+    let mut policy = GuardedCruise::default();
+    sim::run_episode(
+        &spec,
+        0,
+        1,
+        &mut policy,
+        sim::RunOptions::plain(&WorldConfig::default()),
+    )
+    .expect("episode");
+    assert!(policy.steps > 0);
+    assert!(
+        policy.overrides.iter().sum::<u64>() > 0,
+        "{:?}",
+        policy.overrides
+    );
+    assert!(policy.overrides.iter().sum::<u64>() <= policy.steps);
+}

@@ -5,7 +5,8 @@
 //!   paths and conflict points computed from the geometry; [`geometry`] under it.
 //! - [`kinematics`]: 10 Hz longitudinal motion, time to a point, IDM, vehicle dimensions.
 //! - [`scene`]: vehicles on routes and the scene frame (with per-human conflict data) they make.
-//! - [`opponent`]: which human the AV interacts with when several are about.
+//! - [`opponent`]: which human the AV interacts with when several are about; [`guard`]: the
+//!   kinematic envelope around an AV's proposed action.
 //! - [`game`]: how a human decides (the Bayesian non-cooperative game): the simulator's humans
 //!   play it, and the Reasoner's style observer inverts it.
 //! - [`population`]: who the humans are (their traits drawn from per-style distributions), with
@@ -21,6 +22,7 @@
 
 pub mod game;
 pub mod geometry;
+pub mod guard;
 pub mod kinematics;
 pub mod opponent;
 pub mod population;

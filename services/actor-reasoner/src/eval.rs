@@ -21,6 +21,8 @@ pub enum PolicyArg {
     Naive,
     /// The actor-critic MLP trained with PPO (`actor-reasoner ppo train`), shipped.
     Ppo,
+    /// The kinematic guard around a constant cruise (what the guard alone does).
+    Guard,
 }
 
 impl PolicyArg {
@@ -30,6 +32,7 @@ impl PolicyArg {
             PolicyArg::Game => BaselineKind::Game,
             PolicyArg::Naive => BaselineKind::Naive,
             PolicyArg::Ppo => BaselineKind::Ppo,
+            PolicyArg::Guard => BaselineKind::Guard,
         }
     }
 }
@@ -42,6 +45,8 @@ pub enum EvalPolicy {
     Naive,
     /// The actor-critic MLP trained with PPO, shipped in the repository.
     Ppo,
+    /// The kinematic guard around a constant cruise (what the guard alone does).
+    Guard,
     /// The Actor-Reasoner: the Actor from memory, the Reasoner in parallel.
     ActorReasoner,
     /// ...with silent humans.
@@ -61,6 +66,7 @@ impl EvalPolicy {
             EvalPolicy::Game => Some(BaselineKind::Game),
             EvalPolicy::Naive => Some(BaselineKind::Naive),
             EvalPolicy::Ppo => Some(BaselineKind::Ppo),
+            EvalPolicy::Guard => Some(BaselineKind::Guard),
             _ => None,
         }
     }

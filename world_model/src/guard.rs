@@ -1,4 +1,6 @@
-//! A kinematic guard around the Actor's retrieved action (opt-in: `eval --guard`).
+//! A kinematic guard around an AV's proposed action: around the Actor's retrieved action
+//! (opt-in: `eval --guard`), the Reasoner's training actions, and a constant cruise (the `guard`
+//! baseline, which shows what the guard alone does).
 //!
 //! The memory is only as good as the model that trained it: the 135M Reasoner brakes far
 //! from the conflict and stops there, so the AV creeps and times out after the human has long
@@ -17,9 +19,9 @@
 //! speed, or its acceleration if it is speeding up: a human's braking is not counted on, since
 //! the game-theoretic humans brake and then rush. Only a human standing still stays out.
 
+use crate::kinematics::{CONFLICT_ZONE_HALF_M, VEHICLE_LENGTH_M, time_to_point};
 use ipc_schema::{ConflictData, ConflictKind, MetaAction, SceneFrame, TTCP_NEVER_S, VehicleState};
 use serde::{Deserialize, Serialize};
-use world_model::kinematics::{CONFLICT_ZONE_HALF_M, VEHICLE_LENGTH_M, time_to_point};
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GuardConfig {
@@ -43,8 +45,8 @@ impl Default for GuardConfig {
             comfortable_braking_mps2: 2.0,
             // More than a vehicle length: an AV rolling up within one length of the zone as the
             // human leaves it counts as dangerous (the simulator's metrics), so it waits farther back.
-            stop_buffer_m: world_model::kinematics::VEHICLE_LENGTH_M + 1.0,
-            margin_s: world_model::kinematics::RISKY_PET_S,
+            stop_buffer_m: crate::kinematics::VEHICLE_LENGTH_M + 1.0,
+            margin_s: crate::kinematics::RISKY_PET_S,
             waiting_speed_mps: 1.0,
             av_speed_limit_mps: 8.0,
             hv_speed_limit_mps: 10.0,
