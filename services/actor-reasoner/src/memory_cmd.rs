@@ -62,12 +62,20 @@ fn stats(file: &std::path::Path) -> Result<()> {
     let memory = store.load(RetrievalConfig::default())?;
     let mut counts: BTreeMap<(ScenarioKind, DrivingStyle), BTreeMap<MetaAction, usize>> =
         BTreeMap::new();
+    // Per block: records reflected on, and those whose action reflection changed.
+    let mut reflected: BTreeMap<(ScenarioKind, DrivingStyle), (usize, usize)> = BTreeMap::new();
     for r in memory.records() {
+        let block = (r.provenance.scenario, r.block_style);
         *counts
-            .entry((r.provenance.scenario, r.block_style))
+            .entry(block)
             .or_default()
             .entry(r.action)
             .or_default() += 1;
+        if let Some(reflection) = &r.provenance.reflection {
+            let entry = reflected.entry(block).or_default();
+            entry.0 += 1;
+            entry.1 += usize::from(reflection.original != r.action);
+        }
     }
     let size = std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
     println!(
@@ -78,12 +86,18 @@ fn stats(file: &std::path::Path) -> Result<()> {
         memory.dim(),
         size as f64 / (1024.0 * 1024.0)
     );
-    println!("| scenario | block (style) | records | idle | faster | slower |");
-    println!("|---|---|---|---|---|---|");
+    println!(
+        "| scenario | block (style) | records | idle | faster | slower | reflected (action changed) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
     for ((scenario, style), actions) in &counts {
         let get = |a: MetaAction| actions.get(&a).copied().unwrap_or(0);
+        let (seen, changed) = reflected
+            .get(&(*scenario, *style))
+            .copied()
+            .unwrap_or_default();
         println!(
-            "| {scenario} | {style} | {} | {} | {} | {} |",
+            "| {scenario} | {style} | {} | {} | {} | {} | {seen} ({changed}) |",
             actions.values().sum::<usize>(),
             get(MetaAction::Idle),
             get(MetaAction::Faster),
