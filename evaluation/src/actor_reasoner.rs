@@ -85,6 +85,9 @@ pub struct ActorStats {
     pub verdicts: Vec<(f64, u32, DrivingStyle, HvIntent)>,
     /// Actions the kinematic guard changed: yield, defer braking, go.
     pub guard_overrides: [u64; 3],
+    /// Episodes in which the guard changed at least one action.
+    #[serde(default)]
+    pub guard_override_episodes: u64,
     /// Every instruction heard, as the Reasoner understood it against what the simulated
     /// human meant: `[meant][read]`, each in rush, yield, unclear order.
     pub words_read: [[u64; 3]; 3],
@@ -102,6 +105,7 @@ impl ActorStats {
         self.model_latency_s.extend(other.model_latency_s);
         self.embed_ns.extend(other.embed_ns);
         self.verdicts.extend(other.verdicts);
+        self.guard_override_episodes += other.guard_override_episodes;
         for (mine, theirs) in self.guard_overrides.iter_mut().zip(other.guard_overrides) {
             *mine += theirs;
         }

@@ -63,6 +63,11 @@ pub struct AgentReport {
     /// Actions the guard changed (yield, defer braking, go); zero without `--guard`.
     #[serde(default)]
     pub guard_overrides: [u64; 3],
+    /// Episodes in which the guard changed at least one action, and the Actor's steps.
+    #[serde(default)]
+    pub guard_override_episodes: u64,
+    #[serde(default)]
+    pub steps: u64,
     /// Instructions heard, `[meant][read]` in rush, yield, unclear order (absent from run
     /// files written before it was counted).
     #[serde(default)]
@@ -282,6 +287,7 @@ impl WorkerPlan<'_> {
                 )),
             };
             policy.stats.verdicts.clear();
+            let overrides_before: u64 = policy.stats.guard_overrides.iter().sum();
             let run = sim::run_episode(
                 &spec,
                 episode,
@@ -295,6 +301,8 @@ impl WorkerPlan<'_> {
                     speech,
                 },
             )?;
+            let overrides_after: u64 = policy.stats.guard_overrides.iter().sum();
+            policy.stats.guard_override_episodes += u64::from(overrides_after > overrides_before);
             score.add(&policy.stats.verdicts, &spec, &run.record);
             records.push((episode, run.record));
             (self.on_episode)();
@@ -391,6 +399,8 @@ impl AgentReport {
             intent_correct: score.intent_correct,
             intent_total: score.intent_total,
             guard_overrides: stats.guard_overrides,
+            guard_override_episodes: stats.guard_override_episodes,
+            steps: stats.steps,
             words_read: stats.words_read,
         }
     }
@@ -399,8 +409,8 @@ impl AgentReport {
 pub fn report_table(reports: &[AgentReport]) -> String {
     let mut out = String::from(
         "Actor-Reasoner runs: Reasoner calls and wall latency, Actor retrieval, accuracy of the latest landed verdict at 1 / 2 / 3 s after the episode began (style against the simulator's, intent against who went through first):\n\n\
-         | scenario | policy | episodes | Reasoner calls (model ran) | model p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | words understood (reversed) |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | scenario | policy | episodes | Reasoner calls (model ran) | model p50 (ms) | retrievals | retrieval p50 / p99 (us) | memory fallbacks | style 1 s | style 2 s | style 3 s | intent 1 s | intent 2 s | intent 3 s | words understood (reversed) | guard overrides: % of steps (yield / defer / go), episodes |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in reports {
         let acc = |correct: u64, total: u64| {
@@ -413,7 +423,7 @@ pub fn report_table(reports: &[AgentReport]) -> String {
         let style = |k: usize| acc(r.style_correct[k], r.style_total[k]);
         let intent = |k: usize| acc(r.intent_correct[k], r.intent_total[k]);
         out.push_str(&format!(
-            "| {} | {} | {} | {} ({}) | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} ({}) | {} | {} | {} / {} | {:.1}% | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.scenario,
             r.policy,
             r.episodes,
@@ -431,9 +441,29 @@ pub fn report_table(reports: &[AgentReport]) -> String {
             intent(1),
             intent(2),
             words_understood(&r.words_read),
+            guard_share(r),
         ));
     }
     out
+}
+
+/// The guard's overrides as a share of the Actor's steps, by kind, and the episodes with any.
+fn guard_share(r: &AgentReport) -> String {
+    let total: u64 = r.guard_overrides.iter().sum();
+    if r.steps == 0 {
+        return "-".into();
+    }
+    let pct = |n: u64| 100.0 * n as f64 / r.steps as f64;
+    let [yielded, deferred, went] = r.guard_overrides;
+    format!(
+        "{:.2}% ({:.2} / {:.2} / {:.2}), {} of {}",
+        pct(total),
+        pct(yielded),
+        pct(deferred),
+        pct(went),
+        r.guard_override_episodes,
+        r.episodes
+    )
 }
 
 /// "right/heard (reversed)" of a `[meant][read]` confusion, "-" when nothing was heard.

@@ -240,6 +240,8 @@ mod tests {
             intent_correct: [0; 3],
             intent_total: [0; 3],
             guard_overrides: [0; 3],
+            guard_override_episodes: 0,
+            steps: 0,
             words_read: [[0; 3]; 3],
         };
         let text = serde_json::to_string(&report).expect("serialise");

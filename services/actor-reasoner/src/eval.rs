@@ -103,7 +103,7 @@ pub struct AgentArgs {
     pub empty_layer: ipc_schema::EmptyLayerRule,
     /// Put the kinematic guard around the Actor's actions: yield when a human's window of the
     /// conflict zone overlaps the AV's, defer braking that can wait, drive off when the way is
-    /// clear (actor/src/guard.rs). Counted per run.
+    /// clear (world_model/src/guard.rs). Counted per run.
     #[arg(long)]
     pub guard: bool,
     /// Who writes the eHMI message: `model` (the language model) or `rule` (the fixed

@@ -82,7 +82,7 @@ pub struct TrainArgs {
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub workers: Option<u64>,
     /// Let the Reasoner's actions stand as they are, without the kinematic envelope that
-    /// otherwise checks each of them in training (actor/src/guard.rs).
+    /// otherwise checks each of them in training (world_model/src/guard.rs).
     #[arg(long)]
     pub no_envelope: bool,
     /// Rounds after the first in which the Actor drives from the memory built so far and the
