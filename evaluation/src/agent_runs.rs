@@ -113,18 +113,11 @@ impl AgentSetup {
         };
         let needs_memory = variants.iter().any(|v| *v != Variant::ReasonerOnly);
         let memory = if needs_memory {
-            let Some(path) = &args.memory else {
-                return Err(EvalError::invalid(format!(
-                    "--policy {} needs --memory FILE (a memory from `actor-reasoner train`)",
-                    variants
-                        .iter()
-                        .filter(|v| **v != Variant::ReasonerOnly)
-                        .map(|v| v.as_str())
-                        .collect::<Vec<_>>()
-                        .join(",")
-                )));
+            let path = match &args.memory {
+                Some(path) => path.clone(),
+                None => crate::shipped_memory::ensure_shipped_memory()?,
             };
-            let store = MemoryStore::open_read_only(path)?;
+            let store = MemoryStore::open_read_only(&path)?;
             let config = RetrievalConfig {
                 empty_rule: args.empty_layer,
                 ..RetrievalConfig::default()

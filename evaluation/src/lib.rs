@@ -34,6 +34,7 @@ pub mod reflection;
 pub mod report;
 pub mod run_file;
 pub mod runner;
+pub mod shipped_memory;
 pub mod tables;
 pub mod train;
 pub mod training_episode;

@@ -9,6 +9,8 @@
 //!   ablations as modes of the same code.
 //! - [`store`]: the SQLite file (WAL, checksummed rows, versioned schema).
 //! - [`insertion`]: which training decisions are kept.
+//! - [`transfer`]: JSON lines out and in (compact: without embeddings, gzip); [`shipped`]: the
+//!   memory the repository ships in that form.
 
 #![forbid(unsafe_code)]
 
@@ -19,6 +21,7 @@ pub mod memory;
 pub mod record;
 mod row_codec;
 mod schema;
+pub mod shipped;
 pub mod store;
 pub mod transfer;
 
@@ -29,4 +32,4 @@ pub use record::{
     Experience, MemoryRecord, NewRecord, Provenance, RecordJson, Reflection, ReplayOutcome,
 };
 pub use store::{MemoryStore, StoreError};
-pub use transfer::{TransferError, export_jsonl, import_jsonl};
+pub use transfer::{TransferError, export_compact, export_jsonl, import_jsonl, import_records};

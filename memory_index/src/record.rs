@@ -114,7 +114,9 @@ pub struct NewRecord {
     pub block_style: DrivingStyle,
     pub features: ScenarioFeatures,
     pub experience: Experience,
-    /// Unit-length embedding of `experience.text()`.
+    /// Unit-length embedding of `experience.text()` (left out of compact exports, which are
+    /// embedded again at import).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub embedding: Vec<f32>,
     pub action: MetaAction,
     pub provenance: Provenance,

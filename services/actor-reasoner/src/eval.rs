@@ -85,7 +85,8 @@ impl EvalPolicy {
 
 #[derive(Args, Debug, Clone)]
 pub struct AgentArgs {
-    /// The trained memory (`actor-reasoner train`) the Actor retrieves from.
+    /// The trained memory (`actor-reasoner train`) the Actor retrieves from (default: the
+    /// memory the repository ships, imported into the model cache on first use).
     #[arg(long)]
     pub memory: Option<PathBuf>,
     /// Fixed Reasoner latency in simulated time (default: each call's measured latency).

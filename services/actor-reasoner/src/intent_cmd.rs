@@ -88,7 +88,7 @@ fn corpus(args: &CorpusArgs) -> Result<Vec<LabelledPhrase>> {
     Ok(parse_corpus(&text)?)
 }
 
-fn embedder() -> Result<Embedder> {
+pub fn embedder() -> Result<Embedder> {
     let dir = model_fetch::default_cache_dir().join(model_fetch::MINILM_DIR);
     Embedder::load(&dir).with_context(|| format!("loading the embedder from {}", dir.display()))
 }

@@ -60,11 +60,13 @@ pub struct DemoArgs {
     /// docs/SIMULATION.md).
     #[arg(long, default_value_t = ipc_schema::HumanPopulation::default())]
     pub humans: ipc_schema::HumanPopulation,
-    /// The memory the Actor retrieves from; built here when missing.
+    /// The memory the Actor retrieves from; when missing, the shipped memory is copied there
+    /// (or one is trained, with --train-episodes).
     #[arg(long, default_value = launcher::demo::DEFAULT_MEMORY)]
     pub memory: PathBuf,
-    /// Episodes the Reasoner drives to build a missing memory.
-    #[arg(long, default_value_t = 8)]
+    /// Train a missing memory instead: the Reasoner drives this many intersection episodes
+    /// (0: use the shipped memory).
+    #[arg(long, default_value_t = 0)]
     pub train_episodes: u64,
     /// Where the run's config, logs and summary go.
     #[arg(long, default_value = "out/demo")]

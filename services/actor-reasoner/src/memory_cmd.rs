@@ -1,6 +1,6 @@
 //! `actor-reasoner memory {stats,inspect,export,import}`: look after a memory file.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use ipc_schema::{DrivingStyle, MetaAction, ScenarioKind};
 use memory_index::{MemoryStore, RetrievalConfig};
@@ -30,6 +30,10 @@ pub enum MemoryCommand {
         /// Where the JSON lines go.
         #[arg(long)]
         out: PathBuf,
+        /// Leave the embeddings out and compress (gzip): what the repository ships; `import`
+        /// embeds the texts again.
+        #[arg(long)]
+        compact: bool,
     },
     /// Appends JSON-lines records (as `export` writes them) to a memory file, creating it if
     /// needed; one transaction per batch, so an interrupted import keeps every finished batch.
@@ -52,7 +56,7 @@ pub fn run(command: MemoryCommand) -> Result<()> {
     match command {
         MemoryCommand::Stats { file } => stats(&file),
         MemoryCommand::Inspect { file, limit } => inspect(&file, limit),
-        MemoryCommand::Export { file, out } => export(&file, &out),
+        MemoryCommand::Export { file, out, compact } => export(&file, &out, compact),
         MemoryCommand::Import(args) => import(&args),
     }
 }
@@ -138,19 +142,41 @@ fn inspect(file: &std::path::Path, limit: usize) -> Result<()> {
     Ok(())
 }
 
-fn export(file: &std::path::Path, out: &std::path::Path) -> Result<()> {
+fn export(file: &std::path::Path, out: &std::path::Path, compact: bool) -> Result<()> {
     let out_path = crate::prepare_output(out)?;
-    let n = memory_index::export_jsonl(file, &out_path)?;
+    let n = if compact {
+        memory_index::export_compact(file, &out_path)?
+    } else {
+        memory_index::export_jsonl(file, &out_path)?
+    };
     println!("{n} records exported to {}", out_path.display());
     Ok(())
 }
 
 fn import(args: &ImportArgs) -> Result<()> {
     let mut stdout = std::io::stdout();
-    memory_index::import_jsonl(&args.from, &args.file, args.batch as usize, |committed| {
-        // One line per committed batch: a progress report, and what survives an interruption.
-        println!("committed {committed} records");
-        let _ = stdout.flush();
-    })?;
+    let input = std::fs::File::open(&args.from)
+        .with_context(|| format!("opening {}", args.from.display()))?;
+    // Loaded only if a record comes without its embedding (a compact export).
+    let embedder: std::cell::OnceCell<Option<embedder::Embedder>> = std::cell::OnceCell::new();
+    let embed = |text: &str| -> std::result::Result<Vec<f32>, String> {
+        let loaded = embedder.get_or_init(|| crate::intent_cmd::embedder().ok());
+        match loaded {
+            Some(e) => e.embed_cached(text).map_err(|e| e.to_string()),
+            None => Err("the embedder is not installed (run `actor-reasoner models fetch`)".into()),
+        }
+    };
+    memory_index::import_records(
+        std::io::BufReader::new(input),
+        &args.from,
+        &args.file,
+        args.batch as usize,
+        Some(&embed),
+        |committed| {
+            // One line per committed batch: a progress report, and what survives an interruption.
+            println!("committed {committed} records");
+            let _ = stdout.flush();
+        },
+    )?;
     Ok(())
 }

@@ -136,10 +136,6 @@ fn fails_with(args: &[&str], needle: &str) {
 #[test]
 fn bad_arguments_are_clear_errors() {
     fails_with(
-        &["eval", "--policy", "idm,actor-reasoner", "--episodes", "1"],
-        "needs --memory FILE",
-    );
-    fails_with(
         &[
             "eval",
             "--policy",
@@ -374,8 +370,8 @@ fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
 
-/// The README's main job, small: a memory built by the Reasoner, the six services as
-/// processes supervised by the launcher, one episode, the summary.
+/// The README's main job, small: the shipped memory, the six services as processes supervised
+/// by the launcher, one episode, the summary.
 #[test]
 fn demo_runs_the_whole_stack_and_summarises() {
     let dir = scratch("demo");
@@ -383,8 +379,6 @@ fn demo_runs_the_whole_stack_and_summarises() {
         "demo",
         "--episodes",
         "1",
-        "--train-episodes",
-        "2",
         "--speed",
         "2",
         "--out",
@@ -392,7 +386,14 @@ fn demo_runs_the_whole_stack_and_summarises() {
         "--memory",
         dir.join("memory.sqlite").to_str().expect("path"),
     ]));
-    assert!(out.contains("building a memory"), "{out}");
+    // The shipped memory, whole: the same record count as the file the repository ships.
+    assert!(out.contains("memory: the shipped memory ("), "{out}");
+    let shipped = memory_index::MemoryStore::open_read_only(&dir.join("memory.sqlite"))
+        .expect("the demo's memory")
+        .count()
+        .expect("count");
+    assert!(out.contains(&format!("({shipped} records)")), "{out}");
+    assert!(shipped > 1000, "{shipped} records");
     assert!(out.contains("Actor"), "decisions printed: {out}");
     assert!(out.contains("0 collision(s)"), "{out}");
     assert!(out.contains("scene -> command across processes"), "{out}");

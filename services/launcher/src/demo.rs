@@ -32,8 +32,10 @@ fn ensure_models(out: &mut dyn Write) -> Result<()> {
     Ok(())
 }
 
-/// A memory the Reasoner builds by driving seeded intersections (deployment mode: its
-/// decisions come from the evidence, as they do on the vehicle with the default model).
+/// The memory the Actor retrieves from: the file if it is whole, else the shipped memory
+/// imported into it, or (with `train_episodes` above 0) one the Reasoner builds by driving
+/// seeded intersections (deployment mode: its decisions come from the evidence, as they do on
+/// the vehicle with the default model).
 fn ensure_memory(memory: &Path, train_episodes: u64, seed: u64, out: &mut dyn Write) -> Result<()> {
     if let Ok(store) = MemoryStore::open_read_only(memory)
         && store.count().unwrap_or(0) > 0
@@ -44,6 +46,19 @@ fn ensure_memory(memory: &Path, train_episodes: u64, seed: u64, out: &mut dyn Wr
             "memory: {} ({} records)",
             memory.display(),
             store.count()?
+        )?;
+        return Ok(());
+    }
+    if train_episodes == 0 {
+        let shipped = evaluation::shipped_memory::ensure_shipped_memory()?;
+        evaluation::prepare_output(memory)?;
+        std::fs::copy(&shipped, memory)
+            .with_context(|| format!("copying the shipped memory to {}", memory.display()))?;
+        writeln!(
+            out,
+            "memory: the shipped memory ({} records), copied to {}",
+            MemoryStore::open_read_only(memory)?.count()?,
+            memory.display()
         )?;
         return Ok(());
     }
