@@ -61,6 +61,8 @@ pub struct Decision {
     pub embed_ns: Option<u64>,
     /// Time of the memory search itself (`None`: no search ran).
     pub retrieval_ns: Option<u64>,
+    /// What the search was asked and found (`None`: no search ran).
+    pub retrieval: Option<(ScenarioFeatures, memory_index::Retrieval)>,
 }
 
 /// The Actor: two-layer retrieval from the memory, with the experience embedding cached
@@ -97,6 +99,7 @@ impl<'m> Actor<'m> {
             record_id: None,
             embed_ns: None,
             retrieval_ns: None,
+            retrieval: None,
         };
         let text = belief.experience.text();
         if text != self.experience_text {
@@ -135,6 +138,7 @@ impl<'m> Actor<'m> {
         if let Ok(r) = result {
             decision.action = r.action;
             decision.record_id = r.record_id;
+            decision.retrieval = Some((features, r));
         }
         decision
     }

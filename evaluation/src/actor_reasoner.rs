@@ -120,6 +120,31 @@ impl ActorStats {
     }
 }
 
+/// One step of an Actor-Reasoner episode as the Actor saw and decided it (`eval --trace`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActorStep {
+    pub step: u32,
+    pub time_s: f64,
+    /// How far the AV has driven along its route, and its speed.
+    pub av_s_m: f64,
+    pub av_speed_mps: f64,
+    /// The human decided against (`None`: no conflict ahead).
+    pub opponent_id: Option<u32>,
+    /// The belief retrieved with: the landed verdict's, or General / Unknown before one.
+    pub style: Option<DrivingStyle>,
+    pub intent: Option<HvIntent>,
+    /// The query's scenario features and what layer 1 and 2 found.
+    pub features: Option<[f32; memory_index::features::SCENARIO_DIM]>,
+    pub record_id: Option<u64>,
+    pub scenario_distance: Option<f32>,
+    pub cosine: Option<f32>,
+    pub candidates: Option<u32>,
+    /// The action the memory gave, and the one taken (after the guard, if any).
+    pub retrieved: Option<MetaAction>,
+    pub action: MetaAction,
+    pub guard: Option<actor::GuardOverride>,
+}
+
 pub struct ActorReasoner<'a> {
     reasoner: &'a mut Reasoner,
     variant: Variant,
@@ -133,12 +158,20 @@ pub struct ActorReasoner<'a> {
     held_action: MetaAction,
     guard: Option<actor::GuardConfig>,
     pub stats: ActorStats,
+    /// Every step of the current episode, when tracing (see [`ActorReasoner::with_trace`]).
+    pub trace: Option<Vec<ActorStep>>,
 }
 
 impl<'a> ActorReasoner<'a> {
     /// Puts the kinematic guard (actor::guard) around the Actor's retrieved actions.
     pub fn with_guard(mut self, config: actor::GuardConfig) -> Self {
         self.guard = Some(config);
+        self
+    }
+
+    /// Records every step of each episode in [`ActorReasoner::trace`] (cleared at reset).
+    pub fn with_trace(mut self) -> Self {
+        self.trace = Some(Vec::new());
         self
     }
 
@@ -159,6 +192,7 @@ impl<'a> ActorReasoner<'a> {
             held_action: MetaAction::Idle,
             guard: None,
             stats: ActorStats::default(),
+            trace: None,
         }
     }
 
@@ -212,7 +246,7 @@ impl<'a> ActorReasoner<'a> {
         scene: &ipc_schema::SceneFrame,
         index: usize,
         opponent_id: u32,
-    ) -> MetaAction {
+    ) -> (actor::Decision, DrivingStyle, HvIntent) {
         let said = self.ears.latest(opponent_id);
         let (experience, style, intent) = match &self.current {
             Some(v) if v.hv_vehicle_id == opponent_id => (experience_of(v), v.style, v.intent),
@@ -247,7 +281,7 @@ impl<'a> ActorReasoner<'a> {
             self.stats.retrievals += 1;
             self.stats.fallbacks += u64::from(decision.record_id.is_none());
         }
-        decision.action
+        (decision, style, intent)
     }
 }
 
@@ -263,6 +297,9 @@ impl Policy for ActorReasoner<'_> {
         self.in_flight = None;
         self.actor.reset();
         self.held_action = MetaAction::Idle;
+        if let Some(trace) = &mut self.trace {
+            trace.clear();
+        }
     }
 
     fn act(&mut self, world: &World) -> AvCommand {
@@ -287,23 +324,55 @@ impl Policy for ActorReasoner<'_> {
         let _ = self.reasoner.observe(&scene);
         let opponent = world_model::opponent_of(&scene);
         self.run_reasoner(world, opponent.map(|(_, id)| id));
-        let action = match (self.variant, opponent) {
+        let mut step = ActorStep {
+            step: world.step_count(),
+            time_s: world.time_s(),
+            av_s_m: world.av().s_m,
+            av_speed_mps: world.av().speed_mps,
+            opponent_id: opponent.map(|(_, id)| id),
+            style: None,
+            intent: None,
+            features: None,
+            record_id: None,
+            scenario_distance: None,
+            cosine: None,
+            candidates: None,
+            retrieved: None,
+            action: NO_CONFLICT_ACTION,
+            guard: None,
+        };
+        step.action = match (self.variant, opponent) {
             (_, None) => NO_CONFLICT_ACTION,
             (Variant::ReasonerOnly, Some(_)) => self.held_action,
             (_, Some((index, id))) => {
-                let retrieved = self.retrieve(world, &scene, index, id);
+                let (decision, style, intent) = self.retrieve(world, &scene, index, id);
+                step.style = Some(style);
+                step.intent = Some(intent);
+                step.record_id = decision.record_id;
+                step.retrieved = Some(decision.action);
+                if let Some((features, r)) = decision.retrieval {
+                    step.features = Some(features.0);
+                    step.scenario_distance = Some(r.scenario_distance);
+                    step.cosine = Some(r.cosine);
+                    step.candidates = Some(r.candidates);
+                }
                 match &self.guard {
                     Some(config) => {
-                        let (action, changed) = actor::guard(&scene, retrieved, config);
+                        let (action, changed) = actor::guard(&scene, decision.action, config);
                         if let Some(why) = changed {
                             self.stats.guard_overrides[why as usize] += 1;
                         }
+                        step.guard = changed;
                         action
                     }
-                    None => retrieved,
+                    None => decision.action,
                 }
             }
         };
+        let action = step.action;
+        if let Some(trace) = &mut self.trace {
+            trace.push(step);
+        }
         AvCommand::Meta(action)
     }
 }

@@ -34,6 +34,18 @@ pub struct AgentOptions {
     /// Episodes run in parallel on this many workers, each with a Reasoner of its own (with a
     /// measured latency, calls then share the cores and take longer than alone).
     pub workers: usize,
+    /// Append every step of every Actor-Reasoner episode to this JSON lines file.
+    pub trace: Option<PathBuf>,
+}
+
+/// A line of the trace file: one step of one episode.
+#[derive(serde::Serialize)]
+struct TraceLine<'a> {
+    scenario: ScenarioKind,
+    policy: &'a str,
+    episode: u64,
+    #[serde(flatten)]
+    step: &'a crate::ActorStep,
 }
 
 /// What an Actor-Reasoner row adds to the summary table.
@@ -83,6 +95,7 @@ pub struct AgentSetup {
     latency: ReasonerLatency,
     hv_count: usize,
     guard: Option<actor::GuardConfig>,
+    trace: Option<PathBuf>,
 }
 
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
@@ -136,6 +149,10 @@ impl AgentSetup {
                 ..ReasonerSpec::deployment()
             })
         };
+        if let Some(path) = &args.trace {
+            // A new trace per run (the groups append to it), and an unwritable path fails now.
+            std::fs::File::create(path).map_err(EvalError::io(path))?;
+        }
         let workers = args.workers.max(1);
         let reasoners = |wanted: bool, mode: ReasonerMode| -> Result<Vec<Reasoner>> {
             if !wanted {
@@ -156,6 +173,7 @@ impl AgentSetup {
             latency,
             hv_count,
             guard: args.guard.then(actor::GuardConfig::default),
+            trace: args.trace.clone(),
         })
     }
 
@@ -215,6 +233,7 @@ impl AgentSetup {
             seed,
             config,
             on_episode,
+            trace: self.trace.is_some(),
         };
         let done: Vec<WorkerRun> = reasoners[..workers]
             .par_iter_mut()
@@ -224,12 +243,18 @@ impl AgentSetup {
         let mut numbered = Vec::with_capacity(episodes as usize);
         let mut stats = crate::ActorStats::default();
         let mut score = VerdictScore::default();
+        let mut traces = Vec::new();
         for run in done {
+            traces.extend(run.traces);
             numbered.extend(run.records);
             stats.merge(run.stats);
             score.merge(&run.score);
         }
         numbered.sort_by_key(|(episode, _)| *episode);
+        if let Some(path) = &self.trace {
+            traces.sort_by_key(|(episode, _)| *episode);
+            write_trace(path, scenario, variant.as_str(), &traces)?;
+        }
         let records = numbered.into_iter().map(|(_, r)| r).collect();
         let report = AgentReport::of(scenario, variant, episodes, &stats, &score);
         Ok((records, report))
@@ -249,6 +274,38 @@ struct WorkerPlan<'a> {
     seed: u64,
     config: &'a WorldConfig,
     on_episode: &'a (dyn Fn() + Sync),
+    trace: bool,
+}
+
+/// Appends the steps of a group's episodes to the trace file.
+fn write_trace(
+    path: &std::path::Path,
+    scenario: ScenarioKind,
+    policy: &str,
+    traces: &[(u64, Vec<crate::ActorStep>)],
+) -> Result<()> {
+    use std::io::Write;
+    let io = |e: std::io::Error| EvalError::io(path)(e);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io)?;
+    let mut out = std::io::BufWriter::new(file);
+    for (episode, steps) in traces {
+        for step in steps {
+            let line = TraceLine {
+                scenario,
+                policy,
+                episode: *episode,
+                step,
+            };
+            let json =
+                serde_json::to_string(&line).map_err(|e| EvalError::invalid(e.to_string()))?;
+            writeln!(out, "{json}").map_err(io)?;
+        }
+    }
+    out.flush().map_err(io)
 }
 
 /// A worker's episodes (numbered), its counts and its verdicts' scores.
@@ -256,6 +313,7 @@ struct WorkerRun {
     records: Vec<(u64, EpisodeRecord)>,
     stats: crate::ActorStats,
     score: VerdictScore,
+    traces: Vec<(u64, Vec<crate::ActorStep>)>,
 }
 
 impl WorkerPlan<'_> {
@@ -264,6 +322,10 @@ impl WorkerPlan<'_> {
         if let Some(config) = self.guard {
             policy = policy.with_guard(config);
         }
+        if self.trace {
+            policy = policy.with_trace();
+        }
+        let mut traces = Vec::new();
         let mut records = Vec::new();
         let mut score = VerdictScore::default();
         for episode in (first..self.episodes).step_by(self.workers as usize) {
@@ -297,6 +359,9 @@ impl WorkerPlan<'_> {
             let overrides_after: u64 = policy.stats.guard_overrides.iter().sum();
             policy.stats.guard_override_episodes += u64::from(overrides_after > overrides_before);
             score.add(&policy.stats.verdicts, &spec, &run.record);
+            if let Some(steps) = &mut policy.trace {
+                traces.push((episode, std::mem::take(steps)));
+            }
             records.push((episode, run.record));
             (self.on_episode)();
         }
@@ -305,6 +370,7 @@ impl WorkerPlan<'_> {
             records,
             stats: std::mem::take(&mut policy.stats),
             score,
+            traces,
         })
     }
 }

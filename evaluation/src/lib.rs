@@ -41,7 +41,7 @@ pub mod training_episode;
 
 pub use error::{EvalError, prepare_output};
 
-pub use actor_reasoner::{ActorReasoner, ActorStats, ReasonerLatency, Variant};
+pub use actor_reasoner::{ActorReasoner, ActorStats, ActorStep, ReasonerLatency, Variant};
 pub use reasoner_driver::{DriverStats, ReasonerDriver};
 pub use train::{
     TrainError, TrainLock, TrainOptions, TrainProgress, TrainTotals, TrainWorker, train,

@@ -117,6 +117,11 @@ pub struct AgentArgs {
     /// cores and take longer than one alone: use 1 to measure a call's latency unloaded.
     #[arg(long)]
     pub workers: Option<usize>,
+    /// Write every step of every Actor-Reasoner episode to this JSON lines file: the AV's
+    /// progress and speed, the belief, the query's features, the record retrieved, the
+    /// action taken and any guard override (for finding out why an episode failed).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
 }
 
 impl AgentArgs {
@@ -135,6 +140,7 @@ impl AgentArgs {
             ehmi: self.ehmi,
             humans,
             workers: self.workers.unwrap_or_else(rayon::current_num_threads),
+            trace: self.trace.clone(),
         }
     }
 }

@@ -637,6 +637,29 @@ fn understand_reads_misleading_keywords_and_keeps_its_model_safely() {
 
 /// The whole loop on a small scale: train a memory, evaluate the Actor-Reasoner beside the
 /// baselines into a results directory, and report from it.
+/// One line per step of each Actor-Reasoner episode, in order, and wherever the AV met a
+/// human the action the memory gave beside the one taken.
+fn assert_trace_has_every_step(path: &std::path::Path, episodes: u64) {
+    let text = std::fs::read_to_string(path).expect("trace written");
+    let mut steps_of: Vec<Vec<u64>> = vec![Vec::new(); episodes as usize];
+    for line in text.lines() {
+        let step: serde_json::Value = serde_json::from_str(line).expect("a JSON line");
+        assert_eq!(step["policy"], "actor-reasoner", "{line}");
+        assert_eq!(step["scenario"], "intersection", "{line}");
+        let episode = step["episode"].as_u64().expect("episode");
+        steps_of[episode as usize].push(step["step"].as_u64().expect("step"));
+        if !step["opponent_id"].is_null() {
+            assert!(!step["retrieved"].is_null(), "{line}");
+        }
+    }
+    for (episode, steps) in steps_of.iter().enumerate() {
+        assert!(!steps.is_empty(), "episode {episode} has no steps");
+        let first = steps[0];
+        let expected: Vec<u64> = (first..first + steps.len() as u64).collect();
+        assert_eq!(steps, &expected, "episode {episode}: steps out of order");
+    }
+}
+
 #[test]
 fn train_eval_and_report_on_a_small_scale() {
     let dir = scratch("report");
@@ -644,6 +667,7 @@ fn train_eval_and_report_on_a_small_scale() {
     let results = dir.join("results");
     let memory_arg = memory.to_str().expect("utf-8 path");
     let results_arg = results.to_str().expect("utf-8 path");
+    let trace = dir.join("trace.jsonl");
     let trained = succeeds(cli().args([
         "train",
         "--scenario",
@@ -677,8 +701,11 @@ fn train_eval_and_report_on_a_small_scale() {
         results_arg,
         "--name",
         "small",
+        "--trace",
+        trace.to_str().expect("utf-8 path"),
         "--quiet",
     ]));
+    assert_trace_has_every_step(&trace, 2);
     // The humans spoke held-out phrasings; how the Reasoner understood them is counted.
     assert!(
         evaluated.contains("words understood (reversed)"),

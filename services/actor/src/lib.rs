@@ -120,7 +120,8 @@ struct Counts {
     acted: u64,
     stale: u64,
     fallbacks: u64,
-    guarded: u64,
+    /// Commands the guard changed, by why (yield, defer braking, go: `GuardOverride`'s order).
+    guarded: [u64; 3],
 }
 
 /// The belief about `hv` in `held`: rebuilt only with a new verdict or new words, not on every
@@ -204,7 +205,9 @@ impl Tick<'_> {
         let action = match &self.guard {
             Some(g) => {
                 let (action, changed) = actor::guard(scene, decision.action, g);
-                self.counts.guarded += u64::from(changed.is_some());
+                if let Some(why) = changed {
+                    self.counts.guarded[why as usize] += 1;
+                }
                 action
             }
             None => decision.action,
@@ -234,9 +237,12 @@ impl Tick<'_> {
             ),
         };
         let c = &self.counts;
+        let [yielded, deferred, went] = c.guarded;
+        let guarded = yielded + deferred + went;
+        let share = 100.0 * guarded as f64 / c.acted.max(1) as f64;
         format!(
-            "{} commands ({} fallback, {} changed by the guard, {} stale scenes skipped), last {}; {reasoner}",
-            c.acted, c.fallbacks, c.guarded, c.stale, self.last_action
+            "{} commands ({} fallback, {guarded} changed by the guard = {share:.1} %: yield {yielded}, defer braking {deferred}, go {went}; {} stale scenes skipped), last {}; {reasoner}",
+            c.acted, c.fallbacks, c.stale, self.last_action
         )
     }
 }
