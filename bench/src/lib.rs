@@ -3,6 +3,7 @@
 //! against HNSW ([`retrieval`]), the models' speed ([`models`]), the Reasoner's verdict latency
 //! ([`reasoner_latency`]). The numbers in docs/BENCHMARKS.md come from these.
 
+mod concatenated;
 pub mod models;
 pub mod reasoner_latency;
 pub mod retrieval;

@@ -23,6 +23,8 @@ pub struct RetrievalOptions {
     pub store_up_to: usize,
     /// Also build and measure an HNSW index for layer 1 up to this block size.
     pub hnsw_up_to: usize,
+    /// Also measure the no-two-layer search, exact and through HNSW, up to this block size.
+    pub concatenated_up_to: usize,
     /// Also write the retrieval rows as JSON here (`report` reads DIR/bench-retrieval.json).
     pub json: Option<PathBuf>,
     /// The command line that asked, for the JSON file.
@@ -70,12 +72,12 @@ fn feature_pool(seed: u64) -> Result<Vec<memory_index::ScenarioFeatures>> {
     Ok(pool)
 }
 
-struct Synthetic {
-    next: u64,
+pub(crate) struct Synthetic {
+    pub(crate) next: u64,
 }
 
 impl Synthetic {
-    fn u64(&mut self) -> u64 {
+    pub(crate) fn u64(&mut self) -> u64 {
         sim::rng::splitmix64(&mut self.next)
     }
     fn unit(&mut self) -> f32 {
@@ -83,7 +85,7 @@ impl Synthetic {
     }
 }
 
-fn synthetic_memory(
+pub(crate) fn synthetic_memory(
     pool: &[memory_index::ScenarioFeatures],
     experiences: &[(memory_index::Experience, Vec<f32>)],
     per_block: usize,
@@ -361,7 +363,8 @@ pub fn run_retrieval(args: &RetrievalOptions, out: &mut dyn Write) -> Result<()>
         write_rows_json(path, &args.command, json_rows, out)?;
     }
     hnsw_comparison(args, &pool, &experiences, out)?;
-    write_build_rows(&build_rows, out)
+    write_build_rows(&build_rows, out)?;
+    crate::concatenated::concatenated_comparison(args, &pool, &experiences, out)
 }
 
 /// One memory size's build and storage costs, and the p50 of each retrieval mode.

@@ -10,14 +10,28 @@
 //! |---|---|---|---|
 //! | 0 | instruction sign: -1 yield, 0 none, +1 rush | - | - |
 //! | 1 | AV distance to the conflict point | m | [-50, 150] |
-//! | 2 | delta TTCP = TTCP_HV - TTCP_AV (positive: AV first) | s | [-20, 20] |
+//! | 2 | delta TTCP = TTCP_HV - the AV's earliest arrival (positive: AV first) | s | [-20, 20] |
 //! | 3 | AV minus HV distance to the conflict point | m | [-150, 150] |
 //! | 4 | AV minus HV speed | m/s | [-30, 30] |
+//!
+//! The reference times both vehicles at their current acceleration, so an AV that brakes "never
+//! arrives" and one at standstill the same: the query of a braking AV reads "the human goes
+//! first", the memory answers SLOWER again, and the AV stays stopped after the human has waved it
+//! through. Here the AV's time is its earliest arrival (FASTER's acceleration up to its speed
+//! limit), which depends on where the AV is and how fast it goes, not on what it just chose; the
+//! human's stays the reference's ([`FEATURES_VERSION`] 2).
 
-use ipc_schema::{ConflictKind, HvIntent, SceneFrame, SchemaError};
+use ipc_schema::{ConflictKind, HvIntent, MetaAction, SceneFrame, SchemaError};
 use serde::{Deserialize, Serialize};
 
 pub const SCENARIO_DIM: usize = 5;
+/// The definition of the features a memory's records hold: 1 the reference's delta TTCP (each
+/// vehicle at its current acceleration), 2 the AV's earliest arrival. Records of another
+/// version describe other states and are not retrieved against.
+pub const FEATURES_VERSION: u32 = 2;
+/// The speed the AV's earliest arrival accelerates up to: the simulator's AV speed limit
+/// (`sim::WorldConfig::av_speed_limit_mps` by default); an AV already faster keeps its speed.
+pub const EARLIEST_ARRIVAL_SPEED_CAP_MPS: f64 = 8.0;
 /// The reference's weights of the weighted Manhattan distance.
 pub const REFERENCE_WEIGHTS: [f32; SCENARIO_DIM] = [10.0, 1.0, 1.0, 1.0, 1.0];
 const CLIP: [(f32, f32); SCENARIO_DIM] = [
@@ -52,6 +66,24 @@ pub fn instruction_sign(intent: HvIntent) -> f32 {
     }
 }
 
+/// When the AV can reach a point `distance_m` ahead at the earliest: accelerating at FASTER's
+/// rate from `speed_mps` up to [`EARLIEST_ARRIVAL_SPEED_CAP_MPS`] (0 once past it).
+pub fn earliest_arrival_s(distance_m: f64, speed_mps: f64) -> f64 {
+    if distance_m <= 0.0 {
+        return 0.0;
+    }
+    let v = speed_mps.max(0.0);
+    let a = MetaAction::Faster.acceleration_mps2();
+    let cap = EARLIEST_ARRIVAL_SPEED_CAP_MPS.max(v);
+    let t_cap = (cap - v) / a;
+    let d_cap = v * t_cap + 0.5 * a * t_cap * t_cap;
+    if d_cap >= distance_m {
+        (-v + (v * v + 2.0 * a * distance_m).sqrt()) / a
+    } else {
+        t_cap + (distance_m - d_cap) / cap
+    }
+}
+
 impl ScenarioFeatures {
     /// Features of the AV against `scene.others()[opponent]`.
     pub fn from_scene(
@@ -76,7 +108,11 @@ impl ScenarioFeatures {
                 "av_distance_to_conflict_m",
                 conflict.ego_distance_to_conflict_m,
             ),
-            ("delta_ttcp_s", conflict.delta_ttcp_s),
+            (
+                "delta_ttcp_s",
+                conflict.other_ttcp_s
+                    - earliest_arrival_s(conflict.ego_distance_to_conflict_m, scene.ego.speed_mps),
+            ),
             (
                 "av_minus_hv_distance_to_conflict_m",
                 conflict.ego_distance_to_conflict_m - conflict.other_distance_to_conflict_m,
@@ -109,5 +145,24 @@ impl ScenarioFeatures {
 
     pub fn is_finite(&self) -> bool {
         self.0.iter().all(|x| x.is_finite())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_earliest_arrival_accelerates_at_faster_up_to_the_cap() {
+        // From standstill: 16 m at 2 m/s^2 is 4 s (reached at 8 m/s, the cap).
+        assert!((earliest_arrival_s(16.0, 0.0) - 4.0).abs() < 1e-9);
+        // At the cap: distance over speed.
+        assert!((earliest_arrival_s(80.0, 8.0) - 10.0).abs() < 1e-9);
+        // 4 m/s, 40 m: 2 s to reach 8 m/s over 12 m, then 28 m at 8 m/s.
+        assert!((earliest_arrival_s(40.0, 4.0) - 5.5).abs() < 1e-9);
+        // Faster than the cap: keeps its speed.
+        assert!((earliest_arrival_s(50.0, 10.0) - 5.0).abs() < 1e-9);
+        assert_eq!(earliest_arrival_s(-3.0, 5.0), 0.0);
+        assert!(earliest_arrival_s(1e6, 0.0).is_finite());
     }
 }

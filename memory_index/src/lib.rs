@@ -5,6 +5,7 @@
 //! - [`record`]: experience E, action, provenance.
 //! - [`kdtree`]: exact, allocation-free layer-1 search (k nearest within a weighted-Manhattan
 //!   radius).
+//! - [`ann`]: HNSW for the concatenated ablation on large blocks (feature `hnsw`).
 //! - [`memory`]: blocks per (scenario kind, style), two-layer retrieval and the paper's two
 //!   ablations as modes of the same code.
 //! - [`store`]: the SQLite file (WAL, checksummed rows, versioned schema).
@@ -14,6 +15,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod ann;
 pub mod features;
 pub mod insertion;
 pub mod kdtree;
@@ -23,6 +25,7 @@ mod row_codec;
 mod schema;
 pub mod shipped;
 pub mod store;
+mod store_error;
 pub mod transfer;
 
 pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};

@@ -1,5 +1,6 @@
 //! The in-memory Actor memory: blocks per (scenario kind, style) and two-layer retrieval.
 
+use crate::ann::{HNSW_MIN_BLOCK_RECORDS, HnswParams};
 use crate::features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 use crate::kdtree::{Candidates, KdTree, MAX_CANDIDATES, Point};
 use crate::record::{MemoryRecord, NewRecord, normalise};
@@ -30,6 +31,15 @@ pub struct RetrievalConfig {
     pub empty_rule: EmptyLayerRule,
     /// Weight of the scenario part against the unit embedding in the concatenated ablation.
     pub concatenated_scenario_scale: f32,
+    /// Concatenated searches of blocks this large go through HNSW, smaller ones are exact.
+    #[serde(default = "default_hnsw_min_block_records")]
+    pub hnsw_min_block_records: usize,
+    #[serde(default)]
+    pub hnsw: HnswParams,
+}
+
+fn default_hnsw_min_block_records() -> usize {
+    HNSW_MIN_BLOCK_RECORDS
 }
 
 impl Default for RetrievalConfig {
@@ -40,6 +50,8 @@ impl Default for RetrievalConfig {
             max_candidates: 10,
             empty_rule: EmptyLayerRule::Slower,
             concatenated_scenario_scale: 1.0 / 20.0,
+            hnsw_min_block_records: HNSW_MIN_BLOCK_RECORDS,
+            hnsw: HnswParams::default(),
         }
     }
 }
@@ -99,6 +111,9 @@ struct Block {
     /// For the concatenated ablation: 1 / |[weighted scenario * scale, embedding]| per slot
     /// (the rows themselves are never stored: the embedding is shared per experience).
     concatenated_inverse_norm: Vec<f32>,
+    /// HNSW over the concatenated rows, built by the first search that needs it.
+    #[cfg(feature = "hnsw")]
+    concatenated_index: std::sync::OnceLock<std::sync::Arc<crate::ann::UnitIndex>>,
 }
 
 const KINDS: usize = 3;
@@ -237,6 +252,12 @@ impl Memory {
         self.rebuild();
     }
 
+    /// Retrieves with `config` from now on (the indexes are built again).
+    pub fn set_config(&mut self, config: RetrievalConfig) {
+        self.config = config;
+        self.rebuild();
+    }
+
     /// Rebuilds every block's indexes from the records.
     pub fn rebuild(&mut self) {
         let mut blocks = vec![Block::default(); KINDS * STYLE_SLOTS];
@@ -272,8 +293,9 @@ impl Memory {
         self.blocks = blocks;
     }
 
-    /// Finds the action for `query`. Allocation-free; `linear` scans instead of using the tree
-    /// (same answer, the reference for tests and benchmarks).
+    /// Finds the action for `query`. Allocation-free but for the concatenated ablation through
+    /// HNSW; `linear` scans instead of using the tree or HNSW
+    /// (the exact answer, the reference for tests and benchmarks).
     pub fn retrieve(
         &self,
         query: &Query,
@@ -311,7 +333,7 @@ impl Memory {
         }
         let weighted = query.features.weighted(&self.config.weights);
         if mode == RetrievalMode::Concatenated {
-            return Ok(self.concatenated_search(block, key, query));
+            return Ok(self.concatenated_search(block, key, query, linear));
         }
         let mut candidates = Candidates::new(self.config.max_candidates.min(MAX_CANDIDATES));
         let search = |radius: f32, out: &mut Candidates| {
@@ -354,7 +376,77 @@ impl Memory {
         })
     }
 
-    fn concatenated_search(&self, block: &Block, key: BlockKey, query: &Query) -> Retrieval {
+    /// The unit row `[weighted S * scale, embedding]` of the record in `slot` of `block`.
+    #[cfg(feature = "hnsw")]
+    fn concatenated_row(&self, block: &Block, slot: usize) -> Vec<f32> {
+        let record = &self.records[block.records[slot] as usize];
+        let inverse_norm = block.concatenated_inverse_norm[slot];
+        self.concatenated_vector(&record.features, self.embedding(record.experience_index))
+            .into_iter()
+            .map(|x| x * inverse_norm)
+            .collect()
+    }
+
+    /// `[weighted S * scale, embedding]`, not normalised.
+    #[cfg(feature = "hnsw")]
+    fn concatenated_vector(&self, features: &ScenarioFeatures, embedding: &[f32]) -> Vec<f32> {
+        let scale = self.config.concatenated_scenario_scale;
+        let weighted = features.weighted(&self.config.weights);
+        weighted
+            .iter()
+            .map(|x| x * scale)
+            .chain(embedding.iter().copied())
+            .collect()
+    }
+
+    /// The block's HNSW index, built on first use.
+    #[cfg(feature = "hnsw")]
+    fn concatenated_index<'b>(&self, block: &'b Block) -> &'b crate::ann::UnitIndex {
+        block.concatenated_index.get_or_init(|| {
+            let rows: Vec<Vec<f32>> = (0..block.records.len())
+                .map(|slot| self.concatenated_row(block, slot))
+                .collect();
+            tracing::info!(
+                records = rows.len(),
+                "building the HNSW index of a memory block for concatenated retrieval"
+            );
+            std::sync::Arc::new(crate::ann::UnitIndex::build(&rows, self.config.hnsw))
+        })
+    }
+
+    /// The best slot and cosine by HNSW, for blocks at the configured size (`None`: search
+    /// exactly).
+    #[cfg(feature = "hnsw")]
+    fn approximate_best(
+        &self,
+        block: &Block,
+        query: &Query,
+        inverse_query_norm: f32,
+        linear: bool,
+    ) -> Option<(usize, f32)> {
+        if linear || block.records.len() < self.config.hnsw_min_block_records {
+            return None;
+        }
+        let unit_query: Vec<f32> = self
+            .concatenated_vector(&query.features, query.experience_embedding)
+            .into_iter()
+            .map(|x| x * inverse_query_norm)
+            .collect();
+        self.concatenated_index(block).best(&unit_query)
+    }
+
+    #[cfg(not(feature = "hnsw"))]
+    fn approximate_best(&self, _: &Block, _: &Query, _: f32, _: bool) -> Option<(usize, f32)> {
+        None
+    }
+
+    fn concatenated_search(
+        &self,
+        block: &Block,
+        key: BlockKey,
+        query: &Query,
+        linear: bool,
+    ) -> Retrieval {
         let scale = self.config.concatenated_scenario_scale;
         let weighted = query.features.weighted(&self.config.weights);
         let embedding = query.experience_embedding;
@@ -363,28 +455,32 @@ impl Memory {
             / (scenario_part + dot(embedding, embedding))
                 .sqrt()
                 .max(1e-12);
-        let mut best = (f32::NEG_INFINITY, 0usize);
-        for (slot, &position) in block.records.iter().enumerate() {
-            let record = &self.records[position as usize];
-            let row = record.features.weighted(&self.config.weights);
-            let mut d = 0.0;
-            for k in 0..SCENARIO_DIM {
-                d += row[k] * weighted[k] * scale * scale;
+        let found = self.approximate_best(block, query, inverse_query_norm, linear);
+        let (slot, cosine) = found.unwrap_or_else(|| {
+            let mut best = (0usize, f32::NEG_INFINITY);
+            for (slot, &position) in block.records.iter().enumerate() {
+                let record = &self.records[position as usize];
+                let row = record.features.weighted(&self.config.weights);
+                let mut d = 0.0;
+                for k in 0..SCENARIO_DIM {
+                    d += row[k] * weighted[k] * scale * scale;
+                }
+                d += dot(self.embedding(record.experience_index), embedding);
+                let cosine = d * block.concatenated_inverse_norm[slot] * inverse_query_norm;
+                if cosine > best.1 {
+                    best = (slot, cosine);
+                }
             }
-            d += dot(self.embedding(record.experience_index), embedding);
-            let cosine = d * block.concatenated_inverse_norm[slot] * inverse_query_norm;
-            if cosine > best.0 {
-                best = (cosine, slot);
-            }
-        }
-        let record = &self.records[block.records[best.1] as usize];
+            best
+        });
+        let record = &self.records[block.records[slot] as usize];
         Retrieval {
             action: record.action,
             record_id: Some(record.id),
             scenario_distance: record
                 .features
                 .distance(&query.features, &self.config.weights),
-            cosine: best.0,
+            cosine,
             candidates: block.records.len() as u32,
             block: key,
         }

@@ -142,8 +142,16 @@ pub struct RecordJson {
     /// Ignored on import (the store assigns ids).
     #[serde(default)]
     pub id: Option<u64>,
+    /// The definition its features follow ([`crate::features::FEATURES_VERSION`]); lines
+    /// written before the field existed hold the reference's, version 1.
+    #[serde(default = "reference_features_version")]
+    pub features_version: u32,
     #[serde(flatten)]
     pub record: NewRecord,
+}
+
+fn reference_features_version() -> u32 {
+    1
 }
 
 /// Normalises `v` in place; false if it has no length or is not finite.

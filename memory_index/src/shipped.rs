@@ -8,11 +8,11 @@ use std::path::Path;
 
 pub const SHIPPED_MEMORY: &[u8] = include_bytes!("../shipped/memory.jsonl.gz");
 /// SHA-256 of [`SHIPPED_MEMORY`].
-pub const SHIPPED_SHA256: &str = "d4c95f45c64cba6a9e090e40f75dfbecfe84f2ac8b964f705e4572dda04c9c90";
+pub const SHIPPED_SHA256: &str = "6771eaac10c8ad72103915058f88a60b480c6c66d11deb7c50df3650ac2c14b5";
 /// How the shipped memory was made (docs/MEMORY.md).
-pub const SHIPPED_RECIPE: &str = "actor-reasoner train --memory M --episodes 300 --weights f32 --workers 1 \
-(seed 1: 900 episodes, every scenario and human count, both populations, the envelope, two Actor rounds, reflection), \
-then actor-reasoner memory export M --out memory_index/shipped/memory.jsonl.gz --compact";
+pub const SHIPPED_RECIPE: &str = "actor-reasoner train --memory M --episodes 300 --weights f32 --workers 2 \
+(seed 1: 900 episodes, every scenario and human count, both populations, the envelope, two Actor rounds, reflection; \
+scenario features version 2), then actor-reasoner memory export M --out memory_index/shipped/memory.jsonl.gz --compact";
 
 #[derive(Debug, thiserror::Error)]
 pub enum ShippedError {

@@ -14,49 +14,24 @@
 //!   at open, so a flipped byte or a truncated file is an error naming the file, never a panic
 //!   or a silently smaller memory.
 
-use crate::features::{SCENARIO_DIM, ScenarioFeatures};
+use crate::features::{FEATURES_VERSION, SCENARIO_DIM, ScenarioFeatures};
 use crate::memory::{Memory, RetrievalConfig};
 use crate::record::{Experience, NewRecord, Provenance};
 use crate::row_codec::{RecordRow, bytes_f32, experience_crc, f32_bytes};
 use crate::schema::{SCHEMA, UPGRADE_1_TO_2, UPGRADE_2_TO_3};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction, ScenarioKind};
-use rusqlite::{Connection, OpenFlags, params};
+use rusqlite::{Connection, OpenFlags, OptionalExtension, params};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+
+pub use crate::store_error::StoreError;
+use crate::store_error::classify;
 
 /// "ARME": Actor-Reasoner MEmory.
 pub const APPLICATION_ID: i32 = 0x4152_4D45;
 pub const SCHEMA_VERSION: i32 = 3;
 /// The oldest schema this build still reads.
 pub const OLDEST_READABLE_VERSION: i32 = 1;
-
-#[derive(Debug, thiserror::Error)]
-pub enum StoreError {
-    #[error("{path}: no such memory file")]
-    Missing { path: PathBuf },
-    #[error("{path}: already exists; refusing to overwrite it")]
-    Exists { path: PathBuf },
-    #[error("{path}: not an Actor-Reasoner memory file ({reason})")]
-    NotAMemory { path: PathBuf, reason: String },
-    #[error(
-        "{path}: memory schema version {found}, this build reads versions {OLDEST_READABLE_VERSION} to {supported}"
-    )]
-    UnsupportedVersion {
-        path: PathBuf,
-        found: i32,
-        supported: i32,
-    },
-    #[error("{path}: corrupt memory file: {detail}")]
-    Corrupt { path: PathBuf, detail: String },
-    #[error("{path}: record rejected: {detail}")]
-    BadRecord { path: PathBuf, detail: String },
-    #[error("{path}: {source}")]
-    Sqlite {
-        path: PathBuf,
-        #[source]
-        source: rusqlite::Error,
-    },
-}
 
 pub struct MemoryStore {
     conn: Connection,
@@ -65,6 +40,8 @@ pub struct MemoryStore {
     experience_ids: HashMap<String, i64>,
     /// The file's schema version (an old file opened read-only stays old).
     version: i32,
+    /// The definition its records' scenario features follow (`features::FEATURES_VERSION`).
+    features_version: u32,
 }
 
 impl MemoryStore {
@@ -90,6 +67,10 @@ impl MemoryStore {
                 "INSERT INTO meta (key, value) VALUES ('embedding_dim', ?1)",
                 params![dim.to_string()],
             )?;
+            conn.execute(
+                "INSERT INTO meta (key, value) VALUES ('scenario_features', ?1)",
+                params![FEATURES_VERSION.to_string()],
+            )?;
             Ok(())
         };
         setup().map_err(|e| classify(path, e))?;
@@ -99,6 +80,7 @@ impl MemoryStore {
             dim,
             experience_ids: HashMap::new(),
             version: SCHEMA_VERSION,
+            features_version: FEATURES_VERSION,
         })
     }
 
@@ -121,6 +103,7 @@ impl MemoryStore {
     pub fn open_or_create(path: &Path, dim: usize) -> Result<Self, StoreError> {
         if path.exists() {
             let store = Self::open(path)?;
+            store.check_features_version()?;
             if store.dim != dim {
                 return Err(StoreError::BadRecord {
                     path: path.to_path_buf(),
@@ -203,12 +186,29 @@ impl MemoryStore {
             path: path.to_path_buf(),
             detail: format!("embedding_dim is {dim_text:?}"),
         })?;
+        // Files written before the key existed hold the reference's features.
+        let features_text: Option<String> = conn
+            .query_row(
+                "SELECT value FROM meta WHERE key = 'scenario_features'",
+                [],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| classify(path, e))?;
+        let features_version = match features_text {
+            None => 1,
+            Some(text) => text.parse::<u32>().map_err(|_| StoreError::Corrupt {
+                path: path.to_path_buf(),
+                detail: format!("scenario_features is {text:?}"),
+            })?,
+        };
         let mut store = Self {
             conn,
             path: path.to_path_buf(),
             dim,
             experience_ids: HashMap::new(),
             version,
+            features_version,
         };
         store.experience_ids = {
             let mut stmt = store
@@ -226,6 +226,22 @@ impl MemoryStore {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The definition the file's scenario features follow.
+    pub fn features_version(&self) -> u32 {
+        self.features_version
+    }
+
+    fn check_features_version(&self) -> Result<(), StoreError> {
+        if self.features_version == FEATURES_VERSION {
+            return Ok(());
+        }
+        Err(StoreError::FeaturesVersion {
+            path: self.path.clone(),
+            found: self.features_version,
+            expected: FEATURES_VERSION,
+        })
     }
 
     pub fn dim(&self) -> usize {
@@ -389,6 +405,7 @@ impl MemoryStore {
 
     /// Reads every record, checks it, and builds the in-memory indexes.
     pub fn load(&self, config: RetrievalConfig) -> Result<Memory, StoreError> {
+        self.check_features_version()?;
         let embeddings = self.load_embeddings()?;
         let mut memory = Memory::new(self.dim, config);
         let said_intent_column = if self.version >= 2 {
@@ -547,33 +564,5 @@ impl MemoryStore {
             },
         };
         Ok((id, record))
-    }
-}
-
-/// Turns SQLite's answers about a bad file into errors that say so.
-fn classify(path: &Path, source: rusqlite::Error) -> StoreError {
-    use rusqlite::ErrorCode;
-    if let rusqlite::Error::SqliteFailure(e, ref message) = source {
-        match e.code {
-            ErrorCode::NotADatabase => {
-                return StoreError::NotAMemory {
-                    path: path.to_path_buf(),
-                    reason: "not an SQLite database".into(),
-                };
-            }
-            ErrorCode::DatabaseCorrupt => {
-                return StoreError::Corrupt {
-                    path: path.to_path_buf(),
-                    detail: message
-                        .clone()
-                        .unwrap_or_else(|| "database disk image is malformed".into()),
-                };
-            }
-            _ => {}
-        }
-    }
-    StoreError::Sqlite {
-        path: path.to_path_buf(),
-        source,
     }
 }

@@ -1,6 +1,7 @@
 //! A memory as JSON lines (one [`RecordJson`] per line, embedding included): what `memory
 //! export` writes and `memory import` reads, to move records between files and versions.
 
+use crate::features::FEATURES_VERSION;
 use crate::record::{NewRecord, RecordJson};
 use crate::store::{MemoryStore, StoreError};
 use crate::{Memory, RetrievalConfig};
@@ -66,6 +67,7 @@ fn write_lines(memory: &Memory, w: &mut impl Write, embeddings: bool) -> std::io
         }
         let line = RecordJson {
             id: Some(r.id),
+            features_version: FEATURES_VERSION,
             record,
         };
         serde_json::to_writer(&mut *w, &line)?;
@@ -127,6 +129,19 @@ pub fn import_records(
     }
 }
 
+/// One JSON line's record, if it is one and its features follow this build's definition.
+fn parse_line(line: &str) -> Result<NewRecord, String> {
+    let record: RecordJson = serde_json::from_str(line).map_err(|e| e.to_string())?;
+    if record.features_version != FEATURES_VERSION {
+        return Err(format!(
+            "scenario features of version {}, this build computes version {FEATURES_VERSION}: \
+             the record describes another state; train a new memory",
+            record.features_version
+        ));
+    }
+    Ok(record.record)
+}
+
 fn import_lines(
     input: impl BufRead,
     from: &Path,
@@ -169,13 +184,11 @@ fn import_lines(
         if line.trim().is_empty() {
             continue;
         }
-        let record: RecordJson =
-            serde_json::from_str(&line).map_err(|e| TransferError::BadLine {
-                path: from.to_path_buf(),
-                line: line_no + 1,
-                detail: e.to_string(),
-            })?;
-        let mut record = record.record;
+        let mut record = parse_line(&line).map_err(|detail| TransferError::BadLine {
+            path: from.to_path_buf(),
+            line: line_no + 1,
+            detail,
+        })?;
         if record.embedding.is_empty() {
             let bad = |detail: String| TransferError::BadLine {
                 path: from.to_path_buf(),

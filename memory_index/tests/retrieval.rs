@@ -427,3 +427,42 @@ fn insertion_filter_follows_the_reference_rule() {
             .is_empty()
     );
 }
+
+#[test]
+fn concatenated_retrieval_through_hnsw_finds_the_exact_best_in_99_percent_of_queries() {
+    let mut memory = build(6_000, false, 23);
+    memory.set_config(RetrievalConfig {
+        hnsw_min_block_records: 0,
+        ..RetrievalConfig::default()
+    });
+    let mut g = Gen(29);
+    let (mut found, queries) = (0usize, 1000usize);
+    for _ in 0..queries {
+        let scenario = g.pick(ScenarioKind::ALL);
+        let probe = record(&mut g, scenario, false);
+        let q = Query {
+            scenario: probe.provenance.scenario,
+            style: probe.block_style,
+            features: probe.features,
+            experience_embedding: &probe.embedding,
+        };
+        let (_, cosine) = reference_concatenated(&memory, &q).expect("a non-empty block");
+        let exact = memory
+            .retrieve(&q, RetrievalMode::Concatenated, true)
+            .expect("exact");
+        assert!(
+            (exact.cosine - cosine).abs() < 1e-5,
+            "{exact:?} vs {cosine}"
+        );
+        let approximate = memory
+            .retrieve(&q, RetrievalMode::Concatenated, false)
+            .expect("hnsw");
+        assert!(approximate.record_id.is_some());
+        assert!(
+            approximate.cosine <= cosine + 1e-4,
+            "{approximate:?} vs {cosine}"
+        );
+        found += usize::from(approximate.cosine >= cosine - 1e-5);
+    }
+    assert!(found * 100 >= queries * 99, "{found} of {queries}");
+}

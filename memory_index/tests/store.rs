@@ -305,3 +305,51 @@ fn a_reflection_survives_the_file_is_checksummed_and_records_can_be_removed() {
         "{e}"
     );
 }
+
+#[test]
+fn records_of_another_features_definition_are_refused_by_name() {
+    let dir = scratch("features-v1");
+    let path = dir.join("memory.sqlite");
+    let records = filled(&path, 10);
+    // As written before the file named its features' definition: the reference's.
+    let c = rusqlite::Connection::open(&path).expect("open");
+    c.execute("DELETE FROM meta WHERE key = 'scenario_features'", [])
+        .expect("drop the key");
+    drop(c);
+    let store = MemoryStore::open_read_only(&path).expect("open");
+    assert_eq!(store.features_version(), 1);
+    let err = store
+        .load(RetrievalConfig::default())
+        .expect_err("features of version 1")
+        .to_string();
+    assert!(
+        err.contains("scenario features of version 1") && err.contains("actor-reasoner train"),
+        "{err}"
+    );
+    let err = MemoryStore::open_or_create(&path, DIM)
+        .err()
+        .expect("appending refused")
+        .to_string();
+    assert!(err.contains("scenario features of version 1"), "{err}");
+
+    // A JSON line without the field is version 1 too.
+    let mut line = serde_json::to_value(RecordJson {
+        id: None,
+        features_version: features::FEATURES_VERSION,
+        record: records[0].clone(),
+    })
+    .expect("json");
+    line.as_object_mut()
+        .expect("object")
+        .remove("features_version");
+    let lines = dir.join("old.jsonl");
+    std::fs::write(&lines, format!("{line}\n")).expect("write");
+    let err = import_jsonl(&lines, &dir.join("new.sqlite"), 100, |_| {})
+        .expect_err("version 1 line")
+        .to_string();
+    assert!(
+        err.contains("line 1") && err.contains("scenario features of version 1"),
+        "{err}"
+    );
+    assert!(!dir.join("new.sqlite").exists(), "nothing written");
+}

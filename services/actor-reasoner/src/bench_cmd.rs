@@ -49,6 +49,9 @@ pub struct BenchRetrievalArgs {
     /// Also build and measure an HNSW index (hnsw_rs) for layer 1 up to this block size.
     #[arg(long, default_value_t = 100_000)]
     pub hnsw_up_to: usize,
+    /// Also measure the no-two-layer search (exact scan against HNSW) up to this block size.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub concatenated_up_to: usize,
     /// Also write the retrieval rows as JSON here (`report` reads DIR/bench-retrieval.json).
     #[arg(long)]
     pub json: Option<std::path::PathBuf>,
@@ -112,6 +115,7 @@ pub fn run_retrieval(args: BenchRetrievalArgs) -> Result<()> {
         seed: args.seed,
         store_up_to: args.store_up_to,
         hnsw_up_to: args.hnsw_up_to,
+        concatenated_up_to: args.concatenated_up_to,
         json: args.json,
         command: crate::eval::command_line(),
     };

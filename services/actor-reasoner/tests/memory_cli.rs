@@ -28,6 +28,7 @@ fn write_jsonl(path: &std::path::Path, n: usize) {
         embedding.iter_mut().for_each(|x| *x /= norm);
         let record = RecordJson {
             id: None,
+            features_version: memory_index::features::FEATURES_VERSION,
             record: NewRecord {
                 block_style: style,
                 features: ScenarioFeatures([
