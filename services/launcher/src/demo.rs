@@ -32,11 +32,46 @@ fn ensure_models(out: &mut dyn Write) -> Result<()> {
     Ok(())
 }
 
+/// A demo memory whose records follow another definition of the scenario features (an older
+/// build's) cannot be retrieved from: it is renamed aside, not deleted, and replaced.
+fn set_aside_other_features(memory: &Path, out: &mut dyn Write) -> Result<()> {
+    let found = match MemoryStore::open_read_only(memory) {
+        Ok(store) => store.features_version(),
+        Err(_) => return Ok(()),
+    };
+    if found == memory_index::features::FEATURES_VERSION {
+        return Ok(());
+    }
+    let mut aside = memory.as_os_str().to_owned();
+    aside.push(format!(".features-v{found}"));
+    let aside = PathBuf::from(aside);
+    // The journal files go with it: left behind, SQLite would apply them to the new file.
+    for suffix in ["", "-wal", "-shm"] {
+        let (mut from, mut to) = (memory.as_os_str().to_owned(), aside.as_os_str().to_owned());
+        from.push(suffix);
+        to.push(suffix);
+        if suffix.is_empty() || Path::new(&from).exists() {
+            std::fs::rename(&from, &to).with_context(|| {
+                format!("moving {} aside to {}", memory.display(), aside.display())
+            })?;
+        }
+    }
+    writeln!(
+        out,
+        "memory: {} holds scenario features of version {found}, this build computes version {}: moved to {}",
+        memory.display(),
+        memory_index::features::FEATURES_VERSION,
+        aside.display()
+    )?;
+    Ok(())
+}
+
 /// The memory the Actor retrieves from: the file if it is whole, else the shipped memory
 /// imported into it, or (with `train_episodes` above 0) one the Reasoner builds by driving
 /// seeded intersections (deployment mode: its decisions come from the evidence, as they do on
 /// the vehicle with the default model).
 fn ensure_memory(memory: &Path, train_episodes: u64, seed: u64, out: &mut dyn Write) -> Result<()> {
+    set_aside_other_features(memory, out)?;
     if let Ok(store) = MemoryStore::open_read_only(memory)
         && store.count().unwrap_or(0) > 0
         && !evaluation::train::progress_path(memory).exists()
@@ -465,4 +500,35 @@ fn summarise(summary_path: &Path, out: &mut dyn Write) -> Result<()> {
         "  {successes}/{episodes} reached their exit, {collisions} collision(s)"
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_memory_of_older_features_is_moved_aside_not_deleted() {
+        let dir = std::env::temp_dir().join(format!("ar-demo-aside-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("dir");
+        let memory = dir.join("memory.sqlite");
+        drop(MemoryStore::create(&memory, 4).expect("create"));
+        let mut out = Vec::new();
+        set_aside_other_features(&memory, &mut out).expect("current version");
+        assert!(memory.exists() && out.is_empty(), "a current file stays");
+        // As an older build wrote it: no features key, version 1.
+        let c = rusqlite::Connection::open(&memory).expect("open");
+        c.execute("DELETE FROM meta WHERE key = 'scenario_features'", [])
+            .expect("older file");
+        drop(c);
+        set_aside_other_features(&memory, &mut out).expect("moved");
+        let said = String::from_utf8(out).expect("utf-8");
+        assert!(!memory.exists(), "{said}");
+        assert!(dir.join("memory.sqlite.features-v1").exists(), "{said}");
+        assert!(
+            said.contains("version 1") && said.contains("features-v1"),
+            "{said}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
