@@ -4,7 +4,6 @@
 
 #![allow(dead_code)]
 
-use ipc_schema::ScenarioKind;
 use memory_index::MemoryStore;
 use std::collections::HashMap;
 use std::io::BufRead;
@@ -49,43 +48,20 @@ pub fn require_models() {
     }
 }
 
-/// A memory trained once for this test binary: the Reasoner (deployment mode) drives a few
-/// seeded intersection episodes.
+/// The memory a deployed vehicle starts with: the shipped one (trained by the Reasoner in
+/// simulation), imported into the model cache once.
 pub fn memory() -> PathBuf {
     static MEMORY: OnceLock<PathBuf> = OnceLock::new();
     MEMORY
         .get_or_init(|| {
             require_models();
-            let dir = std::env::temp_dir().join(format!("ar-stack-memory-{}", std::process::id()));
-            std::fs::create_dir_all(&dir).expect("memory dir");
-            let path = dir.join("memory.sqlite");
-            let cache = model_fetch::default_cache_dir();
-            let llm = llm::Llm::load_with(
-                &cache.join(model_fetch::SMOLLM2_GGUF.name),
-                llm::WeightFormat::F32,
-            )
-            .expect("model");
-            let understanding =
-                intent::Understanding::load_default(&cache, None).expect("embedder");
-            let dim = understanding.embedder.dim();
-            let reasoner = reasoner::Reasoner::new(
-                llm,
-                Some(understanding),
-                reasoner::ReasonerConfig::default(),
-                reasoner::ObserverConfig::default(),
-            )
-            .expect("reasoner");
-            let mut store = MemoryStore::open_or_create(&path, dim).expect("store");
-            let options = evaluation::TrainOptions {
-                hv_counts: Some(vec![1]),
-                actor_rounds: 0,
-                ..evaluation::TrainOptions::new(vec![ScenarioKind::Intersection], 4, 7)
-            };
-            let mut workers = [evaluation::TrainWorker::new(reasoner)];
-            evaluation::train(&mut store, &mut workers, &options, |_| {}).expect("training");
+            let path = evaluation::shipped_memory::ensure_shipped_memory().expect("shipped memory");
             assert!(
-                store.count().expect("count") > 0,
-                "training kept no records"
+                MemoryStore::open_read_only(&path)
+                    .and_then(|s| s.count())
+                    .expect("shipped memory")
+                    > 0,
+                "the shipped memory is empty"
             );
             path
         })
@@ -140,6 +116,8 @@ weights = "f32"
 [actor]
 memory = "{memory}"
 empty_layer = "nearest"
+# As deployed (deploy/config/stack.toml).
+guard = true
 verdict_timeout_ms = 1000
 
 [world]
