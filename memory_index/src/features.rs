@@ -69,19 +69,12 @@ pub fn instruction_sign(intent: HvIntent) -> f32 {
 /// When the AV can reach a point `distance_m` ahead at the earliest: accelerating at FASTER's
 /// rate from `speed_mps` up to [`EARLIEST_ARRIVAL_SPEED_CAP_MPS`] (0 once past it).
 pub fn earliest_arrival_s(distance_m: f64, speed_mps: f64) -> f64 {
-    if distance_m <= 0.0 {
-        return 0.0;
-    }
-    let v = speed_mps.max(0.0);
-    let a = MetaAction::Faster.acceleration_mps2();
-    let cap = EARLIEST_ARRIVAL_SPEED_CAP_MPS.max(v);
-    let t_cap = (cap - v) / a;
-    let d_cap = v * t_cap + 0.5 * a * t_cap * t_cap;
-    if d_cap >= distance_m {
-        (-v + (v * v + 2.0 * a * distance_m).sqrt()) / a
-    } else {
-        t_cap + (distance_m - d_cap) / cap
-    }
+    world_model::kinematics::time_to_point(
+        distance_m,
+        speed_mps,
+        MetaAction::Faster.acceleration_mps2(),
+        EARLIEST_ARRIVAL_SPEED_CAP_MPS,
+    )
 }
 
 impl ScenarioFeatures {
