@@ -36,6 +36,8 @@ pub struct AgentOptions {
     pub workers: usize,
     /// Append every step of every Actor-Reasoner episode to this JSON lines file.
     pub trace: Option<PathBuf>,
+    /// The Reasoner's mode when it drives alone (`reasoner-only`).
+    pub reasoner_only_mode: ReasonerMode,
 }
 
 /// A line of the trace file: one step of one episode.
@@ -89,9 +91,9 @@ pub struct AgentReport {
 pub struct AgentSetup {
     memory: Option<Memory>,
     /// One Reasoner per worker, for the variants that retrieve and for the Reasoner-only
-    /// driver.
+    /// driver (in its own mode).
     deployment: Vec<Reasoner>,
-    training: Vec<Reasoner>,
+    alone: Vec<Reasoner>,
     latency: ReasonerLatency,
     hv_count: usize,
     guard: Option<actor::GuardConfig>,
@@ -166,9 +168,9 @@ impl AgentSetup {
         Ok(Self {
             memory,
             deployment: reasoners(needs_memory, ReasonerMode::Deployment)?,
-            training: reasoners(
+            alone: reasoners(
                 variants.contains(&Variant::ReasonerOnly),
-                ReasonerMode::Training,
+                args.reasoner_only_mode,
             )?,
             latency,
             hv_count,
@@ -181,7 +183,7 @@ impl AgentSetup {
     pub fn model_tag(&self) -> Option<String> {
         self.deployment
             .first()
-            .or(self.training.first())
+            .or(self.alone.first())
             .map(|r| r.model_tag())
     }
 
@@ -212,7 +214,7 @@ impl AgentSetup {
         let empty = Memory::new(embedder::EMBEDDING_DIM, RetrievalConfig::default());
         let memory = self.memory.as_ref().unwrap_or(&empty);
         let reasoners = match variant {
-            Variant::ReasonerOnly => &mut self.training,
+            Variant::ReasonerOnly => &mut self.alone,
             _ => &mut self.deployment,
         };
         if reasoners.is_empty() {

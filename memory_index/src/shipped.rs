@@ -8,7 +8,7 @@ use std::path::Path;
 
 pub const SHIPPED_MEMORY: &[u8] = include_bytes!("../shipped/memory.jsonl.gz");
 /// SHA-256 of [`SHIPPED_MEMORY`].
-pub const SHIPPED_SHA256: &str = "6771eaac10c8ad72103915058f88a60b480c6c66d11deb7c50df3650ac2c14b5";
+pub const SHIPPED_SHA256: &str = "fb22d2ea782139cc4a43bde2188d37b8451fcdaeb7cdf0134d05d23ab13b4a09";
 /// How the shipped memory was made (docs/MEMORY.md).
 pub const SHIPPED_RECIPE: &str = "actor-reasoner train --memory M --episodes 300 --weights f32 --workers 2 \
 (seed 1: 900 episodes, every scenario and human count, both populations, the envelope, two Actor rounds, reflection; \

@@ -11,6 +11,7 @@ use super::evidence::SceneEvidence;
 use intent::InstructionReading;
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction};
 use serde::{Deserialize, Serialize};
+use world_model::kinematics::STOPPED_SPEED_MPS;
 
 /// Where the verdict's style came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -204,6 +205,35 @@ pub fn rule_action(intent: HvIntent) -> MetaAction {
     }
 }
 
+/// How long the human must have stood still, with the AV stopped too, before the AV takes
+/// the way: a human that merely paused is not yet waiting for it.
+pub const STANDOFF_DWELL_S: f64 = 1.0;
+
+/// Whether the AV and the human both stand before their shared conflict point, the human
+/// for at least [`STANDOFF_DWELL_S`]: a standoff, which the simulator's humans (as the
+/// reference's) leave for the AV to resolve.
+pub fn is_standoff(evidence: &SceneEvidence) -> bool {
+    let Some(conflict) = &evidence.conflict else {
+        return false;
+    };
+    evidence.av_speed_mps < STOPPED_SPEED_MPS
+        && evidence.hv_speed_mps < STOPPED_SPEED_MPS
+        && evidence.hv_stopped_for_s >= STANDOFF_DWELL_S
+        && conflict.av_distance_m > 0.0
+        && conflict.hv_distance_m > 0.0
+}
+
+/// The rule's action in the scene: [`rule_action`], except that a standoff is broken by
+/// going (keeping a standstill, whatever the intent read, waits for a human who waits for the
+/// AV; once the human moves the intent decides again).
+pub fn scene_rule_action(intent: HvIntent, evidence: &SceneEvidence) -> MetaAction {
+    if is_standoff(evidence) {
+        MetaAction::Faster
+    } else {
+        rule_action(intent)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,5 +345,43 @@ mod tests {
         assert_eq!(rule_action(HvIntent::Rush), MetaAction::Slower);
         assert_eq!(rule_action(HvIntent::Yield), MetaAction::Faster);
         assert_eq!(rule_action(HvIntent::Unknown), MetaAction::Idle);
+    }
+
+    #[test]
+    fn a_standoff_is_broken_by_going_whatever_the_intent() {
+        let mut e = evidence(None);
+        e.av_speed_mps = 0.0;
+        e.hv_speed_mps = 0.0;
+        e.hv_stopped_for_s = STANDOFF_DWELL_S;
+        for intent in [HvIntent::Rush, HvIntent::Yield, HvIntent::Unknown] {
+            assert_eq!(
+                scene_rule_action(intent, &e),
+                MetaAction::Faster,
+                "{intent:?}"
+            );
+        }
+        // A human that only just stopped, a moving AV, or no conflict: the intent decides.
+        let paused = SceneEvidence {
+            hv_stopped_for_s: 0.5 * STANDOFF_DWELL_S,
+            ..e.clone()
+        };
+        let moving = SceneEvidence {
+            av_speed_mps: 1.0,
+            ..e.clone()
+        };
+        let clear = SceneEvidence {
+            conflict: None,
+            ..e.clone()
+        };
+        for scene in [paused, moving, clear] {
+            assert_eq!(
+                scene_rule_action(HvIntent::Rush, &scene),
+                MetaAction::Slower
+            );
+            assert_eq!(
+                scene_rule_action(HvIntent::Unknown, &scene),
+                MetaAction::Idle
+            );
+        }
     }
 }

@@ -38,10 +38,12 @@ use thinking::LoadedModel;
 
 /// Training asks for a reasoning line (stored in the memory's experience records); deployment
 /// answers the fields only, fastest.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ReasonerMode {
     Training,
+    /// What the services run.
+    #[default]
     Deployment,
 }
 
@@ -434,7 +436,7 @@ impl Reasoner {
     ) -> Verdict {
         let intent = fusion::fuse_intent(evidence, reading.as_ref(), None, 0.0);
         let style = fusion::fuse_style(evidence, None, 0.0, previous.map(|p| p.style));
-        let action = fusion::rule_action(intent.intent);
+        let action = fusion::scene_rule_action(intent.intent, evidence);
         self.verdict(
             evidence,
             instruction,

@@ -263,7 +263,10 @@ fn without_a_model_every_verdict_is_a_marked_fallback_from_the_evidence() {
         assert_usable(&v, &case);
         assert!(v.is_fallback());
         assert_eq!(v.action_source, ActionSource::Rule);
-        assert_eq!(v.action, reasoner::fusion::rule_action(v.intent));
+        assert_eq!(
+            v.action,
+            reasoner::fusion::scene_rule_action(v.intent, &v.evidence)
+        );
         assert!(
             v.fallback
                 .as_deref()

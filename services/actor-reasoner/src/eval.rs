@@ -122,6 +122,12 @@ pub struct AgentArgs {
     /// action taken and any guard override (for finding out why an episode failed).
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// The Reasoner's mode when it drives alone (`reasoner-only`): `deployment` (the verdict's
+    /// rule action from the words and the motion, what `train` labels the memory with) or
+    /// `training` (the language model reasons and picks the action, about 2 s a call on 2
+    /// cores).
+    #[arg(long, default_value_t = reasoner::ReasonerMode::Deployment)]
+    pub reasoner_mode: reasoner::ReasonerMode,
 }
 
 impl AgentArgs {
@@ -141,6 +147,7 @@ impl AgentArgs {
             humans,
             workers: self.workers.unwrap_or_else(rayon::current_num_threads),
             trace: self.trace.clone(),
+            reasoner_only_mode: self.reasoner_mode,
         }
     }
 }
