@@ -30,7 +30,9 @@ pub mod transfer;
 
 pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 pub use insertion::{InsertionDecision, InsertionPolicy};
-pub use memory::{Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode};
+pub use memory::{
+    LAYER2_VOTE_MARGIN, Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode,
+};
 pub use record::{
     Experience, MemoryRecord, NewRecord, Provenance, RecordJson, Reflection, ReplayOutcome,
 };

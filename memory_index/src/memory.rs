@@ -36,6 +36,18 @@ pub struct RetrievalConfig {
     pub hnsw_min_block_records: usize,
     #[serde(default)]
     pub hnsw: HnswParams,
+    /// Layer 2's vote margin: candidates whose cosine is within this of the best vote for
+    /// their actions (0: the reference's highest cosine alone).
+    #[serde(default = "default_layer2_vote_margin")]
+    pub layer2_vote_margin: f32,
+}
+
+/// Layer 2's default vote margin: of the margins tried on the shipped memory (docs/MEMORY.md,
+/// "Layer 2's vote"), the one with the fewest collisions.
+pub const LAYER2_VOTE_MARGIN: f32 = 0.08;
+
+fn default_layer2_vote_margin() -> f32 {
+    LAYER2_VOTE_MARGIN
 }
 
 fn default_hnsw_min_block_records() -> usize {
@@ -52,6 +64,7 @@ impl Default for RetrievalConfig {
             concatenated_scenario_scale: 1.0 / 20.0,
             hnsw_min_block_records: HNSW_MIN_BLOCK_RECORDS,
             hnsw: HnswParams::default(),
+            layer2_vote_margin: default_layer2_vote_margin(),
         }
     }
 }
@@ -350,19 +363,8 @@ impl Memory {
                 EmptyLayerRule::Nearest => search(f32::INFINITY, &mut candidates),
             }
         }
-        // Layer 2: highest cosine; ties to the nearer scenario (earlier in the list).
-        let mut best: Option<(f32, f32, u32)> = None;
-        for &(distance, slot) in candidates.as_slice() {
-            let record = &self.records[block.records[slot as usize] as usize];
-            let cosine = dot(
-                self.embedding(record.experience_index),
-                query.experience_embedding,
-            );
-            if best.is_none_or(|(c, _, _)| cosine > c) {
-                best = Some((cosine, distance, slot));
-            }
-        }
-        let Some((cosine, distance, slot)) = best else {
+        let Some((cosine, distance, slot)) = self.layer_two(block, query, candidates.as_slice())
+        else {
             return Ok(fallback);
         };
         let record = &self.records[block.records[slot as usize] as usize];
@@ -374,6 +376,61 @@ impl Memory {
             candidates: candidates.as_slice().len() as u32,
             block: key,
         })
+    }
+
+    /// Layer 2 over layer 1's candidates (nearest first): the highest cosine, ties to the
+    /// nearer scenario; with a vote margin, the candidates within that margin of the best
+    /// cosine vote for their actions, each weighted by how near its scenario is, and the
+    /// winning action's best record answers (one record whose phrasing happens to match best
+    /// no longer outvotes several of the same situation and meaning that chose otherwise).
+    fn layer_two(
+        &self,
+        block: &Block,
+        query: &Query,
+        candidates: &[(f32, u32)],
+    ) -> Option<(f32, f32, u32)> {
+        let mut cosines = [0.0f32; MAX_CANDIDATES];
+        let mut best: Option<(f32, f32, u32)> = None;
+        for (k, &(distance, slot)) in candidates.iter().enumerate() {
+            let record = &self.records[block.records[slot as usize] as usize];
+            let cosine = dot(
+                self.embedding(record.experience_index),
+                query.experience_embedding,
+            );
+            cosines[k] = cosine;
+            if best.is_none_or(|(c, _, _)| cosine > c) {
+                best = Some((cosine, distance, slot));
+            }
+        }
+        let margin = self.config.layer2_vote_margin;
+        let (best_cosine, _, _) = best?;
+        if margin <= 0.0 {
+            return best;
+        }
+        let mut votes = [0.0f32; 3];
+        for (k, &(distance, slot)) in candidates.iter().enumerate() {
+            if cosines[k] >= best_cosine - margin {
+                let action = self.records[block.records[slot as usize] as usize].action;
+                let nearness = if self.config.radius.is_finite() {
+                    (1.0 - distance / self.config.radius).max(0.05)
+                } else {
+                    1.0
+                };
+                votes[action as usize] += nearness;
+            }
+        }
+        let winner = (0..3).fold(0, |w, a| if votes[a] > votes[w] { a } else { w });
+        let mut answer: Option<(f32, f32, u32)> = None;
+        for (k, &(distance, slot)) in candidates.iter().enumerate() {
+            let action = self.records[block.records[slot as usize] as usize].action;
+            if action as usize == winner
+                && cosines[k] >= best_cosine - margin
+                && answer.is_none_or(|(c, _, _)| cosines[k] > c)
+            {
+                answer = Some((cosines[k], distance, slot));
+            }
+        }
+        answer.or(best)
     }
 
     /// The unit row `[weighted S * scale, embedding]` of the record in `slot` of `block`.

@@ -8,7 +8,9 @@ use memory_index::*;
 
 /// The paper's definition, written as plainly as possible: layer 1 = the k nearest records of
 /// the block strictly within the radius (ties: earlier record first), layer 2 = the highest
-/// cosine among them (ties: the nearer one).
+/// cosine among them (ties: the nearer one); with a vote margin, the records within it of the
+/// best cosine vote for their actions, weighted by 1 - distance / radius (at least 0.05; ties
+/// to the action listed first), and the winning action's highest cosine answers.
 fn reference(memory: &Memory, q: &Query, style: Option<DrivingStyle>) -> Option<u64> {
     let cfg = memory.config();
     let mut layer1: Vec<(f32, usize)> = memory
@@ -24,20 +26,45 @@ fn reference(memory: &Memory, q: &Query, style: Option<DrivingStyle>) -> Option<
     // Records are visited in block order; block order is insertion order.
     layer1.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     layer1.truncate(cfg.max_candidates);
-    let mut best: Option<(f32, usize)> = None;
-    for &(_, i) in &layer1 {
-        let r = &memory.records()[i];
-        let e = memory.embedding(r.experience_index);
-        let cos: f32 = e
-            .iter()
+    let cosine = |i: usize| -> f32 {
+        let e = memory.embedding(memory.records()[i].experience_index);
+        e.iter()
             .zip(q.experience_embedding)
             .map(|(a, b)| a * b)
-            .sum();
-        if best.is_none_or(|(c, _)| cos > c + 1e-6) {
-            best = Some((cos, i));
+            .sum()
+    };
+    let highest = |allowed: &dyn Fn(usize) -> bool| {
+        let mut best: Option<(f32, usize)> = None;
+        for &(_, i) in &layer1 {
+            let cos = cosine(i);
+            if allowed(i) && best.is_none_or(|(c, _)| cos > c + 1e-6) {
+                best = Some((cos, i));
+            }
+        }
+        best
+    };
+    let (best_cosine, best) = highest(&|_| true)?;
+    if cfg.layer2_vote_margin <= 0.0 {
+        return Some(memory.records()[best].id);
+    }
+    let voting = |i: usize| cosine(i) >= best_cosine - cfg.layer2_vote_margin;
+    let actions = [MetaAction::Idle, MetaAction::Faster, MetaAction::Slower];
+    let votes = actions.map(|action| {
+        layer1
+            .iter()
+            .filter(|(_, i)| voting(*i) && memory.records()[*i].action == action)
+            .map(|(d, _)| (1.0 - d / cfg.radius).max(0.05))
+            .sum::<f32>()
+    });
+    let mut winner = 0;
+    for k in 1..3 {
+        if votes[k] > votes[winner] {
+            winner = k;
         }
     }
-    best.map(|(_, i)| memory.records()[i].id)
+    let answer =
+        highest(&|i| voting(i) && memory.records()[i].action == actions[winner]).map(|(_, i)| i);
+    Some(memory.records()[answer.unwrap_or(best)].id)
 }
 
 /// The concatenated ablation spelled out: build each [scenario * scale, embedding] vector,
@@ -465,4 +492,81 @@ fn concatenated_retrieval_through_hnsw_finds_the_exact_best_in_99_percent_of_que
         found += usize::from(approximate.cosine >= cosine - 1e-5);
     }
     assert!(found * 100 >= queries * 99, "{found} of {queries}");
+}
+
+/// `v` moved a fraction `t` towards `other`, as a unit vector.
+fn blend(v: &[f32], other: &[f32], t: f32) -> Vec<f32> {
+    let mut out: Vec<f32> = v
+        .iter()
+        .zip(other)
+        .map(|(a, b)| (1.0 - t) * a + t * b)
+        .collect();
+    let n = out.iter().map(|x| x * x).sum::<f32>().sqrt();
+    out.iter_mut().for_each(|x| *x /= n);
+    out
+}
+
+#[test]
+fn layer_two_votes_among_records_that_match_about_equally() {
+    let query_embedding = embedding(1);
+    let build = |margin: f32| {
+        let mut memory = Memory::new(
+            DIM,
+            RetrievalConfig {
+                layer2_vote_margin: margin,
+                ..RetrievalConfig::default()
+            },
+        );
+        // Three records of the query's situation, phrased otherwise, chose FASTER...
+        for (k, words) in ["I will stop", "I'll wait", "go ahead"].iter().enumerate() {
+            let mut r = one(
+                [-1.0, 20.0 + k as f32 * 0.5, 3.0, 5.0, 0.0],
+                DrivingStyle::General,
+                MetaAction::Faster,
+                words,
+                0,
+            );
+            r.embedding = blend(&query_embedding, &embedding(10 + k as u64), 0.2);
+            memory.push(k as u64 + 1, r).expect("push");
+        }
+        // ...one farther away, phrased exactly as the query, chose SLOWER.
+        let mut odd = one(
+            [-1.0, 24.0, 3.0, 5.0, 0.0],
+            DrivingStyle::General,
+            MetaAction::Slower,
+            "no problem",
+            0,
+        );
+        odd.embedding = query_embedding.clone();
+        memory.push(4, odd).expect("push");
+        memory.rebuild();
+        memory
+    };
+    let query = |memory: &Memory| {
+        let q = Query {
+            scenario: ScenarioKind::Intersection,
+            style: DrivingStyle::General,
+            features: ScenarioFeatures([-1.0, 20.0, 3.0, 5.0, 0.0]),
+            experience_embedding: &query_embedding,
+        };
+        let found = memory
+            .retrieve(&q, RetrievalMode::TwoLayer, false)
+            .expect("retrieve");
+        assert_eq!(
+            found,
+            memory
+                .retrieve(&q, RetrievalMode::TwoLayer, true)
+                .expect("scan")
+        );
+        assert_eq!(found.record_id, reference(memory, &q, Some(q.style)));
+        found
+    };
+    let reference_rule = query(&build(0.0));
+    assert_eq!(
+        (reference_rule.record_id, reference_rule.action),
+        (Some(4), MetaAction::Slower)
+    );
+    let voted = query(&build(LAYER2_VOTE_MARGIN));
+    assert_eq!(voted.action, MetaAction::Faster, "{voted:?}");
+    assert!(voted.cosine > 1.0 - LAYER2_VOTE_MARGIN, "{voted:?}");
 }
