@@ -445,6 +445,13 @@ pub struct Summary {
     /// policies on the same episodes reads.
     #[serde(default)]
     pub episode_successes: Vec<(u64, bool)>,
+    /// Per episode, in the same order: its time to exit (s; `None` when the AV did not leave)
+    /// and whether any of its interactions was dangerous, for paired comparisons of speed and
+    /// safety (absent from older run files).
+    #[serde(default)]
+    pub episode_exits_s: Vec<Option<f64>>,
+    #[serde(default)]
+    pub episode_dangerous: Vec<bool>,
 }
 
 impl Summary {
@@ -489,11 +496,8 @@ impl Summary {
         let count = |f: &dyn Fn(&EpisodeRecord) -> bool| records.iter().filter(|r| f(r)).count();
         let successes = count(&|r| r.metrics.success);
         let collisions = count(&|r| r.metrics.collision.is_some());
-        let mut episode_successes: Vec<(u64, u64, bool)> = records
-            .iter()
-            .map(|r| (r.episode, r.seed, r.metrics.success))
-            .collect();
-        episode_successes.sort_unstable();
+        let mut in_order: Vec<&EpisodeRecord> = records.to_vec();
+        in_order.sort_by_key(|r| (r.episode, r.seed));
         Some(Summary {
             scenario: first.scenario,
             hv_count: first.hv_count,
@@ -518,9 +522,14 @@ impl Summary {
             success_ci95: wilson_interval(successes, n),
             collision_ci95: wilson_interval(collisions, n),
             dangerous_ci95: wilson_interval(dangerous, interactions),
-            episode_successes: episode_successes
-                .into_iter()
-                .map(|(_, seed, success)| (seed, success))
+            episode_successes: in_order
+                .iter()
+                .map(|r| (r.seed, r.metrics.success))
+                .collect(),
+            episode_exits_s: in_order.iter().map(|r| r.metrics.time_to_exit_s).collect(),
+            episode_dangerous: in_order
+                .iter()
+                .map(|r| r.metrics.interactions.iter().any(|i| i.dangerous))
                 .collect(),
         })
     }

@@ -22,12 +22,14 @@ use sections::{
 };
 
 /// Policies in the order the paper's figures list them.
-const POLICY_ORDER: [&str; 8] = [
+const POLICY_ORDER: [&str; 10] = [
     "actor-reasoner",
     "ar-no-instructions",
     "ar-no-partition",
     "ar-no-two-layer",
     "reasoner-only",
+    "guard",
+    "ppo",
     "game",
     "idm",
     "naive",
@@ -55,6 +57,7 @@ fn paper_three_humans(policy: &str) -> Option<(&'static str, &'static str)> {
         "actor-reasoner" => Some(("1 %", "4.0 / 5 / 0.27")),
         "game" => Some(("2 %", "2.5 / 5 / 0.18")),
         "idm" => Some(("3 % (P-IDM)", "2.9 / 5 / 0.12")),
+        "ppo" => Some(("not given", "3.9 / 4.7 / 2.7")),
         "reasoner-only" => Some(("11 % (DiLu)", "4.9 / 5 / 4.2")),
         _ => None,
     }

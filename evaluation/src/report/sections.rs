@@ -2,7 +2,7 @@
 //! every run, and each shifted run beside the same policy unshifted.
 
 use super::*;
-use sim::stats::PairedOutcomes;
+use sim::stats::{PairedDifference, PairedOutcomes};
 
 /// The targets, each with where we stand.
 pub(super) fn targets(md: &mut String, rows: &[Row]) -> Result<()> {
@@ -198,8 +198,10 @@ pub(super) fn three_human_section(
 }
 
 /// Each policy against the first policy in the paper's order (the full method where it ran)
-/// on the same episodes of the same run conditions: McNemar's exact test on success, so that a
-/// difference is claimed only where the paired episodes support it.
+/// on the same episodes of the same run conditions: McNemar's exact test on success and on
+/// episodes with a dangerous interaction, and on the episodes both left, the time to exit
+/// paired (mean difference, Wilcoxon signed-rank test), so that a difference is claimed only
+/// where the paired episodes support it.
 pub(super) fn paired_comparisons(md: &mut String, rows: &[Row]) -> Result<()> {
     let seeds = |r: &Row| -> Vec<u64> { r.summary.episode_successes.iter().map(|e| e.0).collect() };
     let outcomes =
@@ -226,7 +228,7 @@ pub(super) fn paired_comparisons(md: &mut String, rows: &[Row]) -> Result<()> {
             continue;
         };
         lines.push(format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | `{}` |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | `{}` |",
             r.summary.scenario,
             r.summary.hv_count,
             reference.label(),
@@ -236,6 +238,8 @@ pub(super) fn paired_comparisons(md: &mut String, rows: &[Row]) -> Result<()> {
             paired.only_second,
             crate::tables::p_value(paired.p_value()),
             if paired.p_value() < 0.05 { "yes" } else { "no" },
+            paired_exit_cell(reference.summary, r.summary),
+            paired_dangerous_cell(reference.summary, r.summary),
             r.run.name
         ));
     }
@@ -246,18 +250,59 @@ pub(super) fn paired_comparisons(md: &mut String, rows: &[Row]) -> Result<()> {
         md,
         "## Paired comparisons
 
-Each policy against the first of its run in the paper's order,          on the same episodes (same seeds): 'only A' counts the episodes A succeeded in and B did          not. p: McNemar's exact test; a difference counts at p < 0.05.
+Each policy against the first of its run in the paper's order, on the same episodes (same \
+seeds). Success: 'only A' counts the episodes A succeeded in and B did not; p: McNemar's exact \
+test; a difference counts at p < 0.05. Time to exit: A minus B in seconds on the episodes both \
+left, mean [95 % interval], p of the Wilcoxon signed-rank test (negative: A is faster). \
+Dangerous: episodes with a dangerous interaction under A only / under B only, McNemar's p.
 "
     )?;
     writeln!(
         md,
-        "| scenario | humans | A | B | episodes | only A | only B | p | differ | run |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| scenario | humans | A | B | episodes | only A | only B | p | differ | exit A - B (s) | dangerous only A / only B | run |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for line in lines {
         writeln!(md, "{line}")?;
     }
     writeln!(md)?;
     Ok(())
+}
+
+/// Time to exit of A minus B on the episodes both left: mean [interval], Wilcoxon's p.
+fn paired_exit_cell(a: &Summary, b: &Summary) -> String {
+    if a.episode_exits_s.len() != b.episode_exits_s.len() {
+        return "-".into();
+    }
+    let both: Vec<(f64, f64)> = a
+        .episode_exits_s
+        .iter()
+        .zip(&b.episode_exits_s)
+        .filter_map(|(x, y)| Some(((*x)?, (*y)?)))
+        .collect();
+    match PairedDifference::of(&both) {
+        None => "-".into(),
+        Some(d) => format!(
+            "{:+.2} [{:+.2}, {:+.2}] of {}, p {}",
+            d.mean,
+            d.ci95[0],
+            d.ci95[1],
+            d.pairs,
+            crate::tables::p_value(d.p_value)
+        ),
+    }
+}
+
+/// Episodes with a dangerous interaction under A only / B only, McNemar's p.
+fn paired_dangerous_cell(a: &Summary, b: &Summary) -> String {
+    match PairedOutcomes::of(&a.episode_dangerous, &b.episode_dangerous) {
+        Some(d) if !a.episode_dangerous.is_empty() => format!(
+            "{} / {}, p {}",
+            d.only_first,
+            d.only_second,
+            crate::tables::p_value(d.p_value())
+        ),
+        _ => "-".into(),
+    }
 }
 
 pub(super) fn every_run(md: &mut String, rows: &[Row]) -> Result<()> {

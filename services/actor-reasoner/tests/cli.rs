@@ -635,31 +635,41 @@ fn understand_reads_misleading_keywords_and_keeps_its_model_safely() {
     );
 }
 
-/// The whole loop on a small scale: train a memory, evaluate the Actor-Reasoner beside the
-/// baselines into a results directory, and report from it.
-/// One line per step of each Actor-Reasoner episode, in order, and wherever the AV met a
-/// human the action the memory gave beside the one taken.
+/// One line per step of each Actor-Reasoner and Reasoner-only episode, in order; wherever the
+/// AV met a human the Actor's lines give the action the memory gave beside the one taken (the
+/// Reasoner alone retrieves nothing).
 fn assert_trace_has_every_step(path: &std::path::Path, episodes: u64) {
     let text = std::fs::read_to_string(path).expect("trace written");
-    let mut steps_of: Vec<Vec<u64>> = vec![Vec::new(); episodes as usize];
+    let policies = ["actor-reasoner", "reasoner-only"];
+    let mut steps_of: Vec<Vec<Vec<u64>>> = vec![vec![Vec::new(); episodes as usize]; 2];
     for line in text.lines() {
         let step: serde_json::Value = serde_json::from_str(line).expect("a JSON line");
-        assert_eq!(step["policy"], "actor-reasoner", "{line}");
+        let policy = policies
+            .iter()
+            .position(|p| step["policy"] == *p)
+            .unwrap_or_else(|| panic!("an unexpected policy: {line}"));
         assert_eq!(step["scenario"], "intersection", "{line}");
         let episode = step["episode"].as_u64().expect("episode");
-        steps_of[episode as usize].push(step["step"].as_u64().expect("step"));
+        steps_of[policy][episode as usize].push(step["step"].as_u64().expect("step"));
         if !step["opponent_id"].is_null() {
-            assert!(!step["retrieved"].is_null(), "{line}");
+            assert_eq!(step["retrieved"].is_null(), policy == 1, "{line}");
         }
     }
-    for (episode, steps) in steps_of.iter().enumerate() {
-        assert!(!steps.is_empty(), "episode {episode} has no steps");
-        let first = steps[0];
-        let expected: Vec<u64> = (first..first + steps.len() as u64).collect();
-        assert_eq!(steps, &expected, "episode {episode}: steps out of order");
+    for (policy, episodes) in policies.iter().zip(&steps_of) {
+        for (episode, steps) in episodes.iter().enumerate() {
+            assert!(!steps.is_empty(), "{policy} episode {episode} has no steps");
+            let first = steps[0];
+            let expected: Vec<u64> = (first..first + steps.len() as u64).collect();
+            assert_eq!(
+                steps, &expected,
+                "{policy} episode {episode}: steps out of order"
+            );
+        }
     }
 }
 
+/// The whole loop on a small scale: train a memory, evaluate the Actor-Reasoner beside the
+/// baselines into a results directory, and report from it.
 #[test]
 fn train_eval_and_report_on_a_small_scale() {
     let dir = scratch("report");
@@ -686,7 +696,7 @@ fn train_eval_and_report_on_a_small_scale() {
         "--scenario",
         "intersection",
         "--policy",
-        "idm,actor-reasoner",
+        "idm,actor-reasoner,reasoner-only",
         "--episodes",
         "2",
         "--seed",
@@ -796,6 +806,8 @@ fn train_eval_and_report_on_a_small_scale() {
         "memory `",
         "Reasoner latency fixed at 500 ms",
         "The gaps, explained by hand.",
+        "## Paired comparisons",
+        "| exit A - B (s) | dangerous only A / only B |",
     ] {
         assert!(report.contains(needle), "{needle:?} missing from\n{report}");
     }
@@ -812,8 +824,19 @@ fn train_eval_and_report_on_a_small_scale() {
     let episodes = std::fs::read_to_string(results.join("small.episodes.jsonl")).expect("episodes");
     assert_eq!(
         episodes.lines().count(),
-        4,
-        "2 idm + 2 actor-reasoner episodes"
+        6,
+        "2 idm + 2 actor-reasoner + 2 reasoner-only episodes"
+    );
+    // The Reasoner driving alone is paired with the full method on the same episodes.
+    let paired = report
+        .split("## Paired comparisons")
+        .nth(1)
+        .expect("a paired section");
+    assert!(
+        paired
+            .lines()
+            .any(|l| l.contains("| actor-reasoner") && l.contains("| reasoner-only")),
+        "{paired}"
     );
 
     // A damaged run file is named, not skipped.
