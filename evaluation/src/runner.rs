@@ -153,11 +153,12 @@ impl<'p> Prepared<'p> {
         }
         if let Some(mut setup) = self.agent {
             outcome.agent_model_tag = setup.model_tag();
-            outcome.agent_memory = plan
-                .agent
-                .memory
-                .as_deref()
-                .map(|path| memory_info(path, setup.memory_blocks()));
+            let blocks = setup.memory_blocks();
+            outcome.agent_memory = match plan.agent.memory.as_deref() {
+                Some(path) => Some(memory_info(path, blocks)),
+                None if !blocks.is_empty() => Some(shipped_memory_info(blocks)),
+                None => None,
+            };
             for &scenario in &plan.scenarios {
                 for &variant in &plan.variants {
                     sink.group(scenario, variant.as_str());
@@ -380,6 +381,17 @@ fn styles_reasoner(agent: &AgentOptions) -> Result<reasoner::Reasoner> {
     })?;
     reasoner.reset();
     Ok(reasoner)
+}
+
+/// The shipped memory, named by its checksum and recipe (it has no trainer's progress file).
+fn shipped_memory_info(blocks: Vec<(ScenarioKind, DrivingStyle, usize)>) -> MemoryInfo {
+    use memory_index::shipped::{SHIPPED_RECIPE, SHIPPED_SHA256};
+    MemoryInfo {
+        trained: Some(serde_json::json!({
+            "shipped": {"sha256": SHIPPED_SHA256, "recipe": SHIPPED_RECIPE}
+        })),
+        ..memory_info(&crate::shipped_memory::shipped_memory_path(), blocks)
+    }
 }
 
 fn memory_info(

@@ -169,6 +169,60 @@ fn bad_arguments_are_clear_errors() {
     );
 }
 
+/// An Actor-Reasoner run without `--memory` retrieves from the shipped memory, and its run file
+/// says so by checksum and recipe (the report's "how each run was made" reads it).
+#[test]
+fn a_run_on_the_shipped_memory_names_it_in_its_run_file() {
+    let dir = scratch("shipped-run");
+    let results = dir.join("results");
+    succeeds(cli().args([
+        "eval",
+        "--scenario",
+        "merge",
+        "--policy",
+        "actor-reasoner",
+        "--episodes",
+        "1",
+        "--reasoner-latency-ms",
+        "300",
+        "--ehmi",
+        "rule",
+        "--quiet",
+        "--results",
+        results.to_str().expect("utf-8 path"),
+        "--name",
+        "shipped",
+    ]));
+    let run: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(results.join("shipped.run.json")).expect("run file"),
+    )
+    .expect("json");
+    let memory = &run["memory"];
+    assert!(
+        memory["path"]
+            .as_str()
+            .is_some_and(|p| p.contains("shipped-")),
+        "{memory}"
+    );
+    assert!(
+        memory["records"].as_u64().is_some_and(|n| n > 1000),
+        "{memory}"
+    );
+    let sha = memory["trained"]["shipped"]["sha256"]
+        .as_str()
+        .unwrap_or_default();
+    assert!(
+        sha.len() == 64 && sha.chars().all(|c| c.is_ascii_hexdigit()),
+        "{memory}"
+    );
+    assert!(
+        memory["trained"]["shipped"]["recipe"]
+            .as_str()
+            .is_some_and(|r| r.contains("actor-reasoner train")),
+        "{memory}"
+    );
+}
+
 /// The shipped field case runs through eval like any episode: its scripted human is in the
 /// episode written out, stops and speaks; a broken encounter file is refused naming what is
 /// wrong.
