@@ -11,7 +11,8 @@ use crate::{
 };
 use serde::{Deserialize, Serialize};
 
-/// Version of the JSON layout; bumped whenever a mirror changes shape.
+/// Version of the JSON layout; bumped whenever a mirror changes incompatibly (a field added
+/// with a default, which older writers leave out, is not such a change).
 pub const JSON_SCHEMA_VERSION: u32 = 1;
 
 /// Text as it travels in JSON: the string plus whether it was cut to fit.
@@ -94,6 +95,9 @@ pub struct VehicleStateJson {
     pub acceleration_mps2: f64,
     pub length_m: f64,
     pub width_m: f64,
+    /// Monotonic ns when the state was measured; 0 when unknown.
+    #[serde(default)]
+    pub measured_at_ns: u64,
 }
 
 impl TryFrom<&VehicleState> for VehicleStateJson {
@@ -112,6 +116,7 @@ impl TryFrom<&VehicleState> for VehicleStateJson {
             acceleration_mps2: v.acceleration_mps2,
             length_m: v.length_m,
             width_m: v.width_m,
+            measured_at_ns: v.measured_at_ns,
         })
     }
 }
@@ -129,6 +134,7 @@ impl From<&VehicleStateJson> for VehicleState {
         state.acceleration_mps2 = v.acceleration_mps2;
         state.length_m = v.length_m;
         state.width_m = v.width_m;
+        state.measured_at_ns = v.measured_at_ns;
         state
     }
 }
@@ -371,6 +377,9 @@ pub struct ActorCommandJson {
     pub meta_action: MetaAction,
     pub style_block: DrivingStyle,
     pub is_fallback: bool,
+    /// The Actor heard no actuation heartbeat when it sent this.
+    #[serde(default)]
+    pub actuation_lost: bool,
     pub acceleration_mps2: f64,
     /// `None` when no memory record was used.
     pub memory_record_id: Option<u64>,
@@ -387,6 +396,7 @@ impl TryFrom<&ActorCommand> for ActorCommandJson {
             meta_action: c.meta_action()?,
             style_block: c.style_block()?,
             is_fallback: c.is_fallback(),
+            actuation_lost: c.actuation_lost(),
             acceleration_mps2: c.acceleration_mps2,
             memory_record_id: (c.memory_record_id != NO_MEMORY_RECORD)
                 .then_some(c.memory_record_id),
@@ -402,6 +412,7 @@ impl TryFrom<&ActorCommandJson> for ActorCommand {
         let mut command = ActorCommand::new(j.scene_sequence, j.meta_action, j.style_block);
         command.header = MessageHeader::from(&j.header);
         command.set_fallback(j.is_fallback);
+        command.set_actuation_lost(j.actuation_lost);
         command.acceleration_mps2 = j.acceleration_mps2;
         command.memory_record_id = j.memory_record_id.unwrap_or(NO_MEMORY_RECORD);
         command.retrieval_time_ns = j.retrieval_time_ns;
@@ -452,6 +463,37 @@ impl TryFrom<&ActuationStateJson> for ActuationState {
     }
 }
 
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
+pub struct ActuationHeartbeatJson {
+    pub schema_version: u32,
+    pub header: HeaderJson,
+    pub status: ActuationStatus,
+    pub period_ns: u64,
+}
+
+impl TryFrom<&ActuationHeartbeat> for ActuationHeartbeatJson {
+    type Error = SchemaError;
+    fn try_from(h: &ActuationHeartbeat) -> Result<Self, SchemaError> {
+        Ok(Self {
+            schema_version: JSON_SCHEMA_VERSION,
+            header: HeaderJson::from(&h.header),
+            status: h.status()?,
+            period_ns: h.period_ns,
+        })
+    }
+}
+
+impl TryFrom<&ActuationHeartbeatJson> for ActuationHeartbeat {
+    type Error = SchemaError;
+    fn try_from(j: &ActuationHeartbeatJson) -> Result<Self, SchemaError> {
+        check_version(j.schema_version)?;
+        let mut beat = ActuationHeartbeat::new(j.status, j.period_ns);
+        beat.header = MessageHeader::from(&j.header);
+        Ok(beat)
+    }
+}
+
 /// What the bridge saw of one local topic.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "json-schema", derive(schemars::JsonSchema))]
@@ -479,4 +521,8 @@ pub struct BridgeHealthJson {
     pub topics: Vec<TopicHealthJson>,
     pub remote_instructions_accepted: u64,
     pub remote_instructions_refused: u64,
+    /// No actuation heartbeat for longer than `actuation.heartbeat_timeout_ms` (after one was
+    /// heard): the vehicle's controller is hung or dead. The bridge reports the change at once.
+    #[serde(default)]
+    pub actuation_lost: bool,
 }

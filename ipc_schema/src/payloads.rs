@@ -53,7 +53,7 @@ impl MessageHeader {
 /// One vehicle as perception sees it, along its own route.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("actor_reasoner::VehicleState.v1")]
+#[type_name("actor_reasoner::VehicleState.v2")]
 pub struct VehicleState {
     pub vehicle_id: u32,
     role: u8,
@@ -68,6 +68,10 @@ pub struct VehicleState {
     pub acceleration_mps2: f64,
     pub length_m: f64,
     pub width_m: f64,
+    /// When the state was measured (the sender's CAM generation time, on this host's
+    /// monotonic clock): a track dead-reckoned since is this old, however fresh the scene.
+    /// 0 when unknown (the in-process simulator, which measures every step).
+    pub measured_at_ns: u64,
 }
 
 impl VehicleState {
@@ -86,7 +90,13 @@ impl VehicleState {
             acceleration_mps2: 0.0,
             length_m: 4.0,
             width_m: 2.0,
+            measured_at_ns: 0,
         }
+    }
+
+    /// How old the measurement is at monotonic time `now_ns` (`None` when unknown).
+    pub fn data_age_ns(&self, now_ns: u64) -> Option<u64> {
+        (self.measured_at_ns != 0).then(|| now_ns.saturating_sub(self.measured_at_ns))
     }
 
     pub fn role(&self) -> Result<VehicleRole, SchemaError> {
@@ -157,7 +167,7 @@ impl Default for ConflictData {
 /// Ego plus up to [`MAX_OTHER_VEHICLES`] others; `conflicts[i]` pairs the ego with `others[i]`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("actor_reasoner::SceneFrame.v2")]
+#[type_name("actor_reasoner::SceneFrame.v3")]
 pub struct SceneFrame {
     pub header: MessageHeader,
     scenario: u8,
@@ -198,6 +208,11 @@ impl SceneFrame {
 
     pub fn others(&self) -> Result<&[VehicleState], SchemaError> {
         Ok(&self.others[..self.checked_count()?])
+    }
+
+    pub fn others_mut(&mut self) -> Result<&mut [VehicleState], SchemaError> {
+        let count = self.checked_count()?;
+        Ok(&mut self.others[..count])
     }
 
     pub fn conflicts(&self) -> Result<&[ConflictData], SchemaError> {
@@ -329,7 +344,7 @@ impl ReasonerVerdict {
 /// The Actor's decision for one scene.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("actor_reasoner::ActorCommand.v2")]
+#[type_name("actor_reasoner::ActorCommand.v3")]
 pub struct ActorCommand {
     pub header: MessageHeader,
     pub scene_sequence: u64,
@@ -338,7 +353,9 @@ pub struct ActorCommand {
     style_block: u8,
     /// Non-zero when no memory applied and the fail-safe action was taken.
     is_fallback: u8,
-    reserved: [u8; 5],
+    /// Non-zero when the Actor hears no actuation heartbeat: nothing may be executing this.
+    actuation_lost: u8,
+    reserved: [u8; 4],
     pub acceleration_mps2: f64,
     /// [`NO_MEMORY_RECORD`] when no record was used.
     pub memory_record_id: u64,
@@ -353,7 +370,8 @@ impl ActorCommand {
             meta_action: action.code(),
             style_block: style_block.code(),
             is_fallback: 0,
-            reserved: [0; 5],
+            actuation_lost: 0,
+            reserved: [0; 4],
             acceleration_mps2: action.acceleration_mps2(),
             memory_record_id: NO_MEMORY_RECORD,
             retrieval_time_ns: 0,
@@ -374,6 +392,14 @@ impl ActorCommand {
 
     pub fn set_fallback(&mut self, fallback: bool) {
         self.is_fallback = u8::from(fallback);
+    }
+
+    pub fn actuation_lost(&self) -> bool {
+        self.actuation_lost != 0
+    }
+
+    pub fn set_actuation_lost(&mut self, lost: bool) {
+        self.actuation_lost = u8::from(lost);
     }
 }
 
@@ -415,5 +441,34 @@ impl ActuationState {
 
     pub fn set_status(&mut self, status: ActuationStatus) {
         self.status = status.code();
+    }
+}
+
+/// Actuation's heartbeat, sent from its control loop on every output (`actuation.rate_hz`):
+/// a hung controller stops beating, and whoever listens (the Actor, the bridge, the vehicle
+/// simulator) knows within `actuation.heartbeat_timeout_ms`, long before systemd's watchdog.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("actor_reasoner::ActuationHeartbeat.v1")]
+pub struct ActuationHeartbeat {
+    pub header: MessageHeader,
+    status: u8,
+    reserved: [u8; 7],
+    /// The period the controller promises to beat at.
+    pub period_ns: u64,
+}
+
+impl ActuationHeartbeat {
+    pub fn new(status: ActuationStatus, period_ns: u64) -> Self {
+        Self {
+            header: MessageHeader::default(),
+            status: status.code(),
+            reserved: [0; 7],
+            period_ns,
+        }
+    }
+
+    pub fn status(&self) -> Result<ActuationStatus, SchemaError> {
+        ActuationStatus::try_from(self.status)
     }
 }

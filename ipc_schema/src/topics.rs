@@ -24,16 +24,19 @@ pub enum TopicId {
     Command,
     /// What actuation applies and shows.
     Actuation,
+    /// Actuation's liveness, from its control loop.
+    ActuationHeartbeat,
     /// The bridge's heartbeat; exists on zenoh only (no shared-memory payload).
     Health,
 }
 
 impl TopicId {
-    pub const ALL: [TopicId; 6] = [
+    pub const ALL: [TopicId; 7] = [
         TopicId::Scene,
         TopicId::Verdict,
         TopicId::Command,
         TopicId::Actuation,
+        TopicId::ActuationHeartbeat,
         TopicId::Instruction,
         TopicId::Health,
     ];
@@ -46,6 +49,7 @@ impl TopicId {
             TopicId::Verdict => "verdict",
             TopicId::Command => "command",
             TopicId::Actuation => "actuation",
+            TopicId::ActuationHeartbeat => "actuation_heartbeat",
             TopicId::Health => "health",
         }
     }
@@ -60,7 +64,7 @@ impl TopicId {
             TopicId::Scene | TopicId::Instruction => "perception",
             TopicId::Verdict => "reasoner",
             TopicId::Command => "actor",
-            TopicId::Actuation => "actuation",
+            TopicId::Actuation | TopicId::ActuationHeartbeat => "actuation",
             TopicId::Health => "bridge",
         }
     }
@@ -78,6 +82,7 @@ impl TopicId {
             TopicId::Verdict => "actor_reasoner.ReasonerVerdict",
             TopicId::Command => "actor_reasoner.ActorCommand",
             TopicId::Actuation => "actor_reasoner.ActuationState",
+            TopicId::ActuationHeartbeat => "actor_reasoner.ActuationHeartbeat",
             TopicId::Health => "actor_reasoner.BridgeHealth",
         }
     }
@@ -92,6 +97,7 @@ impl TopicId {
             TopicId::Verdict => schemars::schema_for!(ReasonerVerdictJson),
             TopicId::Command => schemars::schema_for!(ActorCommandJson),
             TopicId::Actuation => schemars::schema_for!(ActuationStateJson),
+            TopicId::ActuationHeartbeat => schemars::schema_for!(ActuationHeartbeatJson),
             TopicId::Health => schemars::schema_for!(BridgeHealthJson),
         };
         schema.to_value()
@@ -137,6 +143,11 @@ topic_payload!(HvInstruction, HvInstructionJson, Instruction);
 topic_payload!(ReasonerVerdict, ReasonerVerdictJson, Verdict);
 topic_payload!(ActorCommand, ActorCommandJson, Command);
 topic_payload!(ActuationState, ActuationStateJson, Actuation);
+topic_payload!(
+    ActuationHeartbeat,
+    ActuationHeartbeatJson,
+    ActuationHeartbeat
+);
 
 #[cfg(test)]
 mod tests {

@@ -12,22 +12,24 @@ fn sizes_and_alignment_are_stable() {
     // Sequence, stamp, and a hop trace of 8 (stage, time) pairs.
     let header = 16 + 8 + 8 * 16;
     assert_eq!(size_of::<MessageHeader>(), header);
-    assert_eq!(size_of::<VehicleState>(), 120);
+    assert_eq!(size_of::<VehicleState>(), 128);
     assert_eq!(size_of::<ConflictData>(), 64);
     assert_eq!(
         size_of::<SceneFrame>(),
-        header + 8 + 120 + 16 * 120 + 16 * 64
+        header + 8 + 128 + 16 * 128 + 16 * 64
     );
     assert_eq!(size_of::<HvInstruction>(), header + 8 + 8 + 264);
     assert_eq!(size_of::<ReasonerVerdict>(), header + 8 + 8 + 72 + 56 + 32);
     assert_eq!(size_of::<ActorCommand>(), header + 8 + 8 + 8 + 8 + 8);
     assert_eq!(size_of::<ActuationState>(), header + 8 + 8 + 24 + 72);
+    assert_eq!(size_of::<ActuationHeartbeat>(), header + 8 + 8);
     for align in [
         align_of::<SceneFrame>(),
         align_of::<HvInstruction>(),
         align_of::<ReasonerVerdict>(),
         align_of::<ActorCommand>(),
         align_of::<ActuationState>(),
+        align_of::<ActuationHeartbeat>(),
     ] {
         assert_eq!(align, 8);
     }
@@ -43,10 +45,11 @@ fn payloads_are_zero_copy_send_with_versioned_names() {
     assert_zero_copy_send::<ReasonerVerdict>();
     assert_zero_copy_send::<ActorCommand>();
     assert_zero_copy_send::<ActuationState>();
+    assert_zero_copy_send::<ActuationHeartbeat>();
     // SAFETY-free: type_name is an unsafe fn only because iceoryx2 trusts it for matching.
     #[allow(unsafe_code)]
     let name = unsafe { SceneFrame::type_name() };
-    assert_eq!(name, "actor_reasoner::SceneFrame.v2");
+    assert_eq!(name, "actor_reasoner::SceneFrame.v3");
 }
 
 #[test]
@@ -109,6 +112,7 @@ fn unknown_codes_are_named() {
 fn sample_scene(others: usize) -> SceneFrame {
     let mut ego = VehicleState::new(0, VehicleRole::Av, "n2-straight");
     ego.speed_mps = 7.5;
+    ego.measured_at_ns = 1_400_000_000;
     ego.position_y_m = 40.0;
     let mut scene = SceneFrame::new(ScenarioKind::Roundabout, ego);
     scene.header = MessageHeader {
@@ -209,6 +213,7 @@ fn every_payload_round_trips_through_json() {
     let mut command = ActorCommand::new(42, MetaAction::Slower, DrivingStyle::Aggressive);
     command.memory_record_id = 1234;
     command.retrieval_time_ns = 950;
+    command.set_actuation_lost(true);
     let j = serde_json::to_string(&ActorCommandJson::try_from(&command).expect("m")).expect("json");
     assert!(j.contains("\"memory_record_id\":1234"));
     assert_eq!(
@@ -233,6 +238,35 @@ fn every_payload_round_trips_through_json() {
         ActuationState::try_from(&serde_json::from_str::<ActuationStateJson>(&j).expect("p"))
             .expect("b"),
         actuation
+    );
+
+    let mut beat = ActuationHeartbeat::new(ActuationStatus::SafeStop, 10_000_000);
+    beat.header.sequence = 3;
+    let j =
+        serde_json::to_string(&ActuationHeartbeatJson::try_from(&beat).expect("m")).expect("json");
+    assert_eq!(
+        ActuationHeartbeat::try_from(
+            &serde_json::from_str::<ActuationHeartbeatJson>(&j).expect("p")
+        )
+        .expect("b"),
+        beat
+    );
+}
+
+#[test]
+fn fields_added_since_version_1_default_when_absent() {
+    let mut json =
+        serde_json::to_value(SceneFrameJson::try_from(&sample_scene(1)).expect("m")).expect("json");
+    json["ego"]
+        .as_object_mut()
+        .expect("ego")
+        .remove("measured_at_ns");
+    let scene: SceneFrameJson = serde_json::from_value(json).expect("an older writer's scene");
+    assert_eq!(scene.ego.measured_at_ns, 0, "unknown measurement time");
+    assert_eq!(
+        VehicleState::from(&scene.ego).data_age_ns(5),
+        None,
+        "no age without a measurement time"
     );
 }
 

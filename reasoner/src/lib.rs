@@ -268,7 +268,7 @@ impl Reasoner {
     /// kept until the human says something else.
     pub fn understand(&mut self, hv: u32, text: &str) -> Option<InstructionReading> {
         let understanding = self.understanding.as_ref();
-        self.heard.hear(hv, text, |words| {
+        self.heard.hear(hv, text, None, |words| {
             understanding.and_then(|u| u.model.read(&u.embedder, words).ok())
         });
         self.heard.of(hv).1.copied()

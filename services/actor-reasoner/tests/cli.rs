@@ -540,6 +540,7 @@ fn simulated_recording(path: &std::path::Path) {
                 topics: vec![],
                 remote_instructions_accepted: 0,
                 remote_instructions_refused: 0,
+                actuation_lost: false,
             };
             let json = serde_json::to_vec(&health).expect("JSON");
             recording

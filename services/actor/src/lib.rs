@@ -1,17 +1,23 @@
 //! `ar-actor`: retrieval from the memory on every scene.
 //!
-//! - input: `scene` (wakes it), `verdict` and `instruction` (read without waiting)
+//! - input: `scene` (wakes it), `verdict`, `instruction` and `actuation_heartbeat` (read
+//!   without waiting)
 //! - output: `command`, one per fresh scene
 //!
 //! It never waits for the Reasoner: it acts on the newest verdict it has. When verdicts stop
-//! it keeps the last style (or general) and says so in its status; scenes older than
-//! `actor.max_scene_age_ms` are not acted on (actuation then brakes when its deadline passes).
+//! it keeps the last style and says so in its status, until the verdict is
+//! `actor.verdict_max_age_ms` old (then the general block); words count for
+//! `perception.words_max_age_ms`. A scene older than `actor.max_scene_age_ms`, or whose ego
+//! state was measured longer ago, is not acted on (actuation then brakes when its deadline
+//! passes); an opponent measured longer than `actor.max_opponent_age_ms` ago is not trusted
+//! (SLOWER). Without actuation's heartbeat for `actuation.heartbeat_timeout_ms` its commands
+//! say so (`actuation_lost`) and its status reports it.
 
 use actor::{Actor, HeldBelief, NO_CONFLICT_ACTION};
 use intent::HeardWords;
 use ipc_schema::{
-    ActorCommand, DrivingStyle, HopStage, HvInstruction, MetaAction, ReasonerVerdict, SceneFrame,
-    monotonic_ns,
+    ActorCommand, ActuationHeartbeat, DrivingStyle, HopStage, HvInstruction, MetaAction,
+    ReasonerVerdict, SceneFrame, monotonic_ns,
 };
 use memory_index::{Memory, MemoryStore, RetrievalConfig, RetrievalMode};
 use stack::config::{ActorSection, StackConfig};
@@ -53,6 +59,32 @@ fn load_understanding() -> Result<intent::Understanding, ServiceError> {
     })
 }
 
+/// The ages past which the Actor stops trusting what it has, in nanoseconds.
+#[derive(Clone, Copy, Debug)]
+struct Ages {
+    scene_ns: u64,
+    opponent_ns: u64,
+    verdict_lost_ns: u64,
+    verdict_expired_ns: u64,
+    words_ns: u64,
+    heartbeat_ns: u64,
+}
+
+impl Ages {
+    fn of(config: &StackConfig) -> Self {
+        // Each limit is at most an hour (`StackConfig::validate`): no overflow.
+        let ns = |ms: u64| ms * 1_000_000;
+        Self {
+            scene_ns: ns(config.actor.max_scene_age_ms),
+            opponent_ns: ns(config.actor.max_opponent_age_ms),
+            verdict_lost_ns: ns(config.actor.verdict_timeout_ms),
+            verdict_expired_ns: ns(config.actor.verdict_max_age_ms),
+            words_ns: ns(config.perception.words_max_age_ms),
+            heartbeat_ns: ns(config.actuation.heartbeat_timeout_ms),
+        }
+    }
+}
+
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let a = &config.actor;
     if let Some(core) = a.cpu_core {
@@ -63,6 +95,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let scenes = ipc.subscriber::<SceneFrame>()?;
     let verdicts = ipc.reader::<ReasonerVerdict>()?;
     let instructions = ipc.reader::<HvInstruction>()?;
+    let heartbeats = ipc.reader::<ActuationHeartbeat>()?;
     let mut commands = ipc.publisher::<ActorCommand>()?;
     let memory = load_memory(a)?;
     let understanding = load_understanding()?;
@@ -71,11 +104,14 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         understanding: &understanding,
         guard: a.guard.then(actor::GuardConfig::default),
         default_scenario: config.map.scenario,
+        ages: Ages::of(config),
         heard: HeardWords::default(),
         latest_verdict: None,
         belief: None,
         counts: Counts::default(),
         last_action: NO_CONFLICT_ACTION,
+        last_heartbeat_ns: None,
+        actuation_lost: false,
     };
     let mut supervision = Supervision::new("actor");
     supervision.ready(&format!(
@@ -83,7 +119,6 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         memory.len(),
         a.memory.display()
     ));
-    let max_scene_age_ns = a.max_scene_age_ms * 1_000_000;
     while !ipc.termination_requested() {
         let woken = scenes.wait(supervision.max_sleep())?;
         // The scene first: its arrival time is the hop's end.
@@ -93,11 +128,13 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             tick.latest_verdict = Some((v, monotonic_ns()));
         }
         instructions.drain(|i| tick.hear(&i))?;
+        heartbeats.drain(|b| tick.beat(&b))?;
+        tick.age_out(received_ns);
         if let Some(scene) = scene {
-            if received_ns.saturating_sub(scene.header.stamp_ns) > max_scene_age_ns {
-                tick.counts.stale += 1;
+            if let Some(why) = tick.too_old(&scene, received_ns) {
+                tick.counts.stale[why as usize] += 1;
             } else {
-                let mut command = tick.command_for(&scene);
+                let mut command = tick.command_for(&scene, received_ns);
                 command.header.continue_from(
                     &scene.header,
                     (HopStage::ActorReceived, received_ns),
@@ -108,20 +145,34 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             }
         }
         if supervision.tick() {
-            supervision.status(&tick.status(a.verdict_timeout_ms * 1_000_000));
+            supervision.status(&tick.status());
         }
     }
     supervision.stopping();
     Ok(())
 }
 
+/// Why a scene was not acted on.
+#[derive(Clone, Copy, Debug)]
+enum TooOld {
+    /// It took too long to arrive.
+    Scene = 0,
+    /// It arrived in time, but the ego's own state in it is dead-reckoned from an old CAM.
+    EgoState = 1,
+}
+
 #[derive(Debug, Default)]
 struct Counts {
     acted: u64,
-    stale: u64,
+    /// Scenes skipped, by [`TooOld`].
+    stale: [u64; 2],
     fallbacks: u64,
+    /// Commands given as SLOWER because the opponent's data was too old.
+    unsure: u64,
     /// Commands the guard changed, by why (yield, defer braking, go: `GuardOverride`'s order).
     guarded: [u64; 3],
+    /// Times actuation fell silent.
+    actuation_losses: u64,
 }
 
 /// The belief about `hv` in `held`: rebuilt only with a new verdict or new words, not on every
@@ -154,39 +205,119 @@ struct Tick<'m> {
     understanding: &'m intent::Understanding,
     guard: Option<actor::GuardConfig>,
     default_scenario: ipc_schema::ScenarioKind,
+    ages: Ages,
     heard: HeardWords,
     /// The newest verdict and when it arrived (this host's monotonic clock).
     latest_verdict: Option<(ReasonerVerdict, u64)>,
     belief: Option<(BeliefKey, HeldBelief)>,
     counts: Counts,
     last_action: MetaAction,
+    /// When actuation's newest heartbeat was sent (this host's monotonic clock).
+    last_heartbeat_ns: Option<u64>,
+    actuation_lost: bool,
 }
 
 impl Tick<'_> {
     fn hear(&mut self, instruction: &HvInstruction) {
         if let Ok(text) = instruction.text.as_str() {
             let understanding = self.understanding;
-            self.heard.hear(instruction.vehicle_id, text, |words| {
-                understanding
-                    .model
-                    .read(&understanding.embedder, words)
-                    .ok()
-            });
+            self.heard.hear(
+                instruction.vehicle_id,
+                text,
+                Some(instruction.spoken_at_ns),
+                |words| {
+                    understanding
+                        .model
+                        .read(&understanding.embedder, words)
+                        .ok()
+                },
+            );
         }
     }
 
-    /// The command for a fresh scene.
-    fn command_for(&mut self, scene: &SceneFrame) -> ActorCommand {
-        let command = match world_model::opponent_of(scene) {
+    fn beat(&mut self, beat: &ActuationHeartbeat) {
+        let sent = beat.header.stamp_ns;
+        self.last_heartbeat_ns = Some(self.last_heartbeat_ns.map_or(sent, |t| t.max(sent)));
+    }
+
+    /// Forgets old words and an expired verdict; notices actuation falling silent.
+    fn age_out(&mut self, now_ns: u64) {
+        self.heard
+            .forget_said_before(now_ns.saturating_sub(self.ages.words_ns));
+        if self
+            .latest_verdict
+            .as_ref()
+            .is_some_and(|(_, at)| now_ns.saturating_sub(*at) > self.ages.verdict_expired_ns)
+        {
+            self.latest_verdict = None;
+            tracing::warn!("the last verdict expired: the general block until a new one");
+        }
+        let lost = self
+            .last_heartbeat_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) > self.ages.heartbeat_ns);
+        if lost && !self.actuation_lost {
+            self.counts.actuation_losses += 1;
+            tracing::error!(
+                "ACTUATION LOST: no heartbeat for {} ms; commands go out marked actuation_lost",
+                self.ages.heartbeat_ns / 1_000_000
+            );
+        } else if !lost && self.actuation_lost {
+            tracing::warn!("actuation beats again");
+        }
+        self.actuation_lost = lost;
+    }
+
+    /// Why `scene` must not be acted on at `now_ns`, if it must not.
+    fn too_old(&self, scene: &SceneFrame, now_ns: u64) -> Option<TooOld> {
+        if now_ns.saturating_sub(scene.header.stamp_ns) > self.ages.scene_ns {
+            Some(TooOld::Scene)
+        } else if scene
+            .ego
+            .data_age_ns(now_ns)
+            .is_some_and(|age| age > self.ages.scene_ns)
+        {
+            Some(TooOld::EgoState)
+        } else {
+            None
+        }
+    }
+
+    /// The command for a fresh scene received at `now_ns`.
+    fn command_for(&mut self, scene: &SceneFrame, now_ns: u64) -> ActorCommand {
+        let mut command = match world_model::opponent_of(scene) {
             None => ActorCommand::new(
                 scene.header.sequence,
                 NO_CONFLICT_ACTION,
                 DrivingStyle::General,
             ),
+            Some((index, hv)) if self.opponent_too_old(scene, index, now_ns) => {
+                // Dead-reckoned from an old CAM: where the human is now is a guess.
+                self.counts.unsure += 1;
+                let mut c = ActorCommand::new(
+                    scene.header.sequence,
+                    MetaAction::Slower,
+                    self.belief
+                        .as_ref()
+                        .filter(|(k, _)| k.hv == hv)
+                        .map_or(DrivingStyle::General, |(_, b)| b.style),
+                );
+                c.set_fallback(true);
+                c
+            }
             Some((index, hv)) => self.retrieve(scene, index, hv),
         };
+        command.set_actuation_lost(self.actuation_lost);
         self.last_action = command.meta_action().unwrap_or(NO_CONFLICT_ACTION);
         command
+    }
+
+    fn opponent_too_old(&self, scene: &SceneFrame, index: usize, now_ns: u64) -> bool {
+        scene
+            .others()
+            .ok()
+            .and_then(|others| others.get(index))
+            .and_then(|hv| hv.data_age_ns(now_ns))
+            .is_some_and(|age| age > self.ages.opponent_ns)
     }
 
     fn retrieve(&mut self, scene: &SceneFrame, index: usize, hv: u32) -> ActorCommand {
@@ -220,15 +351,16 @@ impl Tick<'_> {
         c
     }
 
-    /// The status line: what was done, and how old the Reasoner's word is.
-    fn status(&self, verdict_timeout_ns: u64) -> String {
+    /// The status line: what was done, how old the Reasoner's word is, whether actuation beats.
+    fn status(&self) -> String {
         let now = monotonic_ns();
         let reasoner = match &self.latest_verdict {
-            None => "no verdict yet: general block".to_string(),
-            Some((v, at)) if now.saturating_sub(*at) > verdict_timeout_ns => format!(
-                "REASONER LOST ({:.1} s without a verdict): keeping style {}",
+            None => "no usable verdict: general block".to_string(),
+            Some((v, at)) if now.saturating_sub(*at) > self.ages.verdict_lost_ns => format!(
+                "REASONER LOST ({:.1} s without a verdict): keeping style {} until {:.0} s",
                 now.saturating_sub(*at) as f64 / 1e9,
-                v.style().map_or("general", |s| s.as_str())
+                v.style().map_or("general", |s| s.as_str()),
+                self.ages.verdict_expired_ns as f64 / 1e9
             ),
             Some((v, at)) => format!(
                 "verdict {:.1} s old: style {}",
@@ -236,13 +368,29 @@ impl Tick<'_> {
                 v.style().map_or("general", |s| s.as_str())
             ),
         };
+        let actuation = match self.last_heartbeat_ns {
+            None => "no actuation heartbeat yet".to_string(),
+            Some(t) if self.actuation_lost => format!(
+                "ACTUATION LOST ({:.1} s without a heartbeat)",
+                now.saturating_sub(t) as f64 / 1e9
+            ),
+            Some(_) => format!(
+                "actuation beating ({} losses)",
+                self.counts.actuation_losses
+            ),
+        };
         let c = &self.counts;
         let [yielded, deferred, went] = c.guarded;
         let guarded = yielded + deferred + went;
         let share = 100.0 * guarded as f64 / c.acted.max(1) as f64;
+        let [late_scenes, old_ego] = c.stale;
         format!(
-            "{} commands ({} fallback, {guarded} changed by the guard = {share:.1} %: yield {yielded}, defer braking {deferred}, go {went}; {} stale scenes skipped), last {}; {reasoner}",
-            c.acted, c.fallbacks, c.stale, self.last_action
+            "{} commands ({} fallback, {} slowed for an old opponent track, {guarded} changed by the guard = {share:.1} %: yield {yielded}, defer braking {deferred}, go {went}; skipped {late_scenes} late scenes and {old_ego} with an old ego state), last {}; {} words held; {reasoner}; {actuation}",
+            c.acted,
+            c.fallbacks,
+            c.unsure,
+            self.last_action,
+            self.heard.len()
         )
     }
 }

@@ -1,10 +1,13 @@
 //! `ar-bridge`: every local topic to zenoh, for remote monitors.
 //!
-//! - input: `scene`, `instruction`, `verdict`, `command`, `actuation` (iceoryx2); with
+//! - input: `scene`, `instruction`, `verdict`, `command`, `actuation`,
+//!   `actuation_heartbeat` (iceoryx2); with
 //!   `bridge.accept_remote_instructions`, zenoh `av/<vehicle>/instruction/remote`
 //! - output: zenoh `av/<vehicle>/<topic>` (JSON mirrors carrying `schema_version`); remote
 //!   instructions that pass validation, to the local `instruction` topic; once a second its own
-//!   heartbeat `av/<vehicle>/health` (what it sees of each local topic)
+//!   heartbeat `av/<vehicle>/health` (what it sees of each local topic, and whether actuation
+//!   is beating: a hung actuation is reported at once, within `actuation.heartbeat_timeout_ms`
+//!   and the bridge's 10 ms loop)
 //!
 //! Defaults keep the vehicle closed: peer mode, loopback only, no multicast scouting, no
 //! gossip, remote instructions refused. Who may publish remote instructions is zenoh's
@@ -14,8 +17,8 @@ use ipc_schema::mirror::{
     BridgeHealthJson, HvInstructionJson, JSON_SCHEMA_VERSION, TopicHealthJson,
 };
 use ipc_schema::{
-    ActorCommand, ActuationState, HopStage, HvInstruction, ReasonerVerdict, SceneFrame, TopicId,
-    TopicPayload, monotonic_ns,
+    ActorCommand, ActuationHeartbeat, ActuationState, HopStage, HvInstruction, ReasonerVerdict,
+    SceneFrame, TopicId, TopicPayload, monotonic_ns,
 };
 use stack::config::{BridgeSection, StackConfig};
 use stack::ipc::{Ipc, Outbox, Reader, Topic};
@@ -184,6 +187,10 @@ struct Bridge {
     scenes: Forward<SceneFrame>,
     commands: Forward<ActorCommand>,
     actuation: Forward<ActuationState>,
+    heartbeats: Forward<ActuationHeartbeat>,
+    /// No heartbeat for this long (after one was heard): actuation is lost.
+    heartbeat_timeout: Duration,
+    actuation_lost: bool,
     verdicts: Forward<ReasonerVerdict>,
     instructions: Forward<HvInstruction>,
     remote: Option<RemoteInstructions>,
@@ -264,6 +271,9 @@ impl Bridge {
             scenes: Forward::new(ipc, session, vehicle, limited)?,
             commands: Forward::new(ipc, session, vehicle, limited)?,
             actuation: Forward::new(ipc, session, vehicle, limited)?,
+            heartbeats: Forward::new(ipc, session, vehicle, limited)?,
+            heartbeat_timeout: Duration::from_millis(config.actuation.heartbeat_timeout_ms),
+            actuation_lost: false,
             // Verdicts and instructions are rare and each one matters: never rate-limited.
             verdicts: Forward::new(ipc, session, vehicle, Duration::ZERO)?,
             instructions: Forward::new(ipc, session, vehicle, Duration::ZERO)?,
@@ -278,12 +288,35 @@ impl Bridge {
         self.scenes.pump()?;
         self.commands.pump()?;
         self.actuation.pump()?;
+        self.heartbeats.pump()?;
+        self.watch_actuation();
         self.verdicts.pump()?;
         self.instructions.pump()?;
         if let Some(remote) = self.remote.as_mut() {
             remote.take_in()?;
         }
         Ok(())
+    }
+
+    /// Notices actuation falling silent (or coming back), and says so at once.
+    fn watch_actuation(&mut self) {
+        let lost = self
+            .heartbeats
+            .last_received
+            .is_some_and(|t| t.elapsed() > self.heartbeat_timeout);
+        if lost != self.actuation_lost {
+            self.actuation_lost = lost;
+            // The next health report goes out now, not within the second.
+            self.last_health = None;
+            if lost {
+                tracing::error!(
+                    "ACTUATION LOST: no heartbeat for {} ms",
+                    self.heartbeat_timeout.as_millis()
+                );
+            } else {
+                tracing::warn!("actuation beats again");
+            }
+        }
     }
 
     fn remote_counts(&self) -> (u64, u64) {
@@ -310,11 +343,13 @@ impl Bridge {
                 self.scenes.health(),
                 self.commands.health(),
                 self.actuation.health(),
+                self.heartbeats.health(),
                 self.verdicts.health(),
                 self.instructions.health(),
             ],
             remote_instructions_accepted: accepted,
             remote_instructions_refused: refused,
+            actuation_lost: self.actuation_lost,
         };
         match serde_json::to_vec(&report) {
             Ok(bytes) => {
@@ -328,10 +363,11 @@ impl Bridge {
 
     fn sent(&self) -> String {
         format!(
-            "sent scene {} command {} actuation {} verdict {} instruction {}",
+            "sent scene {} command {} actuation {} actuation_heartbeat {} verdict {} instruction {}",
             self.scenes.sent,
             self.commands.sent,
             self.actuation.sent,
+            self.heartbeats.sent,
             self.verdicts.sent,
             self.instructions.sent
         )
@@ -340,9 +376,17 @@ impl Bridge {
     fn status(&self) -> String {
         let (accepted, refused) = self.remote_counts();
         format!(
-            "{} (rate-limited {}); remote instructions {accepted} accepted, {refused} refused",
+            "{}{} (rate-limited {}); remote instructions {accepted} accepted, {refused} refused",
+            if self.actuation_lost {
+                "ACTUATION LOST; "
+            } else {
+                ""
+            },
             self.sent(),
-            self.scenes.skipped + self.commands.skipped + self.actuation.skipped
+            self.scenes.skipped
+                + self.commands.skipped
+                + self.actuation.skipped
+                + self.heartbeats.skipped
         )
     }
 }

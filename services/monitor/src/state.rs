@@ -5,8 +5,8 @@
 //! does not parse is counted and dropped, never trusted.
 
 use ipc_schema::mirror::{
-    ActorCommandJson, ActuationStateJson, BridgeHealthJson, HvInstructionJson, ReasonerVerdictJson,
-    SceneFrameJson,
+    ActorCommandJson, ActuationHeartbeatJson, ActuationStateJson, BridgeHealthJson,
+    HvInstructionJson, ReasonerVerdictJson, SceneFrameJson,
 };
 use ipc_schema::{DrivingStyle, HopStage, SceneFrame, TopicId};
 use std::collections::{BTreeMap, VecDeque};
@@ -120,6 +120,7 @@ pub struct VehicleView {
     pub verdicts: BTreeMap<u32, Received<ReasonerVerdictJson>>,
     pub command: Option<Received<ActorCommandJson>>,
     pub actuation: Option<Received<ActuationStateJson>>,
+    pub heartbeat: Option<Received<ActuationHeartbeatJson>>,
     pub instruction: Option<Received<HvInstructionJson>>,
     pub health: Option<Received<BridgeHealthJson>>,
     pub latencies: BTreeMap<Latency, LatencyHistory>,
@@ -167,6 +168,7 @@ impl VehicleView {
             verdicts: BTreeMap::new(),
             command: None,
             actuation: None,
+            heartbeat: None,
             instruction: None,
             health: None,
             latencies: BTreeMap::new(),
@@ -269,6 +271,14 @@ impl VehicleView {
                 }
                 self.actuation = Some(Received {
                     message: actuation,
+                    at: now,
+                });
+            }
+            TopicId::ActuationHeartbeat => {
+                let heartbeat: ActuationHeartbeatJson = parse(key, payload)?;
+                check_version(key, heartbeat.schema_version)?;
+                self.heartbeat = Some(Received {
+                    message: heartbeat,
                     at: now,
                 });
             }

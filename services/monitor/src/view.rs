@@ -487,6 +487,12 @@ fn health_panel(view: &VehicleView, now: Instant) -> Paragraph<'static> {
         "bridge up {:.0} s · remote instructions {} in, {} refused",
         m.uptime_s, m.remote_instructions_accepted, m.remote_instructions_refused
     ))];
+    if m.actuation_lost {
+        lines.push(Line::styled(
+            "ACTUATION LOST: no heartbeat from the controller (the vehicle brakes on its own)",
+            Style::default().fg(Color::Red),
+        ));
+    }
     for topic in &m.topics {
         let (text, colour) = match topic.last_received_ago_ms {
             None => ("never".to_string(), Color::DarkGray),

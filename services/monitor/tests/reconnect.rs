@@ -36,6 +36,7 @@ fn heartbeat(uptime_s: f64) -> Vec<u8> {
         topics: vec![],
         remote_instructions_accepted: 0,
         remote_instructions_refused: 0,
+        actuation_lost: false,
     })
     .expect("JSON")
 }

@@ -212,6 +212,7 @@ fn latencies_come_from_the_hop_traces_and_ages_from_the_vehicle_clock() {
         topics: vec![],
         remote_instructions_accepted: 0,
         remote_instructions_refused: 0,
+        actuation_lost: false,
     };
     view.ingest("av/av1/health", &json(&health), now)
         .expect("health");

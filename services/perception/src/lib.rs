@@ -65,6 +65,7 @@ struct Intake<'a> {
     instructions: &'a mut stack::ipc::Outbox<HvInstruction>,
     /// CAMs of stations on no route of the map.
     off_map: u64,
+    clock_tolerance_ms: u64,
     last_dropped_log: Instant,
 }
 
@@ -91,7 +92,15 @@ impl Intake<'_> {
         let received_ns = monotonic_ns();
         match self.gate.admit(&buffer[..len], its_now_ms()) {
             Ok(Packet::Cam(report)) => {
-                if let Err(e) = self.perception.ingest(&report, received_ns) {
+                let age_ms = v2v::cam_age_ms(
+                    report.generation_delta_time_ms,
+                    its_now_ms(),
+                    self.clock_tolerance_ms,
+                );
+                if let Err(e) = self
+                    .perception
+                    .ingest(&report, received_ns, age_ms * 1_000_000)
+                {
                     self.off_map += 1;
                     tracing::debug!("{e}");
                 }
@@ -163,6 +172,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         perception: &mut perception,
         instructions: &mut instructions,
         off_map: 0,
+        clock_tolerance_ms: p.limits.clock_tolerance_ms,
         last_dropped_log: Instant::now() - Duration::from_secs(10),
     };
     let mut published = 0u64;

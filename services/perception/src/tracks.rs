@@ -44,6 +44,8 @@ struct Track {
     at_ns: u64,
     /// Monotonic time the last CAM arrived.
     received_ns: u64,
+    /// Monotonic time the last CAM's data was taken (arrival less the CAM's age).
+    measured_ns: u64,
     turn_signal: TurnSignal,
 }
 
@@ -130,8 +132,14 @@ impl Perception {
         best.map(|(index, s_m, _)| (index, s_m))
     }
 
-    /// Takes in one CAM received at monotonic time `received_ns`.
-    pub fn ingest(&mut self, report: &CamReport, received_ns: u64) -> Result<(), TrackError> {
+    /// Takes in one CAM received at monotonic time `received_ns`, `age_ns` after its data
+    /// was taken (from its generation time).
+    pub fn ingest(
+        &mut self,
+        report: &CamReport,
+        received_ns: u64,
+        age_ns: u64,
+    ) -> Result<(), TrackError> {
         let station = report.station_id;
         let (Some(speed_mps), Some(heading_deg)) = (report.speed_mps, report.heading_deg) else {
             return Err(TrackError::Incomplete(station));
@@ -187,6 +195,7 @@ impl Perception {
                 vehicle,
                 at_ns: received_ns,
                 received_ns,
+                measured_ns: received_ns.saturating_sub(age_ns).max(1),
                 turn_signal: signal,
             },
         );
@@ -231,6 +240,14 @@ impl Perception {
         );
         let mut scene = world_model::scene_of(&self.scenario, &vehicles, sequence, 0.0);
         scene.header.stamp_ns = now_ns;
+        // The scene is "now"; what it says of each vehicle is as old as its last CAM.
+        let measured = |id: u32| self.tracks.get(&id).map_or(1, |t| t.measured_ns);
+        scene.ego.measured_at_ns = measured(scene.ego.vehicle_id);
+        if let Ok(others) = scene.others_mut() {
+            for other in others {
+                other.measured_at_ns = measured(other.vehicle_id);
+            }
+        }
         Some(scene)
     }
 }

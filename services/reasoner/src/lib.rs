@@ -4,6 +4,8 @@
 //!   `reasoner.observe_period_ms`), `instruction`
 //! - output: `verdict`, one per reasoning call, on the newest scene when the call began
 //!
+//! A human's words count for `perception.words_max_age_ms` after they were spoken.
+//!
 //! It never queues work: while a call runs, scenes accumulate in the subscriber's bounded
 //! buffer; the next call takes only the newest. A model that does not load degrades to
 //! evidence-only verdicts, marked fallback, instead of leaving the Actor without any.
@@ -14,7 +16,6 @@ use reasoner::{Reasoner, ReasonerConfig, ReasonerMode, Verdict};
 use stack::config::StackConfig;
 use stack::ipc::Ipc;
 use stack::service::{ServiceError, Supervision};
-use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 const SCENE_CHECK_PERIOD: Duration = Duration::from_millis(10);
@@ -71,7 +72,9 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         loading.elapsed().as_secs_f64()
     ));
     let observe_period_ns = config.reasoner.observe_period_ms * 1_000_000;
-    let mut said: HashMap<u32, String> = HashMap::new();
+    let words_max_age_ns = config.perception.words_max_age_ms * 1_000_000;
+    // What each human said and when (read by the Reasoner itself when it reasons).
+    let mut said = intent::HeardWords::default();
     let mut previous: Option<Verdict> = None;
     let mut last_observed_ns: Option<u64> = None;
     let mut last_scene_at = Instant::now();
@@ -82,10 +85,11 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         }
         instructions.drain(|i| {
             if let Ok(text) = i.text.as_str() {
-                said.insert(i.vehicle_id, text.to_string());
+                said.hear(i.vehicle_id, text, Some(i.spoken_at_ns), |_| None);
             }
         })?;
         let received_ns = monotonic_ns();
+        said.forget_said_before(received_ns.saturating_sub(words_max_age_ns));
         let mut newest: Option<SceneFrame> = None;
         let arrived = scenes.drain(|scene| {
             let due = last_observed_ns
@@ -107,7 +111,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         if let Some(scene) = newest
             && let Some((_, hv)) = world_model::opponent_of(&scene)
         {
-            let words = said.get(&hv).map(String::as_str);
+            let (words, _) = said.of(hv);
             match reasoner.reason(hv, words, previous.as_ref()) {
                 Ok(verdict) => {
                     calls += 1;

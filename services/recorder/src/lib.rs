@@ -3,7 +3,8 @@
 //! back onto zenoh at the recorded pace.
 
 use ipc_schema::{
-    ActorCommand, ActuationState, HvInstruction, ReasonerVerdict, SceneFrame, TopicId, TopicPayload,
+    ActorCommand, ActuationHeartbeat, ActuationState, HvInstruction, ReasonerVerdict, SceneFrame,
+    TopicId, TopicPayload,
 };
 use stack::ipc::{Ipc, Reader, Topic};
 use std::collections::{BTreeMap, HashMap};
@@ -213,6 +214,7 @@ pub fn record_local(
     let scenes = Tap::<SceneFrame>::new(ipc, vehicle)?;
     let commands = Tap::<ActorCommand>::new(ipc, vehicle)?;
     let actuation = Tap::<ActuationState>::new(ipc, vehicle)?;
+    let heartbeats = Tap::<ActuationHeartbeat>::new(ipc, vehicle)?;
     let verdicts = Tap::<ReasonerVerdict>::new(ipc, vehicle)?;
     let instructions = Tap::<HvInstruction>::new(ipc, vehicle)?;
     let mut recording = Recording::create(out)?;
@@ -223,6 +225,7 @@ pub fn record_local(
         scenes.drain_into(&mut recording, &mut corrupt)?;
         commands.drain_into(&mut recording, &mut corrupt)?;
         actuation.drain_into(&mut recording, &mut corrupt)?;
+        heartbeats.drain_into(&mut recording, &mut corrupt)?;
         verdicts.drain_into(&mut recording, &mut corrupt)?;
         instructions.drain_into(&mut recording, &mut corrupt)?;
         if !go_on || stop(&recording) {

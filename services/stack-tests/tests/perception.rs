@@ -62,7 +62,7 @@ fn check_episode(scenario: ScenarioKind, hvs: usize, seed: u64) -> usize {
             let bytes = v2v::cam::encode(&report).expect("encode");
             match gate.admit(&bytes, its_ms) {
                 Ok(Packet::Cam(decoded)) => {
-                    perception.ingest(&decoded, now_ns).expect("on the map")
+                    perception.ingest(&decoded, now_ns, 0).expect("on the map")
                 }
                 other => panic!("step {step}: {other:?}"),
             }
@@ -128,4 +128,49 @@ fn perceived_scenes_match_the_simulators_own() {
         }
     }
     assert!(compared > 500, "{compared} human states compared");
+}
+
+#[test]
+fn a_dead_reckoned_track_is_as_old_as_its_last_cam() {
+    let spec = EpisodeSpec::draw(
+        EpisodeKind {
+            scenario: ScenarioKind::Intersection,
+            hv_count: 1,
+            style: None,
+        },
+        episode_seed(7, 0),
+    )
+    .expect("spec");
+    let world = World::new(
+        &spec,
+        WorldConfig::default(),
+        Box::new(sim::speech::ReferenceSpeech::from_book(None)),
+    )
+    .expect("world");
+    let frame = LocalFrame::new(MapOrigin::default()).expect("frame");
+    let mut perception = Perception::new(
+        PerceptionSettings {
+            scenario: ScenarioKind::Intersection,
+            ego_station_id: BASE,
+            ego_speed_limit_mps: 8.0,
+            road_speed_limit_mps: 10.0,
+            track_timeout_ns: 1_000_000_000,
+        },
+        frame,
+    );
+    let ms = 1_000_000;
+    // The ego's CAM arrives 20 ms after it was generated, the human's 300 ms after.
+    for (index, age_ns) in [(0, 20 * ms), (1, 300 * ms)] {
+        let id = BASE + world.vehicles()[index].id;
+        let report = cam_of(&world, index, id, &frame, 700_000_000_000, true);
+        perception
+            .ingest(&report, 1_000 * ms, age_ns)
+            .expect("on the map");
+    }
+    // Half a second of dead reckoning later the scene is fresh, its data is not.
+    let scene = perception.scene(1_500 * ms, 1).expect("ego tracked");
+    assert_eq!(scene.header.stamp_ns, 1_500 * ms);
+    assert_eq!(scene.ego.data_age_ns(1_500 * ms), Some(520 * ms));
+    let human = scene.others().expect("others")[0];
+    assert_eq!(human.data_age_ns(1_500 * ms), Some(800 * ms));
 }

@@ -100,7 +100,14 @@ fn a_recorded_run_has_every_topic_and_replays_the_same_messages() {
         *counts.entry(message.channel.topic.clone()).or_default() += 1;
         payloads.push((message.channel.topic.clone(), message.data.to_vec()));
     }
-    for topic in ["scene", "command", "actuation", "verdict", "instruction"] {
+    for topic in [
+        "scene",
+        "command",
+        "actuation",
+        "actuation_heartbeat",
+        "verdict",
+        "instruction",
+    ] {
         let key = format!("av/testcar/{topic}");
         assert!(
             counts.get(&key).copied().unwrap_or(0) > 0,
@@ -198,7 +205,13 @@ fn a_run_recorded_straight_from_shared_memory_loses_no_message() {
             .or_default()
             .push(sequence);
     }
-    for topic in ["scene", "command", "actuation", "verdict"] {
+    for topic in [
+        "scene",
+        "command",
+        "actuation",
+        "actuation_heartbeat",
+        "verdict",
+    ] {
         let key = format!("av/testcar/{topic}");
         let seen = sequences.get(&key).cloned().unwrap_or_default();
         // The Reasoner's verdicts come as fast as the CPU lets the model run (a busy machine

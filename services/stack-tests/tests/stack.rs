@@ -149,11 +149,7 @@ fn the_actor_goes_on_when_the_reasoner_dies_and_the_reasoner_rejoins() {
         "collision after the Reasoner died: {}",
         summaries[0]
     );
-    let after = probe
-        .seen_commands
-        .iter()
-        .filter(|(at, _)| *at > killed)
-        .count();
+    let after = probe.commands_after(killed);
     assert!(
         after > 20,
         "the Actor kept commanding: {after} commands after the kill"
@@ -190,7 +186,16 @@ fn actuation_brakes_to_a_stop_when_the_actor_dies() {
             .any(|(_, a)| a.status() == Ok(ActuationStatus::Nominal))),
         "actuation never followed a command"
     );
-    probe.pump(Duration::from_millis(500));
+    // Killed while the throttle is open: the fail-safe must close it, not wait for it.
+    assert!(
+        probe.pump_until(Duration::from_secs(30), |p| p
+            .seen_actuation
+            .last()
+            .is_some_and(
+                |(_, a)| a.status() == Ok(ActuationStatus::Nominal) && a.throttle_fraction > 0.0
+            )),
+        "the car never accelerated"
+    );
     stack.kill("actor");
     let killed = Instant::now();
     assert!(
@@ -214,7 +219,7 @@ fn actuation_brakes_to_a_stop_when_the_actor_dies() {
     let braking: Vec<f64> = probe
         .seen_actuation
         .iter()
-        .filter(|(at, _)| *at > braking_at)
+        .filter(|(at, a)| *at >= braking_at && a.status() != Ok(ActuationStatus::Nominal))
         .map(|(_, a)| a.applied_acceleration_mps2)
         .collect();
     assert!(

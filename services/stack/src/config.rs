@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
+mod ranges;
+
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapOrigin {
@@ -143,6 +145,9 @@ pub struct PerceptionSection {
     pub track_timeout_ms: u64,
     pub road_speed_limit_mps: f64,
     pub ego_speed_limit_mps: f64,
+    /// How long a human's words count after they were spoken: the Actor and the Reasoner
+    /// forget them then ("I will wait" said a minute ago is no promise).
+    pub words_max_age_ms: u64,
 }
 
 impl Default for PerceptionSection {
@@ -156,6 +161,8 @@ impl Default for PerceptionSection {
             track_timeout_ms: 1_000,
             road_speed_limit_mps: 10.0,
             ego_speed_limit_mps: 8.0,
+            // An encounter lasts at most 20 s (the simulator's 200 steps of 0.1 s).
+            words_max_age_ms: 15_000,
         }
     }
 }
@@ -193,10 +200,17 @@ pub struct ActorSection {
     pub empty_layer: EmptyLayerRule,
     /// The kinematic guard around retrieved actions (actor::guard; `eval --guard`).
     pub guard: bool,
-    /// Scenes older than this are not acted on.
+    /// Scenes older than this, or whose ego measurement is older, are not acted on.
     pub max_scene_age_ms: u64,
-    /// Without a verdict for this long the Actor reports the Reasoner lost.
+    /// An opponent measured longer ago than this (its CAMs stopped; perception dead-reckons
+    /// it) is not trusted: the Actor slows down.
+    pub max_opponent_age_ms: u64,
+    /// Without a verdict for this long the Actor reports the Reasoner lost (and goes on with
+    /// the last verdict).
     pub verdict_timeout_ms: u64,
+    /// A verdict older than this is no longer acted on: the general block and the Actor's own
+    /// reading of the words.
+    pub verdict_max_age_ms: u64,
     /// Pin the Actor's thread to this CPU core.
     pub cpu_core: Option<usize>,
 }
@@ -208,7 +222,10 @@ impl Default for ActorSection {
             empty_layer: EmptyLayerRule::default(),
             guard: false,
             max_scene_age_ms: 200,
+            // CAMs come at 1 to 10 Hz (EN 302 637-2); a moving vehicle's at 2 Hz or more.
+            max_opponent_age_ms: 500,
             verdict_timeout_ms: 5_000,
+            verdict_max_age_ms: 10_000,
             cpu_core: None,
         }
     }
@@ -223,8 +240,19 @@ pub struct ActuationSection {
     pub max_accel_mps2: f64,
     pub max_decel_mps2: f64,
     pub max_jerk_mps3: f64,
-    /// Deceleration of the controlled stop after commands went stale.
+    /// Deceleration of the controlled stop after commands went stale (or the last command's,
+    /// when that braked harder).
     pub safe_stop_decel_mps2: f64,
+    /// No actuation heartbeat for this long means actuation is hung or dead: the Actor and
+    /// the bridge report it, the vehicle (`ar-world`) brakes on its own.
+    pub heartbeat_timeout_ms: u64,
+}
+
+impl ActuationSection {
+    /// The control loop's period.
+    pub fn period(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(1.0 / self.rate_hz)
+    }
 }
 
 impl Default for ActuationSection {
@@ -236,6 +264,7 @@ impl Default for ActuationSection {
             max_decel_mps2: 6.0,
             max_jerk_mps3: 40.0,
             safe_stop_decel_mps2: 3.0,
+            heartbeat_timeout_ms: 100,
         }
     }
 }
@@ -265,6 +294,9 @@ pub struct WorldSection {
     /// A scripted encounter (TOML, as `eval --encounter`) every episode plays instead of a
     /// drawn one; its scenario must be `[map] scenario`, and its humans replace `hvs`.
     pub encounter: Option<PathBuf>,
+    /// The simulated vehicle's own brake when actuation falls silent for
+    /// `actuation.heartbeat_timeout_ms`, as a vehicle's ECU does when commands stop.
+    pub ecu_stop_decel_mps2: f64,
 }
 
 impl Default for WorldSection {
@@ -281,6 +313,7 @@ impl Default for WorldSection {
             gn_btp_headers: false,
             humans: ipc_schema::HumanPopulation::Reference,
             encounter: None,
+            ecu_stop_decel_mps2: 3.0,
         }
     }
 }
@@ -337,16 +370,8 @@ pub struct StackConfig {
     pub scheduling: SchedulingSection,
 }
 
-fn positive(key: &'static str, value: f64) -> Result<(), ConfigError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::Invalid {
-            key,
-            detail: format!("must be a positive number, got {value}"),
-        })
-    }
-}
+/// CPU_SETSIZE of glibc: `libc::CPU_SET` panics beyond it.
+pub const MAX_CPU_CORES: usize = 1024;
 
 impl StackConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -404,37 +429,35 @@ impl StackConfig {
                 key: "map.origin",
                 detail,
             })?;
-        let p = &self.perception;
-        positive("perception.scene_rate_hz", p.scene_rate_hz)?;
-        positive("perception.road_speed_limit_mps", p.road_speed_limit_mps)?;
-        positive("perception.ego_speed_limit_mps", p.ego_speed_limit_mps)?;
-        if p.limits.max_datagram_bytes < 64 {
-            return Err(ConfigError::Invalid {
-                key: "perception.limits.max_datagram_bytes",
-                detail: format!("{} is too small for any CAM", p.limits.max_datagram_bytes),
-            });
-        }
+        self.check_ranges()?;
         let a = &self.actuation;
-        positive("actuation.rate_hz", a.rate_hz)?;
-        positive("actuation.max_accel_mps2", a.max_accel_mps2)?;
-        positive("actuation.max_decel_mps2", a.max_decel_mps2)?;
-        positive("actuation.max_jerk_mps3", a.max_jerk_mps3)?;
-        positive("actuation.safe_stop_decel_mps2", a.safe_stop_decel_mps2)?;
         if a.safe_stop_decel_mps2 > a.max_decel_mps2 {
             return Err(ConfigError::Invalid {
                 key: "actuation.safe_stop_decel_mps2",
                 detail: "exceeds actuation.max_decel_mps2".into(),
             });
         }
-        if a.command_deadline_ms == 0 {
+        // Two missed beats at the least, or a busy host would read as a hung actuation.
+        let min_heartbeat_ms = (2_000.0 / a.rate_hz).ceil() as u64;
+        if a.heartbeat_timeout_ms < min_heartbeat_ms {
             return Err(ConfigError::Invalid {
-                key: "actuation.command_deadline_ms",
-                detail: "must be at least 1".into(),
+                key: "actuation.heartbeat_timeout_ms",
+                detail: format!(
+                    "{} ms is under two periods of actuation.rate_hz ({min_heartbeat_ms} ms)",
+                    a.heartbeat_timeout_ms
+                ),
             });
         }
-        positive("world.speed", self.world.speed)?;
-        positive("world.start_timeout_s", self.world.start_timeout_s)?;
-        positive("bridge.max_rate_hz", self.bridge.max_rate_hz)?;
+        if self.actor.cpu_core.is_some_and(|c| c >= MAX_CPU_CORES) {
+            return Err(ConfigError::Invalid {
+                key: "actor.cpu_core",
+                detail: format!(
+                    "{:?}: CPU cores are numbered 0 to {}",
+                    self.actor.cpu_core,
+                    MAX_CPU_CORES - 1
+                ),
+            });
+        }
         for (key, priority) in [
             ("scheduling.perception", self.scheduling.perception),
             ("scheduling.actor", self.scheduling.actor),
@@ -495,5 +518,62 @@ mod tests {
         assert!(e.to_string().contains("highway"), "{e}");
         let e = parse("[perception]\nlisten = \"nowhere\"\n").expect_err("address");
         assert!(e.to_string().contains("listen"), "{e}");
+    }
+
+    #[test]
+    fn extreme_values_are_errors_naming_their_key_and_limits_are_accepted() {
+        for (text, key) in [
+            // A period no Duration holds.
+            ("[actuation]\nrate_hz = 1e-300\n", "actuation.rate_hz"),
+            (
+                "[perception]\nscene_rate_hz = 1e-300\n",
+                "perception.scene_rate_hz",
+            ),
+            ("[bridge]\nmax_rate_hz = 0.0\n", "bridge.max_rate_hz"),
+            // ms * 1_000_000 would overflow a u64.
+            (
+                "[actor]\nmax_scene_age_ms = 18446744073709551615\n",
+                "actor.max_scene_age_ms",
+            ),
+            (
+                "[actor]\nverdict_timeout_ms = 18446744073709551615\n",
+                "actor.verdict_timeout_ms",
+            ),
+            (
+                "[perception]\ntrack_timeout_ms = 18446744073709551615\n",
+                "perception.track_timeout_ms",
+            ),
+            // libc::CPU_SET panics from 1024 on.
+            ("[actor]\ncpu_core = 1024\n", "actor.cpu_core"),
+            // Safety limits are capped.
+            (
+                "[actuation]\nmax_accel_mps2 = 50.0\n",
+                "actuation.max_accel_mps2",
+            ),
+            (
+                "[actuation]\nmax_decel_mps2 = nan\n",
+                "actuation.max_decel_mps2",
+            ),
+            (
+                "[actuation]\nheartbeat_timeout_ms = 5\n",
+                "actuation.heartbeat_timeout_ms",
+            ),
+            ("[world]\nhvs = 17\n", "world.hvs"),
+        ] {
+            let e = parse(text).expect_err(text);
+            assert!(e.to_string().contains(key), "{text}: {e}");
+        }
+        for text in [
+            "[actuation]\nrate_hz = 1000.0\nheartbeat_timeout_ms = 2\n",
+            "[actuation]\nrate_hz = 10.0\nheartbeat_timeout_ms = 200\n",
+            "[actor]\ncpu_core = 1023\nmax_scene_age_ms = 10000\n",
+            "[actuation]\nmax_decel_mps2 = 10.0\nsafe_stop_decel_mps2 = 10.0\n",
+            "[world]\nhvs = 16\nspeed = 100.0\n",
+        ] {
+            let config = parse(text).unwrap_or_else(|e| panic!("{text}: {e}"));
+            // The arithmetic the services do with them does not panic at the limits.
+            let _ = config.actuation.period();
+            let _ = config.actor.max_scene_age_ms * 1_000_000;
+        }
     }
 }

@@ -5,6 +5,7 @@
 //! limits whoever comes first. A deployment prefix (`[ipc] prefix`) keeps parallel stacks —
 //! tests, two simulated vehicles on one host — apart.
 
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -207,12 +208,33 @@ impl Ipc {
 
     /// True once SIGTERM or SIGINT arrived (iceoryx2 catches them for every node).
     pub fn termination_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        matches!(
+            self.node.wait(Duration::ZERO),
+            Err(NodeWaitFailure::TerminationRequest)
+        )
     }
 
     /// Sleeps for `period` unless a termination request arrives first (then returns false).
+    /// An interrupted sleep is not a request: Linux ends a sleep with EINTR when a stopped
+    /// process is continued (SIGSTOP then SIGCONT, a debugger), and iceoryx2 reports that as
+    /// an interrupt; the sleep goes on for the rest of `period`.
     pub fn sleep(&self, period: Duration) -> bool {
-        self.node.wait(period).is_ok()
+        let until = std::time::Instant::now() + period;
+        loop {
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            match self.node.wait(left) {
+                Ok(()) => return true,
+                Err(NodeWaitFailure::TerminationRequest) => return false,
+                Err(NodeWaitFailure::Interrupt) => {
+                    if self.termination_requested() {
+                        return false;
+                    }
+                    if left.is_zero() {
+                        return true;
+                    }
+                }
+            }
+        }
     }
 }
 

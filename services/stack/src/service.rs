@@ -160,6 +160,12 @@ pub fn set_realtime(service: &str, priority: u8) {
 /// Pins the calling thread to `core` (the Actor's tick must not be moved around by the
 /// scheduler while the Reasoner saturates the other cores).
 pub fn pin_to_core(core: usize) -> Result<(), ServiceError> {
+    if core >= crate::config::MAX_CPU_CORES {
+        return Err(ServiceError::Setup(format!(
+            "CPU core {core}: cores are numbered below {}",
+            crate::config::MAX_CPU_CORES
+        )));
+    }
     // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it; the call
     // reads it and affects only this thread.
     unsafe {

@@ -33,6 +33,19 @@ pub fn generation_delta_time(its_ms: u64) -> u16 {
     (its_ms % GENERATION_WRAP_MS as u64) as u16
 }
 
+/// How old a CAM's data is at ITS time `now_its_ms`, from its generationDeltaTime (which
+/// wraps every 65 536 ms, so ages are taken modulo the wrap); a sender up to
+/// `clock_tolerance_ms` ahead of this clock reads as 0 rather than almost a full wrap.
+pub fn cam_age_ms(generation_delta_time_ms: u16, now_its_ms: u64, clock_tolerance_ms: u64) -> u64 {
+    let now = i64::from(generation_delta_time(now_its_ms));
+    let age_ms = (now - i64::from(generation_delta_time_ms)).rem_euclid(GENERATION_WRAP_MS);
+    if GENERATION_WRAP_MS - age_ms <= clock_tolerance_ms as i64 {
+        0
+    } else {
+        age_ms as u64
+    }
+}
+
 thread_local! {
     static DECODING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
@@ -177,17 +190,16 @@ impl PacketGate {
     }
 
     fn check_cam(&mut self, report: &CamReport, now_its_ms: u64) -> Result<(), Dropped> {
-        let now = i64::from(generation_delta_time(now_its_ms));
         let generated = i64::from(report.generation_delta_time_ms);
-        let mut age_ms = (now - generated).rem_euclid(GENERATION_WRAP_MS);
-        // A sender slightly ahead of this clock reads as almost a full wrap old.
-        if GENERATION_WRAP_MS - age_ms <= self.limits.clock_tolerance_ms as i64 {
-            age_ms = 0;
-        }
-        if age_ms > self.limits.max_cam_age_ms as i64 {
+        let age_ms = cam_age_ms(
+            report.generation_delta_time_ms,
+            now_its_ms,
+            self.limits.clock_tolerance_ms,
+        );
+        if age_ms > self.limits.max_cam_age_ms {
             return Err(Dropped::Stale {
                 what: "CAM",
-                age_ms,
+                age_ms: age_ms as i64,
                 limit_ms: self.limits.max_cam_age_ms,
             });
         }

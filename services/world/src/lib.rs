@@ -7,7 +7,10 @@
 //!
 //! Each step of 0.1 s simulated time takes 0.1 s / `world.speed` of wall-clock time, during
 //! which the stack perceives, decides and actuates; the AV then moves as actuation said.
-//! Before each episode the world waits until actuation follows fresh commands.
+//! Before each episode the world waits until actuation follows fresh commands. When
+//! actuation falls silent for `actuation.heartbeat_timeout_ms` (hung or dead), the vehicle
+//! brakes on its own at `world.ecu_stop_decel_mps2` or harder, as a vehicle's ECU does when
+//! commands stop, and holds the brake until actuation speaks again.
 
 use ipc_schema::{ActuationState, ActuationStatus};
 use serde::{Deserialize, Serialize};
@@ -41,6 +44,9 @@ pub struct EpisodeSummary {
     pub actuation_status_counts: BTreeMap<String, u64>,
     /// Steps at which no actuation output had arrived since the previous step.
     pub steps_without_actuation: u32,
+    /// Steps the vehicle braked on its own because actuation had fallen silent.
+    #[serde(default)]
+    pub ecu_braking_steps: u32,
     /// Wall-clock seconds the episode took.
     pub wall_s: f64,
 }
@@ -151,6 +157,14 @@ struct Stage<'a> {
     step: Duration,
     /// Humans per episode (`world.hvs`, or the encounter's).
     hv_count: usize,
+    /// Actuation silent for this long: the vehicle brakes on its own.
+    actuation_timeout: Duration,
+}
+
+/// What the vehicle applies when actuation has fallen silent: no throttle, and never less
+/// braking than actuation last applied or than the ECU's own stop.
+pub fn ecu_stop(last_applied_mps2: f64, ecu_stop_decel_mps2: f64) -> f64 {
+    last_applied_mps2.min(0.0).min(-ecu_stop_decel_mps2)
 }
 
 /// The simulator's settings from `[world]`, a scripted encounter loaded and checked against
@@ -213,6 +227,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         step: Duration::from_secs_f64(world_config.dt_s / w.speed),
         world_config,
         hv_count,
+        actuation_timeout: Duration::from_millis(config.actuation.heartbeat_timeout_ms),
     };
     let what = match &w.encounter {
         Some(path) => format!("the encounter {}", path.display()),
@@ -251,7 +266,33 @@ struct Seen {
     ehmi_messages: Vec<String>,
     status_counts: BTreeMap<String, u64>,
     steps_without_actuation: u32,
+    ecu_braking_steps: u32,
+    /// Braking on its own now (actuation silent).
+    ecu_braking: bool,
     applied_mps2: f64,
+    last_actuation_at: Option<Instant>,
+}
+
+impl Seen {
+    /// The vehicle's own brake, as an ECU's when commands stop: actuation silent for longer
+    /// than `timeout` (hung or dead).
+    fn brake_if_actuation_is_silent(&mut self, timeout: Duration, ecu_stop_decel_mps2: f64) {
+        if self
+            .last_actuation_at
+            .is_some_and(|t| t.elapsed() <= timeout)
+        {
+            return;
+        }
+        if !self.ecu_braking {
+            self.ecu_braking = true;
+            tracing::error!(
+                "actuation silent for over {} ms: the vehicle brakes on its own",
+                timeout.as_millis()
+            );
+        }
+        self.applied_mps2 = ecu_stop(self.applied_mps2, ecu_stop_decel_mps2);
+        self.ecu_braking_steps += 1;
+    }
 }
 
 impl Stage<'_> {
@@ -275,7 +316,11 @@ impl Stage<'_> {
         }
         let started = Instant::now();
         let mut monitor = sim::metrics::EpisodeMonitor::new(&world);
-        let mut seen = Seen::default();
+        let mut seen = Seen {
+            // It has just followed a fresh command (`wait_for_stack`).
+            last_actuation_at: Some(Instant::now()),
+            ..Seen::default()
+        };
         let mut next_step = Instant::now() + self.step;
         while world.step_count() < self.world_config.max_steps {
             self.radio.broadcast(&world)?;
@@ -285,6 +330,7 @@ impl Stage<'_> {
             }
             next_step += self.step;
             self.take_actuation(&mut seen)?;
+            seen.brake_if_actuation_is_silent(self.actuation_timeout, w.ecu_stop_decel_mps2);
             world.step(AvCommand::Acceleration(seen.applied_mps2));
             monitor.observe(&world);
             seen.instructions
@@ -318,6 +364,7 @@ impl Stage<'_> {
             ehmi_messages: seen.ehmi_messages,
             actuation_status_counts: seen.status_counts,
             steps_without_actuation: seen.steps_without_actuation,
+            ecu_braking_steps: seen.ecu_braking_steps,
             wall_s: started.elapsed().as_secs_f64(),
         }))
     }
@@ -360,6 +407,8 @@ impl Stage<'_> {
         let mut heard = false;
         self.actuation.drain(|a| {
             heard = true;
+            seen.ecu_braking = false;
+            seen.last_actuation_at = Some(Instant::now());
             seen.applied_mps2 = a.applied_acceleration_mps2;
             if let Ok(status) = a.status() {
                 *seen.status_counts.entry(status.to_string()).or_default() += 1;
@@ -392,7 +441,14 @@ impl Stage<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::world_of;
+    use super::{ecu_stop, world_of};
+
+    #[test]
+    fn the_ecu_stop_cuts_the_throttle_and_never_brakes_less() {
+        assert_eq!(ecu_stop(1.5, 3.0), -3.0, "throttle cut, the ECU's own stop");
+        assert_eq!(ecu_stop(-1.0, 3.0), -3.0);
+        assert_eq!(ecu_stop(-4.0, 3.0), -4.0, "harder braking kept");
+    }
     use stack::config::StackConfig;
 
     fn config(text: &str) -> StackConfig {

@@ -146,6 +146,18 @@ listen = ["tcp/127.0.0.1:{zenoh_port}"]
         }
     }
 
+    /// Adds `line` (a `key = value`) to `[section]` of the configuration, before any start.
+    pub fn configure(&self, section: &str, line: &str) {
+        let text = std::fs::read_to_string(&self.config_path).expect("config");
+        let header = format!("[{section}]\n");
+        assert!(text.contains(&header), "no [{section}] in the test config");
+        std::fs::write(
+            &self.config_path,
+            text.replacen(&header, &format!("{header}{line}\n"), 1),
+        )
+        .expect("config");
+    }
+
     pub fn ipc(&self) -> stack::ipc::IpcSettings {
         stack::ipc::IpcSettings {
             prefix: self.prefix.clone(),
@@ -356,6 +368,11 @@ impl Probe {
         self.actuation
             .drain(|m| a.push((now, m)))
             .expect("actuation");
+    }
+
+    /// Commands seen after `t`.
+    pub fn commands_after(&self, t: Instant) -> usize {
+        self.seen_commands.iter().filter(|(at, _)| *at > t).count()
     }
 
     /// Pumps until `done` holds or `timeout` passes.
