@@ -83,6 +83,56 @@ fn systemd_units_verify() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `systemd-analyze security`'s exposure (0 safe, 10 exposed) of every service unit: at most
+/// 3.0, and those without a network need (the Actor, the Reasoner, actuation) denied it.
+#[test]
+fn every_unit_is_hardened() {
+    for unit in units()
+        .iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "service"))
+    {
+        let out = Command::new("systemd-analyze")
+            .args(["security", "--offline=true", "--no-pager"])
+            .arg(unit)
+            .output()
+            .expect("systemd-analyze must be installed (Debian: systemd)");
+        let report = String::from_utf8_lossy(&out.stdout);
+        let exposure: f64 = report
+            .lines()
+            .find_map(|l| l.split("Overall exposure level for ").nth(1))
+            .and_then(|rest| rest.split_whitespace().nth(1))
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| {
+                panic!(
+                    "{}: no exposure in\n{report}{}",
+                    unit.display(),
+                    String::from_utf8_lossy(&out.stderr)
+                )
+            });
+        assert!(
+            exposure <= 3.0,
+            "{}: exposure {exposure}\n{report}",
+            unit.display()
+        );
+        let name = unit.file_name().expect("name").to_string_lossy();
+        let text = std::fs::read_to_string(unit).expect("unit");
+        let offline = [
+            "ar-actor.service",
+            "ar-reasoner.service",
+            "ar-actuation.service",
+        ];
+        if offline.contains(&name.as_ref()) {
+            for setting in [
+                "PrivateNetwork=yes",
+                "IPAddressDeny=any",
+                "RestrictAddressFamilies=AF_UNIX",
+            ] {
+                assert!(text.lines().any(|l| l == setting), "{name}: {setting}");
+            }
+        }
+    }
+}
+
 #[test]
 fn services_share_one_user_and_keep_shared_memory_visible() {
     let mut users = std::collections::BTreeSet::new();
