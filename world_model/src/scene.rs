@@ -4,7 +4,7 @@
 use crate::geometry::{OrientedRect, Pose};
 use crate::kinematics::{self, CONFLICT_ZONE_HALF_M, VEHICLE_LENGTH_M, VEHICLE_WIDTH_M};
 use crate::scenario::{ConflictPoint, Scenario};
-use ipc_schema::{ConflictData, DrivingStyle, SceneFrame, VehicleRole, VehicleState};
+use ipc_schema::{ConflictData, ConflictKind, DrivingStyle, SceneFrame, VehicleRole, VehicleState};
 
 /// One vehicle on its route. In a scene the AV comes first.
 #[derive(Clone, Debug)]
@@ -106,6 +106,7 @@ pub fn scene_of(
     let mut scene = SceneFrame::new(scenario.kind, vehicle_state(scenario, av));
     scene.header.sequence = sequence;
     scene.header.stamp_ns = (time_s * 1e9).round() as u64;
+    let mut candidates: Vec<(VehicleState, ConflictData)> = Vec::with_capacity(others.len());
     for other in others.iter().filter(|v| v.active) {
         let state = vehicle_state(scenario, other);
         let mut conflict = ConflictData::none(state.vehicle_id);
@@ -120,7 +121,28 @@ pub fn scene_of(
             conflict.other_ttcp_s = time_to_reach(other, cp.s_second);
             conflict.delta_ttcp_s = conflict.other_ttcp_s - conflict.ego_ttcp_s;
         }
-        // A full frame keeps the first MAX_OTHER_VEHICLES humans.
+        candidates.push((state, conflict));
+    }
+    if candidates.len() > ipc_schema::MAX_OTHER_VEHICLES {
+        // A full frame keeps the most relevant humans, not the first ones (the lowest station
+        // ids, so 16 invented vehicles would hide every real one): those in conflict with the
+        // ego first, the soonest at their conflict point first; then the nearest.
+        let ego = (av.pose.position.x, av.pose.position.y);
+        let relevance = |(state, conflict): &(VehicleState, ConflictData)| {
+            if conflict.kind() != Ok(ConflictKind::None) {
+                (0, conflict.other_ttcp_s)
+            } else {
+                let (dx, dy) = (state.position_x_m - ego.0, state.position_y_m - ego.1);
+                (1, dx.hypot(dy))
+            }
+        };
+        candidates.sort_by(|a, b| {
+            let (ka, kb) = (relevance(a), relevance(b));
+            ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1))
+        });
+        candidates.truncate(ipc_schema::MAX_OTHER_VEHICLES);
+    }
+    for (state, conflict) in candidates {
         if scene.push_other(state, conflict).is_err() {
             break;
         }

@@ -6,6 +6,13 @@
 //! control and user-defined tokens added as special tokens. candle's own `TokenizerFromGguf`
 //! adds a prefix space, which breaks SmolLM2's chat markup (candle 0.11.1).
 
+// The GGUF reader turns a dependency's panic on malformed input into an error
+// (`catch_unwind`): that needs unwinding panics.
+#[cfg(not(panic = "unwind"))]
+compile_error!(
+    "the GGUF reader needs panic = \"unwind\" (see the workspace Cargo.toml's profiles)"
+);
+
 use candle_core::quantized::gguf_file;
 use candle_core::{Device, Tensor};
 use std::path::{Path, PathBuf};
@@ -137,6 +144,40 @@ fn checked_template(content: &gguf_file::Content, path: &Path) -> Result<ChatTem
     })
 }
 
+/// A GGUF header read by candle, its panics turned into errors: candle 0.11 divides by the
+/// file's `general.alignment` (gguf_file.rs, `Content::read`), so a file claiming 0 would stop
+/// the Reasoner, and a restarted Reasoner again, rather than fall back to evidence alone.
+/// `panic = "unwind"` is pinned in the workspace's profiles for this.
+fn read_gguf<R: std::io::Seek + std::io::Read>(
+    reader: &mut R,
+    path: &Path,
+) -> Result<gguf_file::Content, LlmError> {
+    let bad = |detail: String| LlmError::BadModel {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let alignment_zero = "general.alignment is 0";
+    let outcome = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        gguf_file::Content::read(reader)
+    }));
+    match outcome {
+        Ok(read) => read.map_err(|e| bad(e.to_string())),
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| (*s).to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "a panic".to_string());
+            let why = if what.contains("divide by zero") {
+                alignment_zero.to_string()
+            } else {
+                what
+            };
+            Err(bad(format!("malformed GGUF header ({why})")))
+        }
+    }
+}
+
 /// The model's weights on the CPU in `format`: as the file stores them, or re-quantized
 /// through an in-memory GGUF image.
 fn load_weights(
@@ -159,7 +200,7 @@ fn load_weights(
             };
             let image = requantize(content, file, path, target)?;
             let mut reader = std::io::Cursor::new(image);
-            let converted = gguf_file::Content::read(&mut reader).map_err(bad)?;
+            let converted = read_gguf(&mut reader, path)?;
             Llama::from_gguf(&converted, &mut reader, &device).map_err(bad)?
         }
     };
@@ -256,10 +297,7 @@ impl Llm {
             detail: format!("{e} (the default model comes from `actor-reasoner models fetch`)"),
         };
         let mut file = std::fs::File::open(path).map_err(file_error)?;
-        let content = gguf_file::Content::read(&mut file).map_err(|e| LlmError::BadModel {
-            path: path.to_path_buf(),
-            detail: e.to_string(),
-        })?;
+        let content = read_gguf(&mut file, path)?;
         let template = checked_template(&content, path)?;
         let tokenizer = tokenizer_from_gguf(&content, path)?;
         let name = content

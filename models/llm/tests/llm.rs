@@ -84,6 +84,28 @@ fn bad_files_are_clear_errors() {
         matches!(err, LlmError::Architecture { .. }) && err.to_string().contains("\"gpt2\""),
         "{err}"
     );
+    // A header claiming an alignment of 0 (candle divides by it).
+    let unaligned = dir.join("alignment-zero.gguf");
+    {
+        use candle_core::quantized::gguf_file::{Value, write};
+        let mut f = std::fs::File::create(&unaligned).expect("create");
+        write(
+            &mut f,
+            &[
+                ("general.architecture", &Value::String("llama".into())),
+                ("general.alignment", &Value::U32(0)),
+            ],
+            &[],
+        )
+        .expect("write gguf");
+    }
+    let err = Llm::load(&unaligned).expect_err("alignment 0");
+    assert!(
+        matches!(err, LlmError::BadModel { .. })
+            && err.to_string().contains("alignment-zero.gguf")
+            && err.to_string().contains("general.alignment is 0"),
+        "{err}"
+    );
     // A truncated copy of the real file: the header survives, the weights do not.
     let real = std::fs::read(model_path()).expect("read");
     let truncated = dir.join("truncated.gguf");

@@ -6,7 +6,7 @@
 
 pub mod tracks;
 
-use crate::tracks::{Perception, PerceptionSettings};
+use crate::tracks::{Perception, PerceptionSettings, TrackError};
 use ipc_schema::{HopStage, HvInstruction, SceneFrame, monotonic_ns};
 use stack::config::StackConfig;
 use stack::ipc::Ipc;
@@ -65,6 +65,8 @@ struct Intake<'a> {
     instructions: &'a mut stack::ipc::Outbox<HvInstruction>,
     /// CAMs of stations on no route of the map.
     off_map: u64,
+    /// CAMs that cannot be the vehicle their station's track follows.
+    implausible: u64,
     clock_tolerance_ms: u64,
     last_dropped_log: Instant,
 }
@@ -97,12 +99,19 @@ impl Intake<'_> {
                     its_now_ms(),
                     self.clock_tolerance_ms,
                 );
-                if let Err(e) = self
+                match self
                     .perception
                     .ingest(&report, received_ns, age_ms * 1_000_000)
                 {
-                    self.off_map += 1;
-                    tracing::debug!("{e}");
+                    Ok(()) => {}
+                    Err(e @ TrackError::Implausible { .. }) => {
+                        self.implausible += 1;
+                        self.log_dropped(&e);
+                    }
+                    Err(e) => {
+                        self.off_map += 1;
+                        tracing::debug!("{e}");
+                    }
                 }
             }
             Ok(Packet::Instruction(message)) => {
@@ -121,15 +130,17 @@ impl Intake<'_> {
                     .push(HopStage::InstructionPublished, monotonic_ns());
                 self.instructions.send(instruction)?;
             }
-            Err(dropped) => {
-                // One line a second at most: a flood must not flood the log.
-                if self.last_dropped_log.elapsed() >= Duration::from_secs(1) {
-                    tracing::warn!("dropped a V2V datagram: {dropped}");
-                    self.last_dropped_log = Instant::now();
-                }
-            }
+            Err(dropped) => self.log_dropped(&dropped),
         }
         Ok(())
+    }
+
+    /// One line a second at most: a flood must not flood the log.
+    fn log_dropped(&mut self, why: &dyn std::fmt::Display) {
+        if self.last_dropped_log.elapsed() >= Duration::from_secs(1) {
+            tracing::warn!("dropped a V2V datagram: {why}");
+            self.last_dropped_log = Instant::now();
+        }
     }
 }
 
@@ -172,6 +183,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         perception: &mut perception,
         instructions: &mut instructions,
         off_map: 0,
+        implausible: 0,
         clock_tolerance_ms: p.limits.clock_tolerance_ms,
         last_dropped_log: Instant::now() - Duration::from_secs(10),
     };
@@ -206,7 +218,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         if supervision.tick() {
             let c = intake.gate.counters;
             supervision.status(&format!(
-                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}), off map {}",
+                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}), off map {}, implausible {}",
                 intake.perception.track_count(),
                 c.cams,
                 c.instructions,
@@ -215,7 +227,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 c.oversized,
                 c.stale,
                 c.replayed,
-                intake.off_map
+                intake.off_map,
+                intake.implausible
             ));
         }
     }

@@ -23,6 +23,17 @@ const MAX_HEADING_ERROR_RAD: f64 = 0.8;
 const TURN_MISMATCH_PENALTY: f64 = 5.0;
 /// Bonus of the route a track is already on, so matching does not flicker.
 const CURRENT_ROUTE_BONUS: f64 = 0.5;
+/// A CAM further than this from where its station's last CAM, driven on, puts it (plus what
+/// an unannounced [`PLAUSIBLE_ACCEL_MPS2`] could add since) is implausible: a forged CAM of a
+/// tracked station, or a recording replayed one 65.5 s wrap of generationDeltaTime later.
+const PLAUSIBLE_POSITION_ERROR_M: f64 = 3.0;
+/// More than any car brakes or accelerates.
+const PLAUSIBLE_ACCEL_MPS2: f64 = 10.0;
+/// No road vehicle is faster (250 km/h).
+const MAX_PLAUSIBLE_SPEED_MPS: f64 = 70.0;
+/// A station implausible this many CAMs in a row is tracked anew from them: its track was the
+/// wrong one (a GNSS jump, or a forged first CAM), and the real vehicle keeps sending.
+const RETRACK_AFTER: u32 = 5;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PerceptionSettings {
@@ -46,6 +57,10 @@ struct Track {
     received_ns: u64,
     /// Monotonic time the last CAM's data was taken (arrival less the CAM's age).
     measured_ns: u64,
+    /// The vehicle as its last accepted CAM said, at `measured_ns`.
+    measured: Vehicle,
+    /// Implausible CAMs in a row since the last accepted one.
+    implausible: u32,
     turn_signal: TurnSignal,
 }
 
@@ -62,6 +77,8 @@ pub enum TrackError {
     },
     #[error("station {0}: CAM without speed or heading")]
     Incomplete(u32),
+    #[error("station {station}: implausible CAM ({why})")]
+    Implausible { station: u32, why: String },
 }
 
 pub struct Perception {
@@ -165,6 +182,12 @@ impl Perception {
                 scenario: self.settings.scenario,
             });
         };
+        if !speed_mps.is_finite() || speed_mps > MAX_PLAUSIBLE_SPEED_MPS {
+            return Err(TrackError::Implausible {
+                station,
+                why: format!("speed {speed_mps:.1} m/s"),
+            });
+        }
         let is_ego = station == self.settings.ego_station_id;
         let speed_limit_mps = if is_ego {
             self.settings.ego_speed_limit_mps
@@ -189,17 +212,85 @@ impl Perception {
             pose: path.pose_at(s_m),
             active: s_m < path.length_m(),
         };
+        let measured_ns = received_ns.saturating_sub(age_ns).max(1);
+        let implausible = self.plausible(station, position, speed_mps, measured_ns)?;
         self.tracks.insert(
             station,
             Track {
+                measured: vehicle.clone(),
                 vehicle,
                 at_ns: received_ns,
                 received_ns,
-                measured_ns: received_ns.saturating_sub(age_ns).max(1),
+                measured_ns,
+                implausible,
                 turn_signal: signal,
             },
         );
         Ok(())
+    }
+
+    /// The error when a CAM of `station` cannot be the vehicle its track follows, unless it
+    /// has been so [`RETRACK_AFTER`] times in a row; else the track's new count of
+    /// implausible CAMs in a row (0).
+    fn plausible(
+        &mut self,
+        station: u32,
+        position: Vec2,
+        speed_mps: f64,
+        measured_ns: u64,
+    ) -> Result<u32, TrackError> {
+        let Some(track) = self.tracks.get(&station) else {
+            return Ok(0);
+        };
+        let Some(why) = self.implausibility(track, position, speed_mps, measured_ns) else {
+            return Ok(0);
+        };
+        if track.implausible + 1 >= RETRACK_AFTER {
+            tracing::warn!(
+                "station {station}: {RETRACK_AFTER} implausible CAMs in a row ({why}): tracked anew from them"
+            );
+            return Ok(0);
+        }
+        if let Some(t) = self.tracks.get_mut(&station) {
+            t.implausible += 1;
+        }
+        Err(TrackError::Implausible { station, why })
+    }
+
+    /// Why a CAM at `position` and `speed_mps`, measured at `measured_ns`, cannot be the
+    /// vehicle `track` follows (`None` when it can).
+    fn implausibility(
+        &self,
+        track: &Track,
+        position: Vec2,
+        speed_mps: f64,
+        measured_ns: u64,
+    ) -> Option<String> {
+        let dt_s = measured_ns.saturating_sub(track.measured_ns) as f64 * 1e-9;
+        let last = &track.measured;
+        let (mut s_m, mut v) = (last.s_m, last.speed_mps);
+        world_model::kinematics::advance(
+            &mut s_m,
+            &mut v,
+            last.accel_mps2,
+            last.speed_limit_mps,
+            dt_s,
+        );
+        let expected = self.scenario.routes[last.route].path.pose_at(s_m).position;
+        let jump_m = (position.x - expected.x).hypot(position.y - expected.y);
+        let allowed_m = PLAUSIBLE_POSITION_ERROR_M + 0.5 * PLAUSIBLE_ACCEL_MPS2 * dt_s * dt_s;
+        let allowed_mps = 1.0 + PLAUSIBLE_ACCEL_MPS2 * dt_s;
+        if jump_m > allowed_m {
+            Some(format!(
+                "{jump_m:.1} m from where its last CAM puts it {dt_s:.2} s later (at most {allowed_m:.1})"
+            ))
+        } else if (speed_mps - v).abs() > allowed_mps {
+            Some(format!(
+                "speed {speed_mps:.1} m/s, {v:.1} expected {dt_s:.2} s after its last CAM"
+            ))
+        } else {
+            None
+        }
     }
 
     /// The scene at monotonic time `now_ns`: tracks dead-reckoned to it, the ego first.

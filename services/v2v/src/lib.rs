@@ -3,6 +3,13 @@
 //! one door: every datagram is classified, checked for size, age and replay, and counted;
 //! nothing that comes through the air can make it panic.
 
+// The V2V decoder turns a dependency's panic on malformed input into an error
+// (`catch_unwind`): that needs unwinding panics.
+#[cfg(not(panic = "unwind"))]
+compile_error!(
+    "the V2V decoder needs panic = \"unwind\" (see the workspace Cargo.toml's profiles)"
+);
+
 pub mod cam;
 pub mod geo;
 pub mod gn;
@@ -102,6 +109,10 @@ pub enum Dropped {
     },
     #[error("replayed {what} from station {station}")]
     Replayed { what: &'static str, station: u32 },
+    #[error(
+        "instruction from station {station} numbered {to}, {from} before: a jump past {MAX_SEQUENCE_JUMP}"
+    )]
+    SequenceJump { station: u32, from: u32, to: u32 },
 }
 
 /// Counts of everything the gate saw, for the service status and the tests.
@@ -122,13 +133,65 @@ impl GateCounters {
     }
 }
 
+/// Stations the gate remembers (for replay checks) at most: a junction has dozens; a flood
+/// of invented station ids must not grow the maps without end.
+pub const MAX_REMEMBERED_STATIONS: usize = 1_024;
+/// A station unheard for this long is forgotten first when the maps are full.
+const FORGET_AFTER_MS: u64 = 60_000;
+/// An instruction's sequence may run at most this far ahead of the sender's last one: one
+/// forged message numbered u32::MAX must not make every later one look like a replay.
+pub const MAX_SEQUENCE_JUMP: u32 = 1_024;
+
+/// What the gate remembers of one station.
+#[derive(Clone, Copy, Debug)]
+struct Seen<T> {
+    last: T,
+    /// ITS time it was last heard.
+    at_its_ms: u64,
+}
+
+/// Per-station memory, bounded: full, it forgets the stations unheard longest.
+#[derive(Debug)]
+struct Stations<T>(HashMap<u32, Seen<T>>);
+
+impl<T: Copy> Stations<T> {
+    fn new() -> Self {
+        Self(HashMap::new())
+    }
+
+    fn get(&self, station: u32) -> Option<Seen<T>> {
+        self.0.get(&station).copied()
+    }
+
+    fn remember(&mut self, station: u32, last: T, at_its_ms: u64) {
+        if !self.0.contains_key(&station) && self.0.len() >= MAX_REMEMBERED_STATIONS {
+            self.0
+                .retain(|_, s| at_its_ms.saturating_sub(s.at_its_ms) <= FORGET_AFTER_MS);
+            if self.0.len() >= MAX_REMEMBERED_STATIONS
+                && let Some(oldest) = self
+                    .0
+                    .iter()
+                    .min_by_key(|(_, s)| s.at_its_ms)
+                    .map(|(id, _)| *id)
+            {
+                self.0.remove(&oldest);
+            }
+        }
+        self.0.insert(station, Seen { last, at_its_ms });
+    }
+
+    fn len(&self) -> usize {
+        self.0.len()
+    }
+}
+
 /// Classifies, checks and counts datagrams.
 #[derive(Debug)]
 pub struct PacketGate {
     limits: GateLimits,
     headers: HeaderMode,
-    last_cam_generation: HashMap<u32, u16>,
-    last_instruction_sequence: HashMap<u32, u32>,
+    last_cam_generation: Stations<u16>,
+    last_instruction_sequence: Stations<u32>,
     pub counters: GateCounters,
 }
 
@@ -137,10 +200,18 @@ impl PacketGate {
         Self {
             limits,
             headers,
-            last_cam_generation: HashMap::new(),
-            last_instruction_sequence: HashMap::new(),
+            last_cam_generation: Stations::new(),
+            last_instruction_sequence: Stations::new(),
             counters: GateCounters::default(),
         }
+    }
+
+    /// Stations remembered for replay checks (CAMs, instructions).
+    pub fn remembered_stations(&self) -> (usize, usize) {
+        (
+            self.last_cam_generation.len(),
+            self.last_instruction_sequence.len(),
+        )
     }
 
     /// One datagram received when the host's ITS clock read `now_its_ms`.
@@ -155,7 +226,9 @@ impl PacketGate {
                 self.counters.malformed += 1
             }
             Err(Dropped::Stale { .. }) => self.counters.stale += 1,
-            Err(Dropped::Replayed { .. }) => self.counters.replayed += 1,
+            Err(Dropped::Replayed { .. } | Dropped::SequenceJump { .. }) => {
+                self.counters.replayed += 1
+            }
         }
         result
     }
@@ -203,8 +276,8 @@ impl PacketGate {
                 limit_ms: self.limits.max_cam_age_ms,
             });
         }
-        if let Some(last) = self.last_cam_generation.get(&report.station_id) {
-            let ahead = (generated - i64::from(*last)).rem_euclid(GENERATION_WRAP_MS);
+        if let Some(seen) = self.last_cam_generation.get(report.station_id) {
+            let ahead = (generated - i64::from(seen.last)).rem_euclid(GENERATION_WRAP_MS);
             if ahead == 0 || ahead >= GENERATION_WRAP_MS / 2 {
                 return Err(Dropped::Replayed {
                     what: "CAM",
@@ -212,8 +285,18 @@ impl PacketGate {
                 });
             }
         }
+        // A CAM stamped ahead of this clock counts as generated now: remembered as it claims,
+        // it would make the real station's next CAMs look like replays (a hijack).
+        let now = generation_delta_time(now_its_ms);
+        let claimed_ahead =
+            (generated - i64::from(now)).rem_euclid(GENERATION_WRAP_MS) < GENERATION_WRAP_MS / 2;
+        let remembered = if claimed_ahead && age_ms == 0 {
+            now
+        } else {
+            report.generation_delta_time_ms
+        };
         self.last_cam_generation
-            .insert(report.station_id, report.generation_delta_time_ms);
+            .remember(report.station_id, remembered, now_its_ms);
         Ok(())
     }
 
@@ -233,18 +316,27 @@ impl PacketGate {
             });
         }
         let station = message.sender_station_id;
-        if self
-            .last_instruction_sequence
-            .get(&station)
-            .is_some_and(|last| message.sequence <= *last)
-        {
-            return Err(Dropped::Replayed {
-                what: "instruction",
-                station,
-            });
+        // A sender unheard for longer than an instruction lives may have restarted its count.
+        let recent = self.last_instruction_sequence.get(station).filter(|s| {
+            now_its_ms.saturating_sub(s.at_its_ms) <= self.limits.max_instruction_age_ms
+        });
+        if let Some(seen) = recent {
+            if message.sequence <= seen.last {
+                return Err(Dropped::Replayed {
+                    what: "instruction",
+                    station,
+                });
+            }
+            if message.sequence - seen.last > MAX_SEQUENCE_JUMP {
+                return Err(Dropped::SequenceJump {
+                    station,
+                    from: seen.last,
+                    to: message.sequence,
+                });
+            }
         }
         self.last_instruction_sequence
-            .insert(station, message.sequence);
+            .remember(station, message.sequence, now_its_ms);
         Ok(())
     }
 }
@@ -271,6 +363,18 @@ mod tests {
             width_m: 2.0,
             turn_signal: Some(TurnSignal::None),
         })
+        .expect("encode")
+    }
+
+    /// Station 3's "after you", numbered `sequence`, said at ITS time `at`.
+    fn said(sequence: u32, at: u64) -> Vec<u8> {
+        InstructionMessage {
+            sender_station_id: 3,
+            sequence,
+            spoken_at_its_ms: at,
+            text: "after you".into(),
+        }
+        .encode()
         .expect("encode")
     }
 
@@ -322,16 +426,6 @@ mod tests {
     #[test]
     fn instructions_are_checked_for_age_and_order() {
         let mut g = gate();
-        let said = |sequence, at| {
-            InstructionMessage {
-                sender_station_id: 3,
-                sequence,
-                spoken_at_its_ms: at,
-                text: "after you".into(),
-            }
-            .encode()
-            .expect("encode")
-        };
         assert!(g.admit(&said(1, NOW - 10), NOW).is_ok());
         assert!(matches!(
             g.admit(&said(1, NOW - 10), NOW),
@@ -342,6 +436,50 @@ mod tests {
             Err(Dropped::Stale { .. })
         ));
         assert!(g.admit(&said(3, NOW), NOW).is_ok());
+    }
+
+    #[test]
+    fn a_cam_stamped_ahead_does_not_hijack_the_station() {
+        let mut g = gate();
+        assert!(g.admit(&cam_at(1, NOW - 100), NOW - 100).is_ok());
+        // A forger sends station 1's CAM stamped 90 ms ahead (within the clock tolerance).
+        assert!(g.admit(&cam_at(1, NOW + 90), NOW).is_ok());
+        // The real station's next CAMs, generated after now, still pass.
+        assert!(g.admit(&cam_at(1, NOW + 10), NOW + 10).is_ok());
+        assert!(g.admit(&cam_at(1, NOW + 60), NOW + 60).is_ok());
+    }
+
+    #[test]
+    fn one_forged_sequence_number_does_not_silence_a_human() {
+        let mut g = gate();
+        assert!(g.admit(&said(5, NOW), NOW).is_ok());
+        assert!(matches!(
+            g.admit(&said(u32::MAX, NOW + 1), NOW + 1),
+            Err(Dropped::SequenceJump { .. })
+        ));
+        assert!(
+            g.admit(&said(6, NOW + 2), NOW + 2).is_ok(),
+            "the human is still heard"
+        );
+        // A sender silent for longer than an instruction lives may start again from 1.
+        let later = NOW + 2 + GateLimits::default().max_instruction_age_ms + 1;
+        assert!(g.admit(&said(1, later), later).is_ok());
+    }
+
+    #[test]
+    fn a_flood_of_station_ids_is_bounded() {
+        let mut g = gate();
+        let stations = 3 * MAX_REMEMBERED_STATIONS as u32;
+        for station in 0..stations {
+            let _ = g.admit(&cam_at(station, NOW), NOW);
+        }
+        assert_eq!(g.counters.cams, u64::from(stations));
+        assert_eq!(g.remembered_stations().0, MAX_REMEMBERED_STATIONS);
+        // The newest are remembered: a replay of the last one is still caught.
+        assert!(matches!(
+            g.admit(&cam_at(stations - 1, NOW), NOW),
+            Err(Dropped::Replayed { .. })
+        ));
     }
 
     proptest! {
