@@ -59,6 +59,19 @@ pub fn zenoh_config(section: &BridgeSection) -> Result<zenoh::Config, ServiceErr
             c
         }
     };
+    // Remote instructions move the car: only behind access control, never open to whoever
+    // reaches the bridge.
+    if section.accept_remote_instructions
+        && config.get_json("access_control/enabled").ok().as_deref() != Some("true")
+    {
+        return Err(ServiceError::Setup(format!(
+            "bridge.accept_remote_instructions needs access control: {} does not enable it (access_control.enabled; see deploy/zenoh/bridge-acl.json5)",
+            section.zenoh_config.as_ref().map_or_else(
+                || "no bridge.zenoh_config".to_string(),
+                |p| p.display().to_string()
+            )
+        )));
+    }
     let endpoints = |list: &[String]| {
         serde_json::to_string(list).map_err(|e| ServiceError::Setup(format!("endpoints: {e}")))
     };
@@ -424,4 +437,38 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     supervision.status(&format!("final: {}", bridge.sent()));
     supervision.stopping();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn remote_instructions_need_access_control() {
+        let dir = std::env::temp_dir().join(format!("ar-bridge-acl-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let open = dir.join("open.json5");
+        std::fs::write(&open, "{ mode: \"peer\" }").expect("write");
+        let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../deploy/zenoh/bridge-acl.json5");
+        let section = |file: &std::path::Path| BridgeSection {
+            zenoh_config: Some(file.to_path_buf()),
+            accept_remote_instructions: true,
+            ..BridgeSection::default()
+        };
+        let err = zenoh_config(&section(&open))
+            .expect_err("an open zenoh config")
+            .to_string();
+        assert!(
+            err.contains("access control") && err.contains("open.json5"),
+            "{err}"
+        );
+        zenoh_config(&section(&shipped)).expect("the shipped access control");
+        let refusing = BridgeSection {
+            accept_remote_instructions: false,
+            ..section(&open)
+        };
+        zenoh_config(&refusing).expect("read-only needs no access control");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -470,6 +470,12 @@ impl StackConfig {
                 });
             }
         }
+        if self.bridge.accept_remote_instructions && self.bridge.zenoh_config.is_none() {
+            return Err(ConfigError::Invalid {
+                key: "bridge.accept_remote_instructions",
+                detail: "needs bridge.zenoh_config with access control (deploy/zenoh/bridge-acl.json5): without it anyone who reaches the bridge could instruct the car".into(),
+            });
+        }
         if self.world.episodes == 0 {
             return Err(ConfigError::Invalid {
                 key: "world.episodes",
@@ -559,6 +565,10 @@ mod tests {
                 "actuation.heartbeat_timeout_ms",
             ),
             ("[world]\nhvs = 17\n", "world.hvs"),
+            (
+                "[bridge]\naccept_remote_instructions = true\n",
+                "bridge.accept_remote_instructions",
+            ),
         ] {
             let e = parse(text).expect_err(text);
             assert!(e.to_string().contains(key), "{text}: {e}");
