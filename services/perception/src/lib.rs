@@ -67,7 +67,6 @@ struct Intake<'a> {
     off_map: u64,
     /// CAMs that cannot be the vehicle their station's track follows.
     implausible: u64,
-    clock_tolerance_ms: u64,
     last_dropped_log: Instant,
 }
 
@@ -93,12 +92,7 @@ impl Intake<'_> {
         };
         let received_ns = monotonic_ns();
         match self.gate.admit(&buffer[..len], its_now_ms()) {
-            Ok(Packet::Cam(report)) => {
-                let age_ms = v2v::cam_age_ms(
-                    report.generation_delta_time_ms,
-                    its_now_ms(),
-                    self.clock_tolerance_ms,
-                );
+            Ok(Packet::Cam { report, age_ms }) => {
                 match self
                     .perception
                     .ingest(&report, received_ns, age_ms * 1_000_000)
@@ -184,7 +178,6 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         instructions: &mut instructions,
         off_map: 0,
         implausible: 0,
-        clock_tolerance_ms: p.limits.clock_tolerance_ms,
         last_dropped_log: Instant::now() - Duration::from_secs(10),
     };
     let mut published = 0u64;

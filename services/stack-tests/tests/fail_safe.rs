@@ -145,20 +145,7 @@ fn a_hung_actuation_is_noticed_by_the_actor_and_the_bridge_and_the_vehicle_brake
     let _serial = one_at_a_time();
     let mut stack = Stack::new("actuation-hangs", "");
     stack.start_all(&["perception", "actor", "actuation", "bridge"]);
-    let mut zenoh_config = zenoh::Config::default();
-    zenoh_config
-        .insert_json5("mode", "\"client\"")
-        .expect("mode");
-    zenoh_config
-        .insert_json5(
-            "connect/endpoints",
-            &format!("[\"tcp/127.0.0.1:{}\"]", stack.zenoh_port),
-        )
-        .expect("connect");
-    zenoh_config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    let session = zenoh::open(zenoh_config).wait().expect("zenoh session");
+    let session = common::zenoh_client(stack.zenoh_port);
     let (health_tx, health_rx) = mpsc::channel();
     let _health = session
         .declare_subscriber(ar_bridge::health_key("testcar"))

@@ -61,9 +61,9 @@ fn check_episode(scenario: ScenarioKind, hvs: usize, seed: u64) -> usize {
             let report = cam_of(&world, index, id, &frame, its_ms, step % 5 == 0);
             let bytes = v2v::cam::encode(&report).expect("encode");
             match gate.admit(&bytes, its_ms) {
-                Ok(Packet::Cam(decoded)) => {
-                    perception.ingest(&decoded, now_ns, 0).expect("on the map")
-                }
+                Ok(Packet::Cam {
+                    report: decoded, ..
+                }) => perception.ingest(&decoded, now_ns, 0).expect("on the map"),
                 other => panic!("step {step}: {other:?}"),
             }
         }

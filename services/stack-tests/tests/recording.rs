@@ -4,24 +4,12 @@
 
 mod common;
 
-use common::{Stack, one_at_a_time};
+use common::{Stack, one_at_a_time, zenoh_client};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-
-fn client(endpoint: &str) -> zenoh::Session {
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", "\"client\"").expect("mode");
-    config
-        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
-        .expect("connect");
-    config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    zenoh::open(config).wait().expect("zenoh session")
-}
 
 /// "final: sent scene N command N ..." from the bridge's last status line.
 fn bridge_counts(status: &str) -> BTreeMap<String, u64> {
@@ -42,9 +30,9 @@ fn a_recorded_run_has_every_topic_and_replays_the_same_messages() {
     let recorder = {
         let stop = Arc::clone(&stop);
         let file = file.clone();
-        let endpoint = format!("tcp/127.0.0.1:{}", stack.zenoh_port);
+        let port = stack.zenoh_port;
         std::thread::spawn(move || {
-            let session = client(&endpoint);
+            let session = zenoh_client(port);
             recorder::record(&session, "testcar", &file, |_| stop.load(Ordering::SeqCst))
                 .expect("recording")
         })
@@ -134,7 +122,7 @@ fn a_recorded_run_has_every_topic_and_replays_the_same_messages() {
     peer.insert_json5("scouting/multicast/enabled", "false")
         .expect("scouting");
     let replayer = zenoh::open(peer).wait().expect("replay session");
-    let watcher = client(&format!("tcp/127.0.0.1:{port}"));
+    let watcher = zenoh_client(port);
     let subscriber = watcher
         .declare_subscriber("av/testcar/*")
         .wait()

@@ -24,18 +24,7 @@ fn an_intersection_episode_through_the_whole_stack() {
     let mut stack = Stack::new("episode", "");
     stack.start_all(&SERVICES);
     // A remote monitor on loopback, through the bridge.
-    let mut zconfig = zenoh::Config::default();
-    zconfig.insert_json5("mode", "\"client\"").expect("mode");
-    zconfig
-        .insert_json5(
-            "connect/endpoints",
-            &format!("[\"tcp/127.0.0.1:{}\"]", stack.zenoh_port),
-        )
-        .expect("connect");
-    zconfig
-        .insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    let session = zenoh::open(zconfig).wait().expect("zenoh session");
+    let session = common::zenoh_client(stack.zenoh_port);
     let remote = session
         .declare_subscriber("av/testcar/command")
         .wait()

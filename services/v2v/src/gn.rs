@@ -105,9 +105,9 @@ mod tests {
         let bare = cam::encode(&report()).expect("encode");
         let wrapped = wrap_cam(&bare, &report(), NOW);
         let mut auto = PacketGate::new(GateLimits::default(), HeaderMode::Auto);
-        assert!(matches!(auto.admit(&wrapped, NOW), Ok(Packet::Cam(_))));
+        assert!(matches!(auto.admit(&wrapped, NOW), Ok(Packet::Cam { .. })));
         let mut gn = PacketGate::new(GateLimits::default(), HeaderMode::GnBtp);
-        assert!(matches!(gn.admit(&wrapped, NOW), Ok(Packet::Cam(_))));
+        assert!(matches!(gn.admit(&wrapped, NOW), Ok(Packet::Cam { .. })));
         let mut none = PacketGate::new(GateLimits::default(), HeaderMode::None);
         assert!(
             none.admit(&wrapped, NOW).is_err(),

@@ -43,7 +43,7 @@ pub fn generation_delta_time(its_ms: u64) -> u16 {
 /// How old a CAM's data is at ITS time `now_its_ms`, from its generationDeltaTime (which
 /// wraps every 65 536 ms, so ages are taken modulo the wrap); a sender up to
 /// `clock_tolerance_ms` ahead of this clock reads as 0 rather than almost a full wrap.
-pub fn cam_age_ms(generation_delta_time_ms: u16, now_its_ms: u64, clock_tolerance_ms: u64) -> u64 {
+fn cam_age_ms(generation_delta_time_ms: u16, now_its_ms: u64, clock_tolerance_ms: u64) -> u64 {
     let now = i64::from(generation_delta_time(now_its_ms));
     let age_ms = (now - i64::from(generation_delta_time_ms)).rem_euclid(GENERATION_WRAP_MS);
     if GENERATION_WRAP_MS - age_ms <= clock_tolerance_ms as i64 {
@@ -88,7 +88,11 @@ pub fn install_quiet_decoder_panic_hook() {
 /// What came through the gate.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Packet {
-    Cam(CamReport),
+    /// A CAM and how old its data was on arrival (from its generationDeltaTime).
+    Cam {
+        report: CamReport,
+        age_ms: u64,
+    },
     Instruction(InstructionMessage),
 }
 
@@ -219,7 +223,7 @@ impl PacketGate {
         self.counters.received += 1;
         let result = self.classify(datagram, now_its_ms);
         match &result {
-            Ok(Packet::Cam(_)) => self.counters.cams += 1,
+            Ok(Packet::Cam { .. }) => self.counters.cams += 1,
             Ok(Packet::Instruction(_)) => self.counters.instructions += 1,
             Err(Dropped::Oversized { .. }) => self.counters.oversized += 1,
             Err(Dropped::MalformedCam(_) | Dropped::MalformedInstruction(_)) => {
@@ -247,8 +251,8 @@ impl PacketGate {
             return Ok(Packet::Instruction(message));
         }
         let report = self.decode_cam(datagram)?;
-        self.check_cam(&report, now_its_ms)?;
-        Ok(Packet::Cam(report))
+        let age_ms = self.check_cam(&report, now_its_ms)?;
+        Ok(Packet::Cam { report, age_ms })
     }
 
     fn decode_cam(&self, datagram: &[u8]) -> Result<CamReport, Dropped> {
@@ -262,7 +266,8 @@ impl PacketGate {
         result.map_err(Dropped::MalformedCam)
     }
 
-    fn check_cam(&mut self, report: &CamReport, now_its_ms: u64) -> Result<(), Dropped> {
+    /// The CAM's age in ms when it may pass.
+    fn check_cam(&mut self, report: &CamReport, now_its_ms: u64) -> Result<u64, Dropped> {
         let generated = i64::from(report.generation_delta_time_ms);
         let age_ms = cam_age_ms(
             report.generation_delta_time_ms,
@@ -297,7 +302,7 @@ impl PacketGate {
         };
         self.last_cam_generation
             .remember(report.station_id, remembered, now_its_ms);
-        Ok(())
+        Ok(age_ms)
     }
 
     fn check_instruction(

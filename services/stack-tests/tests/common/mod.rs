@@ -68,6 +68,20 @@ pub fn memory() -> PathBuf {
         .clone()
 }
 
+/// A zenoh client session to a peer on loopback `port` (a remote monitor of the bridge).
+pub fn zenoh_client(port: u16) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"client\"").expect("mode");
+    config
+        .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .expect("connect");
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .expect("scouting");
+    zenoh::open(config).wait().expect("zenoh session")
+}
+
 pub struct Stack {
     pub dir: PathBuf,
     pub config_path: PathBuf,
