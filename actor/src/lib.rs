@@ -51,6 +51,28 @@ pub struct Belief<'a> {
     pub intent: HvIntent,
 }
 
+/// An experience text's embedding, as its source has it.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ExperienceEmbedding {
+    Ready(Vec<f32>),
+    /// Being computed off the tick: the Actor keeps the last experience's meanwhile.
+    Pending,
+    Failed,
+}
+
+/// Where the Actor gets experience embeddings: the [`Embedder`] itself (it waits for the
+/// model: evaluation, training), or a source that never waits (the `ar-actor` service).
+pub trait ExperienceEmbedder {
+    fn experience_embedding(&self, text: &str) -> ExperienceEmbedding;
+}
+
+impl ExperienceEmbedder for Embedder {
+    fn experience_embedding(&self, text: &str) -> ExperienceEmbedding {
+        self.embed_cached(text)
+            .map_or(ExperienceEmbedding::Failed, ExperienceEmbedding::Ready)
+    }
+}
+
 /// One retrieval's outcome.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Decision {
@@ -63,6 +85,8 @@ pub struct Decision {
     pub retrieval_ns: Option<u64>,
     /// What the search was asked and found (`None`: no search ran).
     pub retrieval: Option<(ScenarioFeatures, memory_index::Retrieval)>,
+    /// The experience changed and its embedding is not ready: the last one was used.
+    pub experience_pending: bool,
 }
 
 /// The Actor: two-layer retrieval from the memory, with the experience embedding cached
@@ -92,7 +116,7 @@ impl<'m> Actor<'m> {
         scene: &ipc_schema::SceneFrame,
         opponent_index: usize,
         belief: &Belief<'_>,
-        embedder: Option<&Embedder>,
+        embedder: Option<&dyn ExperienceEmbedder>,
     ) -> Decision {
         let mut decision = Decision {
             action: MetaAction::Slower,
@@ -100,21 +124,34 @@ impl<'m> Actor<'m> {
             embed_ns: None,
             retrieval_ns: None,
             retrieval: None,
+            experience_pending: false,
         };
         let text = belief.experience.text();
         if text != self.experience_text {
             let started = Instant::now();
-            let embedded = embedder.and_then(|e| {
-                let mut v = e.embed_cached(&text).ok()?;
-                memory_index::record::normalise(&mut v).then_some(v)
+            let looked_up = embedder.map_or(ExperienceEmbedding::Failed, |e| {
+                e.experience_embedding(&text)
             });
             decision.embed_ns = Some(started.elapsed().as_nanos() as u64);
-            match embedded {
-                Some(v) => {
+            let looked_up = match looked_up {
+                ExperienceEmbedding::Ready(mut v) => {
+                    if memory_index::record::normalise(&mut v) {
+                        ExperienceEmbedding::Ready(v)
+                    } else {
+                        ExperienceEmbedding::Failed
+                    }
+                }
+                other => other,
+            };
+            match looked_up {
+                ExperienceEmbedding::Ready(v) => {
                     self.experience_embedding = v;
                     self.experience_text = text;
                 }
-                None => return decision,
+                ExperienceEmbedding::Pending if !self.experience_embedding.is_empty() => {
+                    decision.experience_pending = true;
+                }
+                _ => return decision,
             }
         }
         let features = match ScenarioFeatures::from_scene(scene, opponent_index, belief.intent) {
@@ -192,5 +229,55 @@ mod tests {
         );
         assert_eq!(decision.action, MetaAction::Slower);
         assert_eq!(decision.record_id, None);
+    }
+
+    /// A source that is still computing every embedding (the service's background reader).
+    struct StillComputing;
+
+    impl ExperienceEmbedder for StillComputing {
+        fn experience_embedding(&self, _: &str) -> ExperienceEmbedding {
+            ExperienceEmbedding::Pending
+        }
+    }
+
+    #[test]
+    fn a_pending_embedding_keeps_the_last_experience_and_none_gives_the_safe_action() {
+        let memory = Memory::new(4, memory_index::RetrievalConfig::default());
+        let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
+        let scene = SceneFrame::new(
+            ScenarioKind::Intersection,
+            VehicleState::new(100, VehicleRole::Av, "n2-straight"),
+        );
+        let said = crate::initial_experience(Some("after you"), None);
+        let belief = Belief {
+            experience: &said,
+            style: DrivingStyle::General,
+            intent: HvIntent::Unknown,
+        };
+        let first = actor.decide(
+            ScenarioKind::Intersection,
+            &scene,
+            0,
+            &belief,
+            Some(&StillComputing),
+        );
+        assert!(!first.experience_pending, "nothing to keep yet");
+        assert_eq!(first.action, MetaAction::Slower);
+        let before = crate::initial_experience(None, None);
+        actor.experience_text = before.text();
+        actor.experience_embedding = vec![0.5; 4];
+        let second = actor.decide(
+            ScenarioKind::Intersection,
+            &scene,
+            0,
+            &belief,
+            Some(&StillComputing),
+        );
+        assert!(second.experience_pending);
+        assert_eq!(
+            actor.experience_text,
+            before.text(),
+            "asked again next tick"
+        );
     }
 }

@@ -261,7 +261,11 @@ impl<'a> ActorReasoner<'a> {
                 )
             }
         };
-        let embedder = self.reasoner.understanding().map(|u| &u.embedder);
+        // In simulation the Actor waits for the embedder: the episode's clock waits with it.
+        let embedder = self
+            .reasoner
+            .understanding()
+            .map(|u| &u.embedder as &dyn actor::ExperienceEmbedder);
         let decision = self.actor.decide(
             world.scenario().kind,
             scene,

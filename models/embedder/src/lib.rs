@@ -160,18 +160,21 @@ impl Embedder {
         Ok(self.embed(&[text])?.pop().unwrap_or_default())
     }
 
+    /// The remembered embedding of `text`, if [`Embedder::embed_cached`] computed it: never
+    /// runs the model.
+    pub fn cached(&self, text: &str) -> Option<Vec<f32>> {
+        // A poisoned lock only means another thread panicked mid-insert: the map is still whole.
+        self.cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(text)
+            .cloned()
+    }
+
     /// [`Embedder::embed_one`], remembered: a text met again (an experience, a phrasing) is
     /// not run through the model again. At most [`CACHED_TEXTS`] texts are kept.
     pub fn embed_cached(&self, text: &str) -> Result<Vec<f32>, EmbedderError> {
-        // A poisoned lock only means another thread panicked mid-insert: the map is still whole.
-        let lookup = |cache: &std::sync::Mutex<HashMap<String, Vec<f32>>>| {
-            cache
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .get(text)
-                .cloned()
-        };
-        if let Some(known) = lookup(&self.cache) {
+        if let Some(known) = self.cached(text) {
             return Ok(known);
         }
         let embedded = self.embed_one(text)?;

@@ -14,7 +14,7 @@ mod roles;
 mod understanding;
 
 pub use corpus::{LabelledPhrase, parse_corpus};
-pub use heard::HeardWords;
+pub use heard::{HeardWords, MAX_SPEAKERS};
 pub use understanding::Understanding;
 
 pub use roles::{ROLE_FEATURES, Roles, roles};

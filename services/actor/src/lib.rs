@@ -12,13 +12,20 @@
 //! passes); an opponent measured longer than `actor.max_opponent_age_ms` ago is not trusted
 //! (SLOWER). Without actuation's heartbeat for `actuation.heartbeat_timeout_ms` its commands
 //! say so (`actuation_lost`) and its status reports it.
+//!
+//! The embedder never runs on the tick: words and new experience texts are read by the
+//! [`listener`] thread, and the tick retrieves with the last experience meanwhile. The status
+//! gives the tick's p99 and longest time against its period.
 
-use actor::{Actor, HeldBelief, NO_CONFLICT_ACTION};
+mod listener;
+
+use actor::{Actor, ExperienceEmbedder, ExperienceEmbedding, HeldBelief, NO_CONFLICT_ACTION};
 use intent::HeardWords;
 use ipc_schema::{
     ActorCommand, ActuationHeartbeat, DrivingStyle, HopStage, HvInstruction, MetaAction,
     ReasonerVerdict, SceneFrame, monotonic_ns,
 };
+use listener::{Listener, Said};
 use memory_index::{Memory, MemoryStore, RetrievalConfig, RetrievalMode};
 use stack::config::{ActorSection, StackConfig};
 use stack::ipc::Ipc;
@@ -99,57 +106,114 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let mut commands = ipc.publisher::<ActorCommand>()?;
     let memory = load_memory(a)?;
     let understanding = load_understanding()?;
-    let mut tick = Tick {
-        actor: Actor::new(&memory, RetrievalMode::TwoLayer),
-        understanding: &understanding,
-        guard: a.guard.then(actor::GuardConfig::default),
-        default_scenario: config.map.scenario,
-        ages: Ages::of(config),
-        heard: HeardWords::default(),
-        latest_verdict: None,
-        belief: None,
-        counts: Counts::default(),
-        last_action: NO_CONFLICT_ACTION,
-        last_heartbeat_ns: None,
-        actuation_lost: false,
-    };
-    let mut supervision = Supervision::new("actor");
-    supervision.ready(&format!(
-        "{} memories from {}",
-        memory.len(),
-        a.memory.display()
-    ));
-    while !ipc.termination_requested() {
-        let woken = scenes.wait(supervision.max_sleep())?;
-        // The scene first: its arrival time is the hop's end.
-        let received_ns = monotonic_ns();
-        let scene = if woken { scenes.latest()? } else { None };
-        if let Some(v) = verdicts.latest()? {
-            tick.latest_verdict = Some((v, monotonic_ns()));
-        }
-        instructions.drain(|i| tick.hear(&i))?;
-        heartbeats.drain(|b| tick.beat(&b))?;
-        tick.age_out(received_ns);
-        if let Some(scene) = scene {
-            if let Some(why) = tick.too_old(&scene, received_ns) {
-                tick.counts.stale[why as usize] += 1;
-            } else {
-                let mut command = tick.command_for(&scene, received_ns);
-                command.header.continue_from(
-                    &scene.header,
-                    (HopStage::ActorReceived, received_ns),
-                    HopStage::CommandPublished,
-                );
-                commands.send(command)?;
-                tick.counts.acted += 1;
+    // The first experience (nothing known yet) is embedded before the first tick.
+    let first = actor::initial_experience(None, None).text();
+    understanding
+        .embedder
+        .embed_cached(&first)
+        .map_err(|e| ServiceError::Setup(format!("embedding the first experience: {e}")))?;
+    std::thread::scope(|scope| {
+        let listener = Listener::start(scope, &understanding)
+            .map_err(|e| ServiceError::Setup(format!("starting the reader thread: {e}")))?;
+        let mut tick = Tick::new(&memory, &understanding, &listener, config);
+        let mut supervision = Supervision::new("actor");
+        supervision.ready(&format!(
+            "{} memories from {}",
+            memory.len(),
+            a.memory.display()
+        ));
+        while !ipc.termination_requested() {
+            let woken = scenes.wait(supervision.max_sleep())?;
+            // The scene first: its arrival time is the hop's end.
+            let received_ns = monotonic_ns();
+            let scene = if woken { scenes.latest()? } else { None };
+            if let Some(v) = verdicts.latest()? {
+                tick.latest_verdict = Some((v, monotonic_ns()));
+            }
+            instructions.drain(|i| tick.hear(&i))?;
+            tick.take_understood();
+            heartbeats.drain(|b| tick.beat(&b))?;
+            tick.age_out(received_ns);
+            if let Some(scene) = scene {
+                if let Some(why) = tick.too_old(&scene, received_ns) {
+                    tick.counts.stale[why as usize] += 1;
+                } else {
+                    let mut command = tick.command_for(&scene, received_ns);
+                    command.header.continue_from(
+                        &scene.header,
+                        (HopStage::ActorReceived, received_ns),
+                        HopStage::CommandPublished,
+                    );
+                    commands.send(command)?;
+                    tick.counts.acted += 1;
+                }
+                tick.times
+                    .record(monotonic_ns().saturating_sub(received_ns));
+            }
+            if supervision.tick() {
+                supervision.status(&tick.status());
             }
         }
-        if supervision.tick() {
-            supervision.status(&tick.status());
+        listener.stop();
+        supervision.stopping();
+        Ok(())
+    })
+}
+
+/// The last ticks' durations (wake to command sent), for the status's p99.
+#[derive(Debug)]
+struct TickTimes {
+    ns: Vec<u64>,
+    next: usize,
+}
+
+/// Ticks the p99 is taken over: ten seconds at 100 Hz.
+const TIMED_TICKS: usize = 1_000;
+
+impl Default for TickTimes {
+    fn default() -> Self {
+        Self {
+            ns: Vec::with_capacity(TIMED_TICKS),
+            next: 0,
         }
     }
-    supervision.stopping();
-    Ok(())
+}
+
+impl TickTimes {
+    fn record(&mut self, ns: u64) {
+        if self.ns.len() < TIMED_TICKS {
+            self.ns.push(ns);
+        } else {
+            self.ns[self.next] = ns;
+        }
+        self.next = (self.next + 1) % TIMED_TICKS;
+    }
+
+    /// (p99, longest, ticks timed).
+    fn summary(&self) -> Option<(u64, u64, usize)> {
+        let mut sorted = self.ns.clone();
+        sorted.sort_unstable();
+        let longest = *sorted.last()?;
+        let p99 = sorted[(sorted.len() * 99).div_ceil(100).saturating_sub(1)];
+        Some((p99, longest, sorted.len()))
+    }
+}
+
+/// Experience embeddings from the embedder's cache, never waiting: a text not there yet is
+/// handed to the reader thread.
+struct CachedOrAsked<'a> {
+    embedder: &'a embedder::Embedder,
+    listener: &'a Listener,
+}
+
+impl ExperienceEmbedder for CachedOrAsked<'_> {
+    fn experience_embedding(&self, text: &str) -> ExperienceEmbedding {
+        match self.embedder.cached(text) {
+            Some(v) => ExperienceEmbedding::Ready(v),
+            None if self.listener.embed(text) => ExperienceEmbedding::Pending,
+            None => ExperienceEmbedding::Failed,
+        }
+    }
 }
 
 /// Why a scene was not acted on.
@@ -167,6 +231,8 @@ struct Counts {
     /// Scenes skipped, by [`TooOld`].
     stale: [u64; 2],
     fallbacks: u64,
+    /// Retrievals with the last experience while the new one was being embedded.
+    experience_pending: u64,
     /// Commands given as SLOWER because the opponent's data was too old.
     unsure: u64,
     /// Commands the guard changed, by why (yield, defer braking, go: `GuardOverride`'s order).
@@ -203,6 +269,7 @@ fn belief_about<'b>(
 struct Tick<'m> {
     actor: Actor<'m>,
     understanding: &'m intent::Understanding,
+    listener: &'m Listener,
     guard: Option<actor::GuardConfig>,
     default_scenario: ipc_schema::ScenarioKind,
     ages: Ages,
@@ -215,24 +282,66 @@ struct Tick<'m> {
     /// When actuation's newest heartbeat was sent (this host's monotonic clock).
     last_heartbeat_ns: Option<u64>,
     actuation_lost: bool,
+    times: TickTimes,
+    /// The scene period: a tick must never take longer.
+    period_ns: u64,
 }
 
-impl Tick<'_> {
-    fn hear(&mut self, instruction: &HvInstruction) {
-        if let Ok(text) = instruction.text.as_str() {
-            let understanding = self.understanding;
-            self.heard.hear(
-                instruction.vehicle_id,
-                text,
-                Some(instruction.spoken_at_ns),
-                |words| {
-                    understanding
-                        .model
-                        .read(&understanding.embedder, words)
-                        .ok()
-                },
-            );
+impl<'m> Tick<'m> {
+    fn new(
+        memory: &'m Memory,
+        understanding: &'m intent::Understanding,
+        listener: &'m Listener,
+        config: &StackConfig,
+    ) -> Self {
+        Self {
+            actor: Actor::new(memory, RetrievalMode::TwoLayer),
+            understanding,
+            listener,
+            guard: config.actor.guard.then(actor::GuardConfig::default),
+            default_scenario: config.map.scenario,
+            ages: Ages::of(config),
+            heard: HeardWords::default(),
+            latest_verdict: None,
+            belief: None,
+            counts: Counts::default(),
+            last_action: NO_CONFLICT_ACTION,
+            last_heartbeat_ns: None,
+            actuation_lost: false,
+            times: TickTimes::default(),
+            period_ns: (1e9 / config.perception.scene_rate_hz) as u64,
         }
+    }
+
+    /// Words said again keep their reading; new words go to the reader thread.
+    fn hear(&mut self, instruction: &HvInstruction) {
+        let Ok(text) = instruction.text.as_str() else {
+            return;
+        };
+        let vehicle = instruction.vehicle_id;
+        if self.heard.of(vehicle).0 == Some(text) {
+            self.heard
+                .hear(vehicle, text, Some(instruction.spoken_at_ns), |_| None);
+        } else {
+            self.listener.hear(Said {
+                vehicle,
+                text: text.to_string(),
+                spoken_at_ns: instruction.spoken_at_ns,
+            });
+        }
+    }
+
+    /// The words the reader thread has read since the last tick.
+    fn take_understood(&mut self) {
+        let heard = &mut self.heard;
+        self.listener.take_understood(|u| {
+            heard.hear(
+                u.said.vehicle,
+                &u.said.text,
+                Some(u.said.spoken_at_ns),
+                |_| u.reading,
+            );
+        });
     }
 
     fn beat(&mut self, beat: &ActuationHeartbeat) {
@@ -322,7 +431,10 @@ impl Tick<'_> {
 
     fn retrieve(&mut self, scene: &SceneFrame, index: usize, hv: u32) -> ActorCommand {
         let scenario = scene.scenario().unwrap_or(self.default_scenario);
-        let embedder = &self.understanding.embedder;
+        let embedder = CachedOrAsked {
+            embedder: &self.understanding.embedder,
+            listener: self.listener,
+        };
         let belief = belief_about(
             &mut self.belief,
             &self.heard,
@@ -331,7 +443,8 @@ impl Tick<'_> {
         );
         let decision =
             self.actor
-                .decide(scenario, scene, index, &belief.as_belief(), Some(embedder));
+                .decide(scenario, scene, index, &belief.as_belief(), Some(&embedder));
+        self.counts.experience_pending += u64::from(decision.experience_pending);
         let style = belief.style;
         let action = match &self.guard {
             Some(g) => {
@@ -384,13 +497,25 @@ impl Tick<'_> {
         let guarded = yielded + deferred + went;
         let share = 100.0 * guarded as f64 / c.acted.max(1) as f64;
         let [late_scenes, old_ego] = c.stale;
+        let ms = |ns: u64| ns as f64 / 1e6;
+        let timing = match self.times.summary() {
+            None => "no tick timed yet".to_string(),
+            Some((p99, longest, n)) => format!(
+                "tick p99 {:.3} ms, longest {:.3} ms over {n} (period {:.1} ms)",
+                ms(p99),
+                ms(longest),
+                ms(self.period_ns)
+            ),
+        };
+        let (superseded, crowded_out) = self.listener.losses();
         format!(
-            "{} commands ({} fallback, {} slowed for an old opponent track, {guarded} changed by the guard = {share:.1} %: yield {yielded}, defer braking {deferred}, go {went}; skipped {late_scenes} late scenes and {old_ego} with an old ego state), last {}; {} words held; {reasoner}; {actuation}",
+            "{} commands ({} fallback, {} slowed for an old opponent track, {guarded} changed by the guard = {share:.1} %: yield {yielded}, defer braking {deferred}, go {went}; skipped {late_scenes} late scenes and {old_ego} with an old ego state), last {}; {} words held ({superseded} superseded before read, {crowded_out} crowded out; {} retrievals on the last experience while reading); {reasoner}; {actuation}; {timing}",
             c.acted,
             c.fallbacks,
             c.unsure,
             self.last_action,
-            self.heard.len()
+            self.heard.len(),
+            c.experience_pending
         )
     }
 }

@@ -11,17 +11,19 @@
 //!
 //! Defaults keep the vehicle closed: peer mode, loopback only, no multicast scouting, no
 //! gossip, remote instructions refused. Who may publish remote instructions is zenoh's
-//! access control's business (see deploy/README.md); the bridge still validates each one.
+//! access control's business (see deploy/README.md); the bridge still checks each one as
+//! perception checks a V2V one ([`remote`]).
 
-use ipc_schema::mirror::{
-    BridgeHealthJson, HvInstructionJson, JSON_SCHEMA_VERSION, TopicHealthJson,
-};
+pub mod remote;
+
+use ipc_schema::mirror::{BridgeHealthJson, JSON_SCHEMA_VERSION, TopicHealthJson};
 use ipc_schema::{
-    ActorCommand, ActuationHeartbeat, ActuationState, HopStage, HvInstruction, ReasonerVerdict,
-    SceneFrame, TopicId, TopicPayload, monotonic_ns,
+    ActorCommand, ActuationHeartbeat, ActuationState, HvInstruction, ReasonerVerdict, SceneFrame,
+    TopicId, TopicPayload, monotonic_ns,
 };
+use remote::RemoteInstructions;
 use stack::config::{BridgeSection, StackConfig};
-use stack::ipc::{Ipc, Outbox, Reader, Topic};
+use stack::ipc::{Ipc, Reader, Topic};
 use stack::service::{ServiceError, Supervision};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -212,44 +214,6 @@ struct Bridge {
     last_health: Option<Instant>,
 }
 
-/// Remote instructions: the zenoh subscriber and the local topic they are published on.
-struct RemoteInstructions {
-    subscriber:
-        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    local: Outbox<HvInstruction>,
-    accepted: u64,
-    refused: u64,
-}
-
-impl RemoteInstructions {
-    /// Publishes every remote instruction that parses and passes the payload's bounds.
-    fn take_in(&mut self) -> Result<(), ServiceError> {
-        while let Ok(Some(sample)) = self.subscriber.try_recv() {
-            let parsed = serde_json::from_slice::<HvInstructionJson>(&sample.payload().to_bytes())
-                .map_err(|e| e.to_string())
-                .and_then(|j| HvInstruction::try_from(&j).map_err(|e| e.to_string()));
-            match parsed {
-                Ok(mut instruction) => {
-                    let now = monotonic_ns();
-                    instruction.header.stamp_ns = now;
-                    instruction.header.trace.clear();
-                    instruction
-                        .header
-                        .trace
-                        .push(HopStage::InstructionPublished, now);
-                    self.local.send(instruction)?;
-                    self.accepted += 1;
-                }
-                Err(e) => {
-                    self.refused += 1;
-                    tracing::warn!("refused a remote instruction: {e}");
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
 impl Bridge {
     fn open(
         ipc: &Ipc,
@@ -265,12 +229,11 @@ impl Bridge {
                 .declare_subscriber(key.clone())
                 .wait()
                 .map_err(|e| ServiceError::Setup(format!("zenoh subscriber {key}: {e}")))?;
-            Some(RemoteInstructions {
+            Some(RemoteInstructions::new(
                 subscriber,
-                local: ipc.publisher::<HvInstruction>()?,
-                accepted: 0,
-                refused: 0,
-            })
+                ipc.publisher::<HvInstruction>()?,
+                config.perception.limits,
+            ))
         } else {
             None
         };

@@ -206,7 +206,7 @@ pub fn prepare_simulated_run(
         ),
     };
     let config_text = format!(
-        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[map]\nscenario = \"{scenario}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n{encounter}\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
+        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[map]\nscenario = \"{scenario}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\nlimits = {{ max_cams_per_station_per_s = {cam_rate:.1} }}\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n{encounter}\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
         memory = std::fs::canonicalize(&plan.memory)
             .with_context(|| format!("locating {}", plan.memory.display()))?
             .display()
@@ -214,6 +214,10 @@ pub fn prepare_simulated_run(
         episodes = plan.episodes,
         seed = plan.seed,
         speed = plan.speed,
+        // The world sends each vehicle's CAM every simulated 0.1 s, 10 x speed a second:
+        // allow twice that.
+        cam_rate = (20.0 * plan.speed)
+            .max(stack::config::GateLimits::default().max_cams_per_station_per_s),
         humans = plan.humans,
         summary = summary_path.display().to_string(),
         zenoh = free_tcp_port()?,

@@ -211,7 +211,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         if supervision.tick() {
             let c = intake.gate.counters;
             supervision.status(&format!(
-                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}), off map {}, implausible {}",
+                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}, too fast {}), off map {}, implausible {}",
                 intake.perception.track_count(),
                 c.cams,
                 c.instructions,
@@ -220,6 +220,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 c.oversized,
                 c.stale,
                 c.replayed,
+                c.rate_limited,
                 intake.off_map,
                 intake.implausible
             ));

@@ -9,12 +9,22 @@ use common::{Stack, one_at_a_time};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
+/// A remote instruction as an operator sends it: numbered in order, stamped with the sender's
+/// wall clock.
 fn instruction_json(vehicle_id: u32, text: &str) -> Vec<u8> {
+    static SEQUENCE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    let spoken_at_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("clock after 1970")
+        .as_nanos() as u64;
     serde_json::to_vec(&serde_json::json!({
         "schema_version": ipc_schema::mirror::JSON_SCHEMA_VERSION,
-        "header": { "sequence": 1, "stamp_ns": 0 },
+        "header": {
+            "sequence": SEQUENCE.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+            "stamp_ns": 0
+        },
         "vehicle_id": vehicle_id,
-        "spoken_at_ns": 0,
+        "spoken_at_ns": spoken_at_ns,
         "text": { "text": text },
     }))
     .expect("json")

@@ -112,10 +112,17 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
     // Perception still publishes scenes from fresh CAMs.
     let started = Instant::now();
     let mut fresh_scenes = 0;
+    let mut last_cam: Option<Instant> = None;
+    let mut fresh_cams = 0u64;
     while started.elapsed() < Duration::from_secs(3) {
-        socket
-            .send_to(&cam_at(ego, its_now_ms()), target)
-            .expect("send");
+        // At 10 Hz, the highest CAM rate (ETSI EN 302 637-2).
+        if last_cam.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
+            socket
+                .send_to(&cam_at(ego, its_now_ms()), target)
+                .expect("send");
+            last_cam = Some(Instant::now());
+            fresh_cams += 1;
+        }
         let _ = scenes.wait(Duration::from_millis(50));
         fresh_scenes += scenes.drain(|_| {}).expect("drain");
     }
@@ -130,17 +137,30 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
     assert_eq!(c.get("oversized"), Some(&1), "{status}");
     assert!(c.get("replayed").copied().unwrap_or(0) >= 2, "{status}");
     assert!(c.get("stale").copied().unwrap_or(0) >= 1, "{status}");
-    // A CAM cut at its last bytes can still decode (UPER needs no trailer): it then reads
-    // as a replay of the valid one, and is dropped as such.
-    let bad = ["malformed", "replayed", "stale", "oversized"]
+    // Every datagram that arrived is counted, passed or dropped. A CAM cut inside a field can
+    // still decode (UPER needs no trailer) to other values: a few read as fresh CAMs of the
+    // ego's station (perception's plausibility is the next door), most as replays or stale.
+    let bad = ["malformed", "replayed", "stale", "oversized", "fast"]
         .iter()
         .map(|k| c.get(*k).copied().unwrap_or(0))
         .sum::<u64>();
-    // Loopback UDP may still lose a datagram of the burst: each one that arrived was
-    // dropped, and there were at least as many as the garbage alone.
+    let counted =
+        bad + c.get("CAMs").copied().unwrap_or(0) + c.get("instructions").copied().unwrap_or(0);
+    // valid, the garbage, oversized, replayed, stale, three instruction messages, the fresh CAMs.
+    let sent = 1 + garbage + 1 + 1 + 1 + 3 + fresh_cams;
+    // Loopback UDP may still lose a datagram of the burst.
     assert!(
-        bad >= garbage,
-        "the {garbage} garbage datagrams and the named bad ones are dropped: {status}"
+        counted * 100 >= sent * 98 && counted <= sent,
+        "{sent} datagrams sent, {counted} counted: {status}"
+    );
+    let garbage_passed = c
+        .get("CAMs")
+        .copied()
+        .unwrap_or(0)
+        .saturating_sub(1 + fresh_cams);
+    assert!(
+        garbage_passed * 20 <= garbage,
+        "{garbage_passed} of the {garbage} garbage datagrams passed as CAMs: {status}"
     );
     assert!(c.get("malformed").copied().unwrap_or(0) >= 150, "{status}");
     assert_eq!(c.get("instructions"), Some(&1), "{status}");

@@ -60,30 +60,8 @@ pub enum HeaderMode {
     Auto,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GateLimits {
-    /// Datagrams longer than this are dropped unread.
-    pub max_datagram_bytes: usize,
-    /// CAMs whose data is older than this are stale.
-    pub max_cam_age_ms: u64,
-    /// Instructions spoken longer ago than this are stale.
-    pub max_instruction_age_ms: u64,
-    /// How far ahead of this host's clock a sender's clock may run.
-    pub clock_tolerance_ms: u64,
-}
-
-impl Default for GateLimits {
-    fn default() -> Self {
-        Self {
-            // A CAM with a long path history is a few hundred bytes; 1 500 is one Ethernet MTU.
-            max_datagram_bytes: 1_500,
-            max_cam_age_ms: 500,
-            max_instruction_age_ms: 5_000,
-            clock_tolerance_ms: 100,
-        }
-    }
-}
+/// The V2V gate's limits live beside the checks that use them.
+pub use crate::admission::GateLimits;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {

@@ -1,9 +1,11 @@
 //! What the deployed Actor-Reasoner's processes share, and nothing heavier: the iceoryx2
-//! topics ([`ipc`]), the stack's TOML file ([`config`]), and the supervision every service
+//! topics ([`ipc`]), the stack's TOML file ([`config`]), the checks every outside input
+//! passes ([`admission`]), and the supervision every service
 //! loop runs under ([`service`]: systemd readiness and watchdog, status lines, logging,
 //! scheduling). Each process is its own package (`services/<name>`) with a thin `main`
 //! calling [`service_main`], so a process links only what it runs.
 
+pub mod admission;
 pub mod config;
 pub mod ipc;
 pub mod service;

@@ -157,6 +157,24 @@ pub fn set_realtime(service: &str, priority: u8) {
     }
 }
 
+/// Makes the calling thread a background one: the normal scheduler at nice 10, whatever
+/// the process runs at (a thread inherits SCHED_FIFO; Linux keeps policy and nice per
+/// thread), so it never holds up the real-time loop it serves.
+pub fn run_this_thread_in_background(what: &str) {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a valid sched_param; pid 0 is this thread; SCHED_OTHER needs no privilege.
+    let scheduled = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) } == 0;
+    // SAFETY: plain integers; PRIO_PROCESS with 0 is this thread on Linux; raising nice
+    // needs no privilege.
+    let niced = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, 10) } == 0;
+    if !(scheduled && niced) {
+        tracing::warn!(
+            "{what}: could not move to the background ({}): it competes with the loop",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 /// Pins the calling thread to `core` (the Actor's tick must not be moved around by the
 /// scheduler while the Reasoner saturates the other cores).
 pub fn pin_to_core(core: usize) -> Result<(), ServiceError> {

@@ -18,8 +18,8 @@ pub mod instruction;
 use cam::{CamError, CamReport};
 use instruction::{InstructionError, InstructionMessage};
 use serde::{Deserialize, Serialize};
+use stack::admission::{InstructionAdmission, PerStation, PerStationRate, Refused, TokenBucket};
 use stack::config::{GateLimits, HeaderMode};
-use std::collections::HashMap;
 
 /// Milliseconds from the Unix epoch to the ITS epoch (2004-01-01T00:00:00 UTC), less the five
 /// leap seconds TAI gained since (TimestampIts counts TAI milliseconds).
@@ -113,10 +113,12 @@ pub enum Dropped {
     },
     #[error("replayed {what} from station {station}")]
     Replayed { what: &'static str, station: u32 },
-    #[error(
-        "instruction from station {station} numbered {to}, {from} before: a jump past {MAX_SEQUENCE_JUMP}"
-    )]
-    SequenceJump { station: u32, from: u32, to: u32 },
+    #[error("{0}")]
+    Instruction(Refused),
+    #[error("datagrams arrive faster than {per_s} a second: dropped unread")]
+    Flood { per_s: f64 },
+    #[error("station {station} sends CAMs faster than {per_s} a second")]
+    CamRate { station: u32, per_s: f64 },
 }
 
 /// Counts of everything the gate saw, for the service status and the tests.
@@ -129,73 +131,29 @@ pub struct GateCounters {
     pub malformed: u64,
     pub stale: u64,
     pub replayed: u64,
+    /// Dropped for coming too fast (from one station or from all).
+    #[serde(default)]
+    pub rate_limited: u64,
 }
 
 impl GateCounters {
     pub fn dropped(&self) -> u64 {
-        self.oversized + self.malformed + self.stale + self.replayed
+        self.oversized + self.malformed + self.stale + self.replayed + self.rate_limited
     }
 }
 
-/// Stations the gate remembers (for replay checks) at most: a junction has dozens; a flood
-/// of invented station ids must not grow the maps without end.
-pub const MAX_REMEMBERED_STATIONS: usize = 1_024;
-/// A station unheard for this long is forgotten first when the maps are full.
-const FORGET_AFTER_MS: u64 = 60_000;
-/// An instruction's sequence may run at most this far ahead of the sender's last one: one
-/// forged message numbered u32::MAX must not make every later one look like a replay.
-pub const MAX_SEQUENCE_JUMP: u32 = 1_024;
-
-/// What the gate remembers of one station.
-#[derive(Clone, Copy, Debug)]
-struct Seen<T> {
-    last: T,
-    /// ITS time it was last heard.
-    at_its_ms: u64,
-}
-
-/// Per-station memory, bounded: full, it forgets the stations unheard longest.
-#[derive(Debug)]
-struct Stations<T>(HashMap<u32, Seen<T>>);
-
-impl<T: Copy> Stations<T> {
-    fn new() -> Self {
-        Self(HashMap::new())
-    }
-
-    fn get(&self, station: u32) -> Option<Seen<T>> {
-        self.0.get(&station).copied()
-    }
-
-    fn remember(&mut self, station: u32, last: T, at_its_ms: u64) {
-        if !self.0.contains_key(&station) && self.0.len() >= MAX_REMEMBERED_STATIONS {
-            self.0
-                .retain(|_, s| at_its_ms.saturating_sub(s.at_its_ms) <= FORGET_AFTER_MS);
-            if self.0.len() >= MAX_REMEMBERED_STATIONS
-                && let Some(oldest) = self
-                    .0
-                    .iter()
-                    .min_by_key(|(_, s)| s.at_its_ms)
-                    .map(|(id, _)| *id)
-            {
-                self.0.remove(&oldest);
-            }
-        }
-        self.0.insert(station, Seen { last, at_its_ms });
-    }
-
-    fn len(&self) -> usize {
-        self.0.len()
-    }
-}
+pub use stack::admission::{MAX_REMEMBERED_STATIONS, MAX_SEQUENCE_JUMP};
 
 /// Classifies, checks and counts datagrams.
 #[derive(Debug)]
 pub struct PacketGate {
     limits: GateLimits,
     headers: HeaderMode,
-    last_cam_generation: Stations<u16>,
-    last_instruction_sequence: Stations<u32>,
+    last_cam_generation: PerStation<u16>,
+    cam_rates: PerStationRate,
+    /// Every datagram, before it is decoded.
+    datagrams: Option<TokenBucket>,
+    instructions: InstructionAdmission,
     pub counters: GateCounters,
 }
 
@@ -204,8 +162,10 @@ impl PacketGate {
         Self {
             limits,
             headers,
-            last_cam_generation: Stations::new(),
-            last_instruction_sequence: Stations::new(),
+            last_cam_generation: PerStation::default(),
+            cam_rates: PerStationRate::default(),
+            datagrams: None,
+            instructions: InstructionAdmission::new(limits),
             counters: GateCounters::default(),
         }
     }
@@ -214,7 +174,7 @@ impl PacketGate {
     pub fn remembered_stations(&self) -> (usize, usize) {
         (
             self.last_cam_generation.len(),
-            self.last_instruction_sequence.len(),
+            self.instructions.remembered(),
         )
     }
 
@@ -229,9 +189,20 @@ impl PacketGate {
             Err(Dropped::MalformedCam(_) | Dropped::MalformedInstruction(_)) => {
                 self.counters.malformed += 1
             }
-            Err(Dropped::Stale { .. }) => self.counters.stale += 1,
-            Err(Dropped::Replayed { .. } | Dropped::SequenceJump { .. }) => {
-                self.counters.replayed += 1
+            Err(Dropped::Stale { .. } | Dropped::Instruction(Refused::Stale { .. })) => {
+                self.counters.stale += 1
+            }
+            Err(
+                Dropped::Replayed { .. }
+                | Dropped::Instruction(Refused::Replayed { .. } | Refused::SequenceJump { .. }),
+            ) => self.counters.replayed += 1,
+            Err(
+                Dropped::Flood { .. }
+                | Dropped::CamRate { .. }
+                | Dropped::Instruction(Refused::StationRate { .. } | Refused::TotalRate { .. }),
+            ) => self.counters.rate_limited += 1,
+            Err(Dropped::Instruction(Refused::ControlCharacters { .. })) => {
+                self.counters.malformed += 1
             }
         }
         result
@@ -243,6 +214,15 @@ impl PacketGate {
                 len: datagram.len(),
                 limit: self.limits.max_datagram_bytes,
             });
+        }
+        // Decoding costs: a flood is cut before it.
+        let per_s = self.limits.max_datagrams_per_s;
+        if !self
+            .datagrams
+            .get_or_insert_with(|| TokenBucket::full(per_s, now_its_ms))
+            .take(per_s, now_its_ms)
+        {
+            return Err(Dropped::Flood { per_s });
         }
         if datagram.starts_with(instruction::MAGIC) {
             let message =
@@ -290,6 +270,13 @@ impl PacketGate {
                 });
             }
         }
+        let per_s = self.limits.max_cams_per_station_per_s;
+        if !self.cam_rates.allow(report.station_id, per_s, now_its_ms) {
+            return Err(Dropped::CamRate {
+                station: report.station_id,
+                per_s,
+            });
+        }
         // A CAM stamped ahead of this clock counts as generated now: remembered as it claims,
         // it would make the real station's next CAMs look like replays (a hijack).
         let now = generation_delta_time(now_its_ms);
@@ -310,39 +297,15 @@ impl PacketGate {
         message: &InstructionMessage,
         now_its_ms: u64,
     ) -> Result<(), Dropped> {
-        let age_ms = now_its_ms as i64 - message.spoken_at_its_ms as i64;
-        if age_ms > self.limits.max_instruction_age_ms as i64
-            || -age_ms > self.limits.clock_tolerance_ms as i64
-        {
-            return Err(Dropped::Stale {
-                what: "instruction",
-                age_ms,
-                limit_ms: self.limits.max_instruction_age_ms,
-            });
-        }
-        let station = message.sender_station_id;
-        // A sender unheard for longer than an instruction lives may have restarted its count.
-        let recent = self.last_instruction_sequence.get(station).filter(|s| {
-            now_its_ms.saturating_sub(s.at_its_ms) <= self.limits.max_instruction_age_ms
-        });
-        if let Some(seen) = recent {
-            if message.sequence <= seen.last {
-                return Err(Dropped::Replayed {
-                    what: "instruction",
-                    station,
-                });
-            }
-            if message.sequence - seen.last > MAX_SEQUENCE_JUMP {
-                return Err(Dropped::SequenceJump {
-                    station,
-                    from: seen.last,
-                    to: message.sequence,
-                });
-            }
-        }
-        self.last_instruction_sequence
-            .remember(station, message.sequence, now_its_ms);
-        Ok(())
+        self.instructions
+            .admit(
+                message.sender_station_id,
+                message.sequence,
+                message.spoken_at_its_ms,
+                &message.text,
+                now_its_ms,
+            )
+            .map_err(Dropped::Instruction)
     }
 }
 
@@ -434,11 +397,11 @@ mod tests {
         assert!(g.admit(&said(1, NOW - 10), NOW).is_ok());
         assert!(matches!(
             g.admit(&said(1, NOW - 10), NOW),
-            Err(Dropped::Replayed { .. })
+            Err(Dropped::Instruction(Refused::Replayed { .. }))
         ));
         assert!(matches!(
             g.admit(&said(2, NOW - 60_000), NOW),
-            Err(Dropped::Stale { .. })
+            Err(Dropped::Instruction(Refused::Stale { .. }))
         ));
         assert!(g.admit(&said(3, NOW), NOW).is_ok());
     }
@@ -460,7 +423,7 @@ mod tests {
         assert!(g.admit(&said(5, NOW), NOW).is_ok());
         assert!(matches!(
             g.admit(&said(u32::MAX, NOW + 1), NOW + 1),
-            Err(Dropped::SequenceJump { .. })
+            Err(Dropped::Instruction(Refused::SequenceJump { .. }))
         ));
         assert!(
             g.admit(&said(6, NOW + 2), NOW + 2).is_ok(),
@@ -485,6 +448,37 @@ mod tests {
             g.admit(&cam_at(stations - 1, NOW), NOW),
             Err(Dropped::Replayed { .. })
         ));
+    }
+
+    #[test]
+    fn a_station_sending_cams_too_fast_is_cut_to_its_rate() {
+        let mut g = gate();
+        let per_s = GateLimits::default().max_cams_per_station_per_s;
+        // One station, a CAM every millisecond for two seconds (each newer than the last).
+        let passed = (0..2_000u64)
+            .filter(|ms| g.admit(&cam_at(1, NOW + ms), NOW + ms).is_ok())
+            .count();
+        assert!(passed as f64 <= 3.0 * per_s, "{passed} passed");
+        assert!(passed as f64 >= 2.0 * per_s, "{passed} passed");
+        assert_eq!(g.counters.rate_limited as usize, 2_000 - passed);
+        // Another station is not held back by it.
+        assert!(g.admit(&cam_at(2, NOW + 2_000), NOW + 2_000).is_ok());
+    }
+
+    #[test]
+    fn a_flood_of_datagrams_is_dropped_unread() {
+        let limits = GateLimits {
+            max_datagrams_per_s: 100.0,
+            ..GateLimits::default()
+        };
+        let mut g = PacketGate::new(limits, HeaderMode::Auto);
+        let junk = vec![0xA5u8; 64];
+        for _ in 0..1_000 {
+            let _ = g.admit(&junk, NOW);
+        }
+        assert_eq!(g.counters.malformed, 100, "only a second's worth decoded");
+        assert_eq!(g.counters.rate_limited, 900);
+        assert!(matches!(g.admit(&junk, NOW), Err(Dropped::Flood { .. })));
     }
 
     proptest! {

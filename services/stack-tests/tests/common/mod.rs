@@ -124,6 +124,10 @@ vehicle = "testcar"
 [perception]
 listen = "127.0.0.1:{v2v_port}"
 
+[perception.limits]
+# The world runs at twice real time: each vehicle's CAMs come at 20 a second.
+max_cams_per_station_per_s = 40.0
+
 [reasoner]
 weights = "f32"
 

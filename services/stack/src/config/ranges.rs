@@ -81,6 +81,26 @@ impl StackConfig {
             0,
             10_000,
         )?;
+        for (key, per_s) in [
+            (
+                "perception.limits.max_datagrams_per_s",
+                p.limits.max_datagrams_per_s,
+            ),
+            (
+                "perception.limits.max_cams_per_station_per_s",
+                p.limits.max_cams_per_station_per_s,
+            ),
+            (
+                "perception.limits.max_instructions_per_station_per_s",
+                p.limits.max_instructions_per_station_per_s,
+            ),
+            (
+                "perception.limits.max_instructions_per_s",
+                p.limits.max_instructions_per_s,
+            ),
+        ] {
+            within(key, per_s, 0.01, 1e6)?;
+        }
         within_ms("perception.track_timeout_ms", p.track_timeout_ms, 1, 60_000)?;
         within_ms("perception.words_max_age_ms", p.words_max_age_ms, 1, MAX_MS)?;
         within_ms("reasoner.observe_period_ms", r.observe_period_ms, 1, 60_000)?;
