@@ -167,6 +167,21 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         frame,
     );
     let mut gate = PacketGate::new(p.limits, p.headers);
+    if p.security == stack::config::SecurityMode::Secured {
+        let path = p.trust_store.as_deref().ok_or_else(|| {
+            ServiceError::Setup(
+                "perception.security = \"secured\" needs perception.trust_store".into(),
+            )
+        })?;
+        let store = v2v::security::TrustStore::load(path)
+            .map_err(|e| ServiceError::Setup(e.to_string()))?;
+        tracing::info!(
+            "secured V2V: {} trusted authorities from {}",
+            store.authorities(),
+            path.display()
+        );
+        gate = gate.secured(store);
+    }
     let period = Duration::from_secs_f64(1.0 / p.scene_rate_hz);
     let mut supervision = Supervision::new("perception");
     supervision.ready(&format!("listening on {}", p.listen));
@@ -211,7 +226,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         if supervision.tick() {
             let c = intake.gate.counters;
             supervision.status(&format!(
-                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}, too fast {}), off map {}, implausible {}",
+                "{} tracks, {published} scenes, {} CAMs, {} instructions, dropped {} (malformed {}, oversized {}, stale {}, replayed {}, too fast {}, unsigned {}, unverified {}), off map {}, implausible {}",
                 intake.perception.track_count(),
                 c.cams,
                 c.instructions,
@@ -221,6 +236,8 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 c.stale,
                 c.replayed,
                 c.rate_limited,
+                c.unsigned,
+                c.unverified,
                 intake.off_map,
                 intake.implausible
             ));

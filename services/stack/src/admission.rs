@@ -49,6 +49,19 @@ impl Default for GateLimits {
     }
 }
 
+/// Whether V2V packets must be signed (ETSI TS 103 097; see docs/ARCHITECTURE.md).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SecurityMode {
+    /// Packets taken as they come: checked for age, order, rate and plausibility only.
+    #[default]
+    Off,
+    /// Only packets signed by a ticket of a trusted authority: CAMs as secured
+    /// GeoNetworking, instructions as signed data from the ticket that signs the speaker's
+    /// CAMs. Everything else is dropped and counted.
+    Secured,
+}
+
 /// Senders remembered at most: a junction has dozens; a flood of invented ids must not grow
 /// a map without end.
 pub const MAX_REMEMBERED_STATIONS: usize = 1_024;

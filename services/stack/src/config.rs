@@ -61,7 +61,7 @@ pub enum HeaderMode {
 }
 
 /// The V2V gate's limits live beside the checks that use them.
-pub use crate::admission::GateLimits;
+pub use crate::admission::{GateLimits, SecurityMode};
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -117,6 +117,9 @@ pub struct PerceptionSection {
     pub listen: SocketAddr,
     pub headers: HeaderMode,
     pub limits: GateLimits,
+    pub security: SecurityMode,
+    /// Authority certificates trusted in `secured` mode: one per line, hex COER.
+    pub trust_store: Option<PathBuf>,
     /// The AV's own CAM station id.
     pub ego_station_id: u32,
     pub scene_rate_hz: f64,
@@ -134,6 +137,8 @@ impl Default for PerceptionSection {
             listen: SocketAddr::from(([127, 0, 0, 1], 47_001)),
             headers: HeaderMode::Auto,
             limits: GateLimits::default(),
+            security: SecurityMode::Off,
+            trust_store: None,
             ego_station_id: 100,
             scene_rate_hz: 100.0,
             track_timeout_ms: 1_000,
@@ -408,6 +413,14 @@ impl StackConfig {
                 detail,
             })?;
         self.check_ranges()?;
+        if self.perception.security == SecurityMode::Secured
+            && self.perception.trust_store.is_none()
+        {
+            return Err(ConfigError::Invalid {
+                key: "perception.trust_store",
+                detail: "secured mode needs the authorities it trusts".into(),
+            });
+        }
         let a = &self.actuation;
         if a.safe_stop_decel_mps2 > a.max_decel_mps2 {
             return Err(ConfigError::Invalid {

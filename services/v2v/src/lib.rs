@@ -14,9 +14,11 @@ pub mod cam;
 pub mod geo;
 pub mod gn;
 pub mod instruction;
+pub mod security;
 
 use cam::{CamError, CamReport};
 use instruction::{InstructionError, InstructionMessage};
+use security::{TrustStore, Unverified};
 use serde::{Deserialize, Serialize};
 use stack::admission::{InstructionAdmission, PerStation, PerStationRate, Refused, TokenBucket};
 use stack::config::{GateLimits, HeaderMode};
@@ -119,6 +121,10 @@ pub enum Dropped {
     Flood { per_s: f64 },
     #[error("station {station} sends CAMs faster than {per_s} a second")]
     CamRate { station: u32, per_s: f64 },
+    #[error("secured mode: {0}")]
+    Unverified(Unverified),
+    #[error("station {station} signed by another ticket than its CAMs")]
+    Spoofed { station: u32 },
 }
 
 /// Counts of everything the gate saw, for the service status and the tests.
@@ -134,11 +140,24 @@ pub struct GateCounters {
     /// Dropped for coming too fast (from one station or from all).
     #[serde(default)]
     pub rate_limited: u64,
+    /// Secured mode: not signed.
+    #[serde(default)]
+    pub unsigned: u64,
+    /// Secured mode: signed, but not by a valid ticket of a trusted authority, or wrongly;
+    /// or signed by another ticket than the station's CAMs.
+    #[serde(default)]
+    pub unverified: u64,
 }
 
 impl GateCounters {
     pub fn dropped(&self) -> u64 {
-        self.oversized + self.malformed + self.stale + self.replayed + self.rate_limited
+        self.oversized
+            + self.malformed
+            + self.stale
+            + self.replayed
+            + self.rate_limited
+            + self.unsigned
+            + self.unverified
     }
 }
 
@@ -154,6 +173,9 @@ pub struct PacketGate {
     /// Every datagram, before it is decoded.
     datagrams: Option<TokenBucket>,
     instructions: InstructionAdmission,
+    /// Secured mode: the authorities trusted, and which ticket signs each station's CAMs.
+    trust: Option<TrustStore>,
+    cam_signers: PerStation<[u8; 8]>,
     pub counters: GateCounters,
 }
 
@@ -166,8 +188,16 @@ impl PacketGate {
             cam_rates: PerStationRate::default(),
             datagrams: None,
             instructions: InstructionAdmission::new(limits),
+            trust: None,
+            cam_signers: PerStation::default(),
             counters: GateCounters::default(),
         }
+    }
+
+    /// Secured mode: only what tickets of `trust`'s authorities signed passes.
+    pub fn secured(mut self, trust: TrustStore) -> Self {
+        self.trust = Some(trust);
+        self
     }
 
     /// Stations remembered for replay checks (CAMs, instructions).
@@ -204,6 +234,8 @@ impl PacketGate {
             Err(Dropped::Instruction(Refused::ControlCharacters { .. })) => {
                 self.counters.malformed += 1
             }
+            Err(Dropped::Unverified(Unverified::NotSigned)) => self.counters.unsigned += 1,
+            Err(Dropped::Unverified(_) | Dropped::Spoofed { .. }) => self.counters.unverified += 1,
         }
         result
     }
@@ -224,6 +256,9 @@ impl PacketGate {
         {
             return Err(Dropped::Flood { per_s });
         }
+        if self.trust.is_some() {
+            return self.classify_secured(datagram, now_its_ms);
+        }
         if datagram.starts_with(instruction::MAGIC) {
             let message =
                 InstructionMessage::decode(datagram).map_err(Dropped::MalformedInstruction)?;
@@ -232,6 +267,59 @@ impl PacketGate {
         }
         let report = self.decode_cam(datagram)?;
         let age_ms = self.check_cam(&report, now_its_ms)?;
+        Ok(Packet::Cam { report, age_ms })
+    }
+
+    /// Secured mode: a signed instruction or a secured GeoNetworking CAM, nothing else.
+    fn classify_secured(&mut self, datagram: &[u8], now_its_ms: u64) -> Result<Packet, Dropped> {
+        let Some(trust) = self.trust.as_mut() else {
+            return Err(Dropped::Unverified(Unverified::NotSigned));
+        };
+        if datagram.starts_with(&[0x03, 0x81]) {
+            let verified = trust
+                .verify(datagram, security::PSID_INSTRUCTION, now_its_ms)
+                .map_err(Dropped::Unverified)?;
+            let message = InstructionMessage::decode(verified.payload)
+                .map_err(Dropped::MalformedInstruction)?;
+            // The speaker is the station whose CAMs this ticket signs, or no one.
+            let station = message.sender_station_id;
+            if self
+                .cam_signers
+                .get(station)
+                .is_none_or(|s| s.last != verified.signer)
+            {
+                return Err(Dropped::Spoofed { station });
+            }
+            self.check_instruction(&message, now_its_ms)?;
+            return Ok(Packet::Instruction(message));
+        }
+        let (unsecured, verified) = trust
+            .verify_gn(datagram, now_its_ms)
+            .map_err(Dropped::Unverified)?;
+        let (signer, generated) = (verified.signer, verified.generated_its_ms);
+        // The signed time is whole: a recording replayed a wrap (65.5 s) later is stale.
+        let age_ms = now_its_ms as i64 - generated as i64;
+        if age_ms > self.limits.max_cam_age_ms as i64
+            || -age_ms > self.limits.clock_tolerance_ms as i64
+        {
+            return Err(Dropped::Stale {
+                what: "signed CAM",
+                age_ms,
+                limit_ms: self.limits.max_cam_age_ms,
+            });
+        }
+        let report = guarded_decode(&unsecured, c_its_parser::Headers::GnBtp)
+            .map_err(Dropped::MalformedCam)?;
+        let station = report.station_id;
+        // A station keeps its ticket while it is heard (a pseudonym change changes both).
+        if let Some(seen) = self.cam_signers.get(station)
+            && seen.last != signer
+            && now_its_ms.saturating_sub(seen.at_ms) <= self.limits.max_instruction_age_ms
+        {
+            return Err(Dropped::Spoofed { station });
+        }
+        let age_ms = self.check_cam(&report, now_its_ms)?;
+        self.cam_signers.remember(station, signer, now_its_ms);
         Ok(Packet::Cam { report, age_ms })
     }
 
