@@ -301,6 +301,33 @@ impl TrustStore {
         Ok(digest)
     }
 
+    /// The HashedId8 of the ticket that signed, learning a ticket sent whole (it starts at
+    /// `signer_at` in `data`).
+    fn signer_of(
+        &mut self,
+        signer: &dot2::SignerIdentifier<'_>,
+        data: &[u8],
+        signer_at: usize,
+        now_its_s: u64,
+    ) -> Result<[u8; 8], Unverified> {
+        match signer {
+            dot2::SignerIdentifier::Digest(d) => {
+                <[u8; 8]>::try_from(d.0).map_err(|_| Unverified::Malformed("digest length".into()))
+            }
+            dot2::SignerIdentifier::Certificate(_) => {
+                // certificate choice, quantity (length 1, value 1): then the certificate.
+                let rest = data
+                    .get(signer_at + 3..)
+                    .ok_or_else(|| Unverified::Malformed("no certificate".into()))?;
+                let len = dot2::Certificate::decode(rest)
+                    .map_err(|e| Unverified::Malformed(format!("{e:?}")))?
+                    .bytes_consumed;
+                self.learn(&rest[..len], now_its_s)
+            }
+            dot2::SignerIdentifier::RsSelf(()) => Err(Unverified::UntrustedIssuer("self".into())),
+        }
+    }
+
     /// Verifies the signed `Ieee1609Dot2Data` at the start of `data` for `psid` at ITS time
     /// `now_its_ms`.
     pub fn verify<'a>(
@@ -344,23 +371,7 @@ impl TrustStore {
             .ok_or(Unverified::NoGenerationTime)?
             .0;
         let now_its_s = now_its_ms / 1_000;
-        let signer = match &signed.signer {
-            dot2::SignerIdentifier::Digest(d) => {
-                <[u8; 8]>::try_from(d.0).map_err(|_| malformed("digest length"))?
-            }
-            dot2::SignerIdentifier::Certificate(_) => {
-                // certificate choice, quantity (length 1, value 1): then the certificate.
-                let at = tbs_at + tbs_len + 3;
-                let rest = data.get(at..).ok_or_else(|| malformed("no certificate"))?;
-                let len = dot2::Certificate::decode(rest)
-                    .map_err(|e| Unverified::Malformed(format!("{e:?}")))?
-                    .bytes_consumed;
-                self.learn(&rest[..len], now_its_s)?
-            }
-            dot2::SignerIdentifier::RsSelf(()) => {
-                return Err(Unverified::UntrustedIssuer("self".into()));
-            }
-        };
+        let signer = self.signer_of(&signed.signer, data, tbs_at + tbs_len, now_its_s)?;
         let ticket = self
             .tickets
             .get(&signer)
