@@ -101,6 +101,62 @@ pub fn demo(args: DemoArgs) -> Result<()> {
 }
 
 #[derive(Args, Debug)]
+pub struct SoakArgs {
+    /// How long the stack runs.
+    #[arg(long, default_value_t = 60)]
+    pub minutes: u64,
+    /// Growth is measured from the first sample after this.
+    #[arg(long, default_value_t = 5)]
+    pub warm_up_minutes: u64,
+    /// Seconds between memory samples.
+    #[arg(long, default_value_t = 60)]
+    pub sample_every_s: u64,
+    /// Human drivers per episode, 1 to 3.
+    #[arg(long, default_value_t = 1)]
+    pub hvs: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The memory the Actor retrieves from (see `demo --memory`).
+    #[arg(long, default_value = launcher::demo::DEFAULT_MEMORY)]
+    pub memory: PathBuf,
+    /// Where the run's config, logs and samples (soak.csv) go.
+    #[arg(long, default_value = "out/soak")]
+    pub out: PathBuf,
+}
+
+pub fn soak(args: SoakArgs) -> Result<()> {
+    anyhow::ensure!(args.minutes > 0, "--minutes must be at least 1");
+    anyhow::ensure!(
+        args.sample_every_s > 0,
+        "--sample-every-s must be at least 1"
+    );
+    let plan = launcher::soak::SoakPlan {
+        csv: args.out.join("soak.csv"),
+        run: launcher::demo::RunPlan {
+            out: args.out,
+            memory: args.memory,
+            // Far more than the soak lasts: the simulator must not end first.
+            episodes: 1_000_000,
+            seed: args.seed,
+            hvs: args.hvs,
+            speed: 1.0,
+            humans: ipc_schema::HumanPopulation::default(),
+            train_episodes: 0,
+            realtime: false,
+            encounter: None,
+        },
+        minutes: args.minutes,
+        warm_up_minutes: args.warm_up_minutes,
+        sample_every: std::time::Duration::from_secs(args.sample_every_s),
+    };
+    Ok(launcher::soak::run(
+        &plan,
+        &this_executable()?,
+        &mut std::io::stdout(),
+    )?)
+}
+
+#[derive(Args, Debug)]
 pub struct ProfileArgs {
     /// The stack's TOML configuration (the running stack's; ignored with --launch).
     #[arg(long)]

@@ -130,6 +130,9 @@ enum BenchCommand {
     /// Verdict latency of the Reasoner in both modes, against the naive path (no prefix cache,
     /// weights as shipped) in the same run.
     Reasoner(bench_cmd::BenchReasonerArgs),
+    /// The whole stack on simulated encounters for an hour or more, each process's memory
+    /// sampled every minute (not part of the tests).
+    Soak(launch_cmd::SoakArgs),
 }
 
 fn main() -> Result<()> {
@@ -174,6 +177,7 @@ fn main() -> Result<()> {
             BenchCommand::Embedder(args) => bench_cmd::run_embedder(args),
             BenchCommand::Llm(args) => bench_cmd::run_llm(args),
             BenchCommand::Reasoner(args) => bench_cmd::run_reasoner(args),
+            BenchCommand::Soak(args) => launch_cmd::soak(args),
         },
     }
 }

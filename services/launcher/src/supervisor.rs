@@ -143,6 +143,15 @@ impl Supervisor {
         Ok(())
     }
 
+    /// The process id of each running service, and how often it was restarted.
+    pub fn running(&self) -> Vec<(ServiceName, u32, u32)> {
+        self.services
+            .iter()
+            .filter(|s| s.exited.is_none())
+            .map(|s| (s.name, s.child.id(), s.restarts))
+            .collect()
+    }
+
     pub fn status_of(&self, name: ServiceName) -> Option<String> {
         self.statuses.lock().ok()?.get(name.short()).cloned()
     }
