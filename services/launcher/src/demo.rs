@@ -206,7 +206,7 @@ pub fn prepare_simulated_run(
         ),
     };
     let config_text = format!(
-        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[map]\nscenario = \"{scenario}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\nlimits = {{ max_cams_per_station_per_s = {cam_rate:.1} }}\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n{encounter}\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
+        "# Written by `actor-reasoner demo`.\n[ipc]\nprefix = \"{prefix}\"\n\n[map]\nscenario = \"{scenario}\"\n\n[perception]\nlisten = \"127.0.0.1:{v2v_port}\"\nego_listen = \"127.0.0.1:{ego_port}\"\nlimits = {{ max_cams_per_station_per_s = {cam_rate:.1} }}\n\n[reasoner]\nweights = \"f32\"\nhumans = \"{humans}\"\n\n[actor]\nmemory = {memory:?}\nempty_layer = \"nearest\"\n\n[world]\nv2v_target = \"127.0.0.1:{v2v_port}\"\nego_target = \"127.0.0.1:{ego_port}\"\nepisodes = {episodes}\nseed = {seed}\nhvs = {hvs}\nspeed = {speed}\nhumans = \"{humans}\"\nsummary = {summary:?}\n{encounter}\n[bridge]\nlisten = [\"tcp/127.0.0.1:{zenoh}\"]\n",
         memory = std::fs::canonicalize(&plan.memory)
             .with_context(|| format!("locating {}", plan.memory.display()))?
             .display()
@@ -221,6 +221,7 @@ pub fn prepare_simulated_run(
         humans = plan.humans,
         summary = summary_path.display().to_string(),
         zenoh = free_tcp_port()?,
+        ego_port = free_port()?,
     );
     let scheduling = if plan.realtime {
         "\n[scheduling]\nperception = 40\nactor = 50\nactuation = 60\n"

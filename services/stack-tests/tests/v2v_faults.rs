@@ -59,7 +59,9 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
     let scenes = ipc.subscriber::<ipc_schema::SceneFrame>().expect("scenes");
     let socket = UdpSocket::bind("127.0.0.1:0").expect("socket");
     let target = ("127.0.0.1", stack.v2v_port);
+    let ego_source = ("127.0.0.1", stack.ego_port);
     let ego = 100;
+    // The ego's CAM on the radio: the ego's state has a source of its own, so a forgery.
     let valid = cam_at(ego, its_now_ms());
     socket.send_to(&valid, target).expect("send");
 
@@ -109,7 +111,7 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
     flipped[30] ^= 1;
     socket.send_to(&flipped, target).expect("send");
 
-    // Perception still publishes scenes from fresh CAMs.
+    // Perception still publishes scenes from the ego's own fresh CAMs.
     let started = Instant::now();
     let mut fresh_scenes = 0;
     let mut last_cam: Option<Instant> = None;
@@ -118,7 +120,7 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
         // At 10 Hz, the highest CAM rate (ETSI EN 302 637-2).
         if last_cam.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) {
             socket
-                .send_to(&cam_at(ego, its_now_ms()), target)
+                .send_to(&cam_at(ego, its_now_ms()), ego_source)
                 .expect("send");
             last_cam = Some(Instant::now());
             fresh_cams += 1;
@@ -146,8 +148,8 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
         .sum::<u64>();
     let counted =
         bad + c.get("CAMs").copied().unwrap_or(0) + c.get("instructions").copied().unwrap_or(0);
-    // valid, the garbage, oversized, replayed, stale, three instruction messages, the fresh CAMs.
-    let sent = 1 + garbage + 1 + 1 + 1 + 3 + fresh_cams;
+    // On the radio: valid, the garbage, oversized, replayed, stale, three instruction messages.
+    let sent = 1 + garbage + 1 + 1 + 1 + 3;
     // Loopback UDP may still lose a datagram of the burst.
     assert!(
         counted * 100 >= sent * 98 && counted <= sent,
@@ -163,6 +165,9 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
         "{garbage_passed} of the {garbage} garbage datagrams passed as CAMs: {status}"
     );
     assert!(c.get("malformed").copied().unwrap_or(0) >= 150, "{status}");
+    // The ego's CAM from the radio (and any garbage read as one) never became the ego.
+    assert!(c.get("ego").copied().unwrap_or(0) >= 1, "{status}");
+    assert!(fresh_cams >= 20, "{fresh_cams} ego CAMs sent");
     assert_eq!(c.get("instructions"), Some(&1), "{status}");
     for (name, exit) in stack.stop_all() {
         assert!(exit.success(), "{name}: {exit}");

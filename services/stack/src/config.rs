@@ -120,6 +120,9 @@ pub struct PerceptionSection {
     pub security: SecurityMode,
     /// Authority certificates trusted in `secured` mode: one per line, hex COER.
     pub trust_store: Option<PathBuf>,
+    /// The AV's own state (its GNSS and odometry, as CAMs of `ego_station_id`) on a socket
+    /// of its own: a CAM claiming the ego's station id on `listen` (the radio) is a forgery.
+    pub ego_listen: SocketAddr,
     /// The AV's own CAM station id.
     pub ego_station_id: u32,
     pub scene_rate_hz: f64,
@@ -139,6 +142,7 @@ impl Default for PerceptionSection {
             limits: GateLimits::default(),
             security: SecurityMode::Off,
             trust_store: None,
+            ego_listen: SocketAddr::from(([127, 0, 0, 1], 47_002)),
             ego_station_id: 100,
             scene_rate_hz: 100.0,
             track_timeout_ms: 1_000,
@@ -257,6 +261,8 @@ impl Default for ActuationSection {
 pub struct WorldSection {
     /// Where the simulated radio sends CAMs and instructions (perception's `listen`).
     pub v2v_target: SocketAddr,
+    /// Where the AV's own CAMs go (as its GNSS and odometry would): `perception.ego_listen`.
+    pub ego_target: SocketAddr,
     /// Seed of the episodes (the same episodes as `eval --seed`).
     pub seed: u64,
     /// Episodes to play one after another.
@@ -286,6 +292,7 @@ impl Default for WorldSection {
     fn default() -> Self {
         Self {
             v2v_target: SocketAddr::from(([127, 0, 0, 1], 47_001)),
+            ego_target: SocketAddr::from(([127, 0, 0, 1], 47_002)),
             seed: 1,
             episodes: 1,
             hvs: 1,
@@ -419,6 +426,12 @@ impl StackConfig {
             return Err(ConfigError::Invalid {
                 key: "perception.trust_store",
                 detail: "secured mode needs the authorities it trusts".into(),
+            });
+        }
+        if self.perception.ego_listen == self.perception.listen {
+            return Err(ConfigError::Invalid {
+                key: "perception.ego_listen",
+                detail: "must differ from perception.listen (the radio)".into(),
             });
         }
         let a = &self.actuation;

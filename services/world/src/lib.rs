@@ -1,9 +1,9 @@
 //! `ar-world`: the simulator as a process, driving the stack exactly as a vehicle would.
 //!
 //! - input: `actuation` (the AV's applied acceleration)
-//! - output: UDP to `world.v2v_target`: every vehicle's state as an ETSI CAM each step, every
-//!   human utterance as an instruction message; one JSON line per episode to
-//!   `world.summary`
+//! - output: UDP to `world.v2v_target`: every human's state as an ETSI CAM each step, every
+//!   human utterance as an instruction message; the AV's own state to `world.ego_target`
+//!   (as its sensors would report it); one JSON line per episode to `world.summary`
 //!
 //! Each step of 0.1 s simulated time takes 0.1 s / `world.speed` of wall-clock time, during
 //! which the stack perceives, decides and actuates; the AV then moves as actuation said.
@@ -85,6 +85,8 @@ pub fn cam_of(
 struct Radio {
     socket: UdpSocket,
     target: std::net::SocketAddr,
+    /// Where the AV's own CAMs go: not the radio, the vehicle's own state.
+    ego_target: std::net::SocketAddr,
     frame: LocalFrame,
     station_id_base: u32,
     last_lights: Option<Instant>,
@@ -115,8 +117,14 @@ impl Radio {
             );
             let bytes = cam::encode(&report)
                 .map_err(|e| ServiceError::Setup(format!("encoding a CAM: {e}")))?;
-            if self.gn_btp_headers {
-                self.send(&v2v::gn::wrap_cam(&bytes, &report, its_ms))?;
+            let bytes = if self.gn_btp_headers {
+                v2v::gn::wrap_cam(&bytes, &report, its_ms)
+            } else {
+                bytes
+            };
+            // Index 0 is the AV: its state is the vehicle's own, not the radio's.
+            if index == 0 {
+                self.send_to(&bytes, self.ego_target)?;
             } else {
                 self.send(&bytes)?;
             }
@@ -138,9 +146,13 @@ impl Radio {
     }
 
     fn send(&self, bytes: &[u8]) -> Result<(), ServiceError> {
+        self.send_to(bytes, self.target)
+    }
+
+    fn send_to(&self, bytes: &[u8], target: std::net::SocketAddr) -> Result<(), ServiceError> {
         self.socket
-            .send_to(bytes, self.target)
-            .map_err(ServiceError::io(format!("sending V2V to {}", self.target)))?;
+            .send_to(bytes, target)
+            .map_err(ServiceError::io(format!("sending V2V to {target}")))?;
         Ok(())
     }
 }
@@ -217,6 +229,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         radio: Radio {
             socket,
             target: w.v2v_target,
+            ego_target: w.ego_target,
             frame,
             station_id_base: w.station_id_base,
             last_lights: None,

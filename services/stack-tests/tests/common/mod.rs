@@ -87,6 +87,8 @@ pub struct Stack {
     pub config_path: PathBuf,
     pub prefix: String,
     pub v2v_port: u16,
+    /// The ego's own state (`perception.ego_listen`).
+    pub ego_port: u16,
     pub zenoh_port: u16,
     children: HashMap<String, Child>,
 }
@@ -115,6 +117,7 @@ impl Stack {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("test dir");
         let v2v_port = free_udp_port();
+        let ego_port = free_udp_port();
         let zenoh_port = free_tcp_port();
         let config = format!(
             r#"[ipc]
@@ -123,6 +126,7 @@ vehicle = "testcar"
 
 [perception]
 listen = "127.0.0.1:{v2v_port}"
+ego_listen = "127.0.0.1:{ego_port}"
 
 [perception.limits]
 # The world runs at twice real time: each vehicle's CAMs come at 20 a second.
@@ -140,6 +144,7 @@ verdict_timeout_ms = 1000
 
 [world]
 v2v_target = "127.0.0.1:{v2v_port}"
+ego_target = "127.0.0.1:{ego_port}"
 summary = "{summary}"
 speed = 2.0
 start_timeout_s = 90.0
@@ -159,6 +164,7 @@ listen = ["tcp/127.0.0.1:{zenoh_port}"]
             config_path,
             prefix,
             v2v_port,
+            ego_port,
             zenoh_port,
             children: HashMap::new(),
         }
