@@ -10,7 +10,10 @@
 #   /etc/systemd/system/ar-*.service, actor-reasoner.target units
 #   /etc/actor-reasoner/stack.toml                          config (kept if present)
 #   /etc/actor-reasoner/zenoh/                              zenoh configurations (bridge ACL,
-#                                                           bridge to router, router, monitors)
+#                                                           bridge to router, router, monitors);
+#                                                           users.txt and bridge-acl.json5 with
+#                                                           passwords generated here (0600)
+#   /usr/local/share/doc/actor-reasoner/deploy/zenoh/       the templates `credentials` reads
 #   /var/lib/actor-reasoner/                                models, memory (user actor-reasoner)
 set -euo pipefail
 
@@ -53,11 +56,20 @@ install -m 0644 "$repo"/deploy/systemd/*.service "$repo"/deploy/systemd/*.target
 if [ ! -e "$destdir/etc/actor-reasoner/stack.toml" ]; then
   install -m 0644 "$repo/deploy/config/stack.toml" "$destdir/etc/actor-reasoner/stack.toml"
 fi
-install -m 0644 "$repo/deploy/zenoh/bridge-acl.json5" "$repo/deploy/zenoh/bridge-to-router.json5" \
-  "$repo/deploy/zenoh/router.json5" "$repo/deploy/zenoh/monitor-local.json5" \
+# Templates: no password is shipped. A vehicle reaching a router gets its
+# bridge-to-router-<vehicle>.json5 from `actor-reasoner credentials router` on the router.
+install -d "$destdir/usr/local/share/doc/actor-reasoner/deploy/zenoh"
+install -m 0644 "$repo"/deploy/zenoh/*.json5 "$destdir/usr/local/share/doc/actor-reasoner/deploy/zenoh/"
+install -m 0644 "$repo/deploy/zenoh/bridge-to-router.json5" "$repo/deploy/zenoh/router.json5" \
+  "$repo/deploy/zenoh/monitor-local.json5" "$repo/deploy/zenoh/monitor-remote.json5" \
   "$destdir/etc/actor-reasoner/zenoh/"
-# It holds a password: readable by its owner only (copy it to the monitor's machine).
-install -m 0600 "$repo/deploy/zenoh/monitor-remote.json5" "$destdir/etc/actor-reasoner/zenoh/"
+# The logins of monitors on the vehicle's own network, generated here (kept when present).
+if [ -x "$bindir/actor-reasoner" ]; then
+  "$bindir/actor-reasoner" credentials local --templates "$repo/deploy/zenoh" \
+    --out "$destdir/etc/actor-reasoner/zenoh"
+else
+  echo "install.sh: no actor-reasoner binary: run 'actor-reasoner credentials local' before remote access" >&2
+fi
 install -m 0644 "$repo/deploy/README.md" "$destdir/usr/local/share/doc/actor-reasoner/deploy/"
 
 if [ -n "$destdir" ]; then
@@ -69,6 +81,10 @@ if ! id -u actor-reasoner >/dev/null 2>&1; then
   useradd --system --home-dir /var/lib/actor-reasoner --shell /usr/sbin/nologin actor-reasoner
 fi
 chown -R actor-reasoner:actor-reasoner /var/lib/actor-reasoner
+# The bridge (user actor-reasoner) reads its logins; no one else may.
+for f in users.txt bridge-acl.json5; do
+  [ -e "/etc/actor-reasoner/zenoh/$f" ] && chown actor-reasoner:actor-reasoner "/etc/actor-reasoner/zenoh/$f"
+done
 if [ -x /usr/local/bin/actor-reasoner ]; then
   runuser -u actor-reasoner -- env AR_MODEL_DIR=/var/lib/actor-reasoner/models \
     /usr/local/bin/actor-reasoner models fetch

@@ -101,6 +101,11 @@ enum Command {
     /// A zenoh router from a configuration file (TLS, logins, access control): how monitors
     /// on another site reach vehicles (deploy/zenoh/router.json5).
     Router(router_cmd::RouterArgs),
+    /// Generate the logins for remote access (one per vehicle; passwords generated, files 0600).
+    Credentials {
+        #[command(subcommand)]
+        what: router_cmd::CredentialsCommand,
+    },
     /// Run one service of the stack in this process (what `launch` and the `ar-*` binaries run).
     Service {
         /// The service: perception, reasoner, actor, actuation, world or bridge.
@@ -159,6 +164,7 @@ fn main() -> Result<()> {
         Command::Record(args) => record_cmd::run_record(args),
         Command::Replay(args) => record_cmd::run_replay(args),
         Command::Router(args) => router_cmd::run(args),
+        Command::Credentials { what } => router_cmd::credentials(what),
         Command::Service { name, config } => {
             let config = stack::config::StackConfig::load_or_default(config.as_deref())?;
             run_service(name, &config).map_err(|e| anyhow::anyhow!("{} failed: {e}", name.binary()))

@@ -49,3 +49,59 @@ pub fn run(args: RouterArgs) -> Result<()> {
     println!("router stopped");
     Ok(())
 }
+
+/// Where the shipped zenoh templates are: installed, or in this repository.
+fn default_templates() -> PathBuf {
+    let installed = PathBuf::from("/usr/local/share/doc/actor-reasoner/deploy/zenoh");
+    if installed.is_dir() {
+        installed
+    } else {
+        PathBuf::from("deploy/zenoh")
+    }
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum CredentialsCommand {
+    /// On the router's machine: users.txt, router.json5 with one login per vehicle confined to
+    /// av/<vehicle>/**, bridge-to-router-<vehicle>.json5 for each vehicle (copy it there),
+    /// monitor-remote.json5 and operator-remote.json5.
+    Router {
+        /// A vehicle's name (its `[ipc] vehicle`); repeat for each.
+        #[arg(long = "vehicle", required = true)]
+        vehicles: Vec<String>,
+        /// The templates (deploy/zenoh).
+        #[arg(long)]
+        templates: Option<PathBuf>,
+        #[arg(long, default_value = "/etc/actor-reasoner/zenoh")]
+        out: PathBuf,
+    },
+    /// On a vehicle, for monitors on its own network: users.txt (monitor, operator) and
+    /// bridge-acl.json5.
+    Local {
+        #[arg(long)]
+        templates: Option<PathBuf>,
+        #[arg(long, default_value = "/etc/actor-reasoner/zenoh")]
+        out: PathBuf,
+    },
+}
+
+pub fn credentials(what: CredentialsCommand) -> Result<()> {
+    let written = match what {
+        CredentialsCommand::Router {
+            vehicles,
+            templates,
+            out,
+        } => monitor::fleet::generate_router(
+            &templates.unwrap_or_else(default_templates),
+            &vehicles,
+            &out,
+        )?,
+        CredentialsCommand::Local { templates, out } => {
+            monitor::fleet::generate_local(&templates.unwrap_or_else(default_templates), &out)?
+        }
+    };
+    for path in written {
+        println!("wrote {} (0600)", path.display());
+    }
+    Ok(())
+}

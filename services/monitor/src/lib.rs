@@ -4,7 +4,10 @@
 //! - input: zenoh `av/<vehicle>/{scene,verdict,command,actuation,instruction,health}`
 //! - output: none. The monitor declares subscribers only: it never publishes, so an
 //!   access-control policy that lets monitors subscribe and nothing else is enough for it.
+//!
+//! [`fleet`] writes the logins remote access needs (one per vehicle), where they are installed.
 
+pub mod fleet;
 pub mod state;
 pub mod view;
 

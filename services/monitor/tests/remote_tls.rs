@@ -1,7 +1,10 @@
-//! The remote set-up with the shipped files: deploy/zenoh/router.json5 (TLS, logins, access
-//! control), bridge-to-router.json5 on the vehicle, monitor-remote.json5 on the monitor. Real
-//! zenoh sessions over TLS on loopback, with certificates made for the test: the monitor sees
-//! the vehicle, cannot instruct it, an operator can, and a wrong password cannot log in.
+//! The remote set-up as `actor-reasoner credentials router` writes it from the shipped
+//! templates (deploy/zenoh): router.json5 (TLS, logins, access control per vehicle),
+//! bridge-to-router-<vehicle>.json5 on each vehicle, monitor-remote.json5 and
+//! operator-remote.json5. Real zenoh sessions over TLS on loopback, with certificates made for
+//! the test: the monitor sees the vehicle, cannot instruct it, an operator can, another
+//! vehicle can neither hear its instructions nor speak for it, and a wrong password cannot
+//! log in.
 
 use ipc_schema::mirror::{BridgeHealthJson, JSON_SCHEMA_VERSION};
 use monitor::{VehicleSubscription, subscription_config};
@@ -35,19 +38,15 @@ fn certificates(dir: &Path) {
     std::fs::write(dir.join("router-key.pem"), router_key.serialize_pem()).expect("write");
 }
 
-/// A shipped file with its paths pointed into `dir` and the passwords given, written to `dir`.
-fn adapted(dir: &Path, name: &str, replacements: &[(&str, &str)]) -> PathBuf {
+/// A shipped file with its paths pointed into `dir`, written to `dir/templates`.
+fn adapted(dir: &Path, name: &str) -> PathBuf {
     let mut text =
         shipped(name).replace("/etc/actor-reasoner/zenoh/", &format!("{}/", dir.display()));
     text = text.replace(
         "\"ca-cert.pem\"",
         &format!("\"{}/ca-cert.pem\"", dir.display()),
     );
-    for (from, to) in replacements {
-        assert!(text.contains(from), "{name} has {from}");
-        text = text.replace(from, to);
-    }
-    let path = dir.join(name);
+    let path = dir.join("templates").join(name);
     std::fs::write(&path, text).expect("write");
     path
 }
@@ -104,11 +103,17 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("dir");
     certificates(&dir);
-    std::fs::write(
-        dir.join("users.txt"),
-        "vehicle:vehicle-secret\nmonitor:monitor-secret\noperator:operator-secret\n",
-    )
-    .expect("users");
+    std::fs::create_dir_all(dir.join("templates")).expect("templates");
+    for name in [
+        "router.json5",
+        "bridge-to-router.json5",
+        "monitor-remote.json5",
+    ] {
+        adapted(&dir, name);
+    }
+    let vehicles = ["testcar".to_string(), "othercar".to_string()];
+    monitor::fleet::generate_router(&dir.join("templates"), &vehicles, &dir).expect("credentials");
+    let users = monitor::fleet::read_users(&dir.join("users.txt")).expect("users");
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .expect("port")
         .local_addr()
@@ -116,7 +121,7 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
         .port();
     let endpoint = format!("tls/127.0.0.1:{port}");
 
-    let router_file = adapted(&dir, "router.json5", &[]);
+    let router_file = dir.join("router.json5");
     let mut router_config = zenoh::Config::from_file(&router_file).expect("router config");
     set(
         &mut router_config,
@@ -125,8 +130,8 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
     );
     let _router = zenoh::open(router_config).wait().expect("router starts");
 
-    let vehicle_file = adapted(&dir, "bridge-to-router.json5", &[]);
-    let vehicle = session(&vehicle_file, &endpoint, "vehicle", "vehicle-secret", true)
+    let vehicle_file = dir.join("bridge-to-router-testcar.json5");
+    let vehicle = session(&vehicle_file, &endpoint, "testcar", &users["testcar"], true)
         .expect("the vehicle logs in over TLS");
     let instructions = vehicle
         .declare_subscriber("av/testcar/instruction/remote")
@@ -137,11 +142,7 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
         .wait()
         .expect("publisher");
 
-    let monitor_file = adapted(
-        &dir,
-        "monitor-remote.json5",
-        &[("change-me-monitor", "monitor-secret")],
-    );
+    let monitor_file = dir.join("monitor-remote.json5");
     let mut observer = VehicleSubscription::open(
         subscription_config(Some(&endpoint), Some(&monitor_file)).expect("monitor config"),
         "testcar",
@@ -163,16 +164,29 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
     assert_eq!(observer.view.refused, 0);
 
     // The monitor identity tries to instruct the vehicle: the router drops it.
-    let monitor = session(&monitor_file, &endpoint, "monitor", "monitor-secret", true)
+    let monitor = session(&monitor_file, &endpoint, "monitor", &users["monitor"], true)
         .expect("monitor session");
     let operator = session(
         &monitor_file,
         &endpoint,
         "operator",
-        "operator-secret",
+        &users["operator"],
         true,
     )
     .expect("operator session");
+    // Another vehicle of the fleet, listening in on this one's instructions.
+    let other = session(
+        &dir.join("bridge-to-router-othercar.json5"),
+        &endpoint,
+        "othercar",
+        &users["othercar"],
+        true,
+    )
+    .expect("the other vehicle logs in");
+    let eavesdropper = other
+        .declare_subscriber("av/testcar/instruction/remote")
+        .wait()
+        .expect("declaring is local");
     std::thread::sleep(Duration::from_millis(500));
     for _ in 0..5 {
         monitor
@@ -209,6 +223,14 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
         delivered.payload().to_bytes().as_ref(),
         b"from the operator"
     );
+    assert!(
+        eavesdropper
+            .recv_timeout(Duration::from_millis(500))
+            .expect("receive")
+            .is_none(),
+        "another vehicle heard this one's instructions"
+    );
+    other_vehicle_speaks_only_for_itself(&monitor, &other);
 
     assert!(
         session(&monitor_file, &endpoint, "monitor", "wrong-password", true).is_err(),
@@ -216,7 +238,46 @@ fn through_the_tls_router_monitors_only_watch_and_operators_may_instruct() {
     );
     let plain = format!("tcp/127.0.0.1:{port}");
     assert!(
-        session(&monitor_file, &plain, "monitor", "monitor-secret", true).is_err(),
+        session(&monitor_file, &plain, "monitor", &users["monitor"], true).is_err(),
         "plain TCP must not reach the TLS listener"
     );
+}
+
+/// `other` (vehicle othercar) publishes on its own keys, which `monitor` receives, and on
+/// testcar's, which the router drops.
+fn other_vehicle_speaks_only_for_itself(monitor: &zenoh::Session, other: &zenoh::Session) {
+    let own = monitor
+        .declare_subscriber("av/othercar/health")
+        .wait()
+        .expect("subscriber");
+    let forged = monitor
+        .declare_subscriber("av/testcar/health")
+        .wait()
+        .expect("subscriber");
+    let started = Instant::now();
+    let mut heard_own = false;
+    let mut heard_forged = false;
+    while started.elapsed() < Duration::from_secs(10) && !heard_own {
+        other
+            .put("av/othercar/health", b"own".to_vec())
+            .wait()
+            .expect("put");
+        other
+            .put("av/testcar/health", b"forged".to_vec())
+            .wait()
+            .expect("the put itself is accepted locally");
+        heard_own = own
+            .recv_timeout(Duration::from_millis(300))
+            .expect("receive")
+            .is_some();
+        while let Ok(Some(sample)) = forged.try_recv() {
+            heard_forged |= sample.payload().to_bytes().as_ref() == b"forged";
+        }
+    }
+    assert!(heard_own, "the other vehicle's own health did not arrive");
+    std::thread::sleep(Duration::from_millis(300));
+    while let Ok(Some(sample)) = forged.try_recv() {
+        heard_forged |= sample.payload().to_bytes().as_ref() == b"forged";
+    }
+    assert!(!heard_forged, "one vehicle published as another");
 }

@@ -199,10 +199,25 @@ fn the_install_script_stages_every_file() {
         "etc/actor-reasoner/zenoh/router.json5",
         "etc/actor-reasoner/zenoh/monitor-local.json5",
         "etc/actor-reasoner/zenoh/monitor-remote.json5",
+        "etc/actor-reasoner/zenoh/users.txt",
         "usr/local/share/doc/actor-reasoner/deploy/README.md",
+        "usr/local/share/doc/actor-reasoner/deploy/zenoh/router.json5",
     ] {
         assert!(stage.join(file).exists(), "{file} not staged");
     }
+    // The logins were generated there, for the owner's eyes only.
+    use std::os::unix::fs::PermissionsExt;
+    for secret in ["users.txt", "bridge-acl.json5"] {
+        let path = stage.join("etc/actor-reasoner/zenoh").join(secret);
+        let mode = std::fs::metadata(&path).expect("staged").permissions().mode();
+        assert_eq!(mode & 0o777, 0o600, "{secret}");
+    }
+    let users = std::fs::read_to_string(stage.join("etc/actor-reasoner/zenoh/users.txt"))
+        .expect("users");
+    assert!(
+        users.lines().count() == 2 && !users.contains("change-me"),
+        "{users}"
+    );
     // The staged config is the example, and still valid.
     stack::config::StackConfig::load(&stage.join("etc/actor-reasoner/stack.toml"))
         .expect("staged config");

@@ -50,22 +50,11 @@ fn only_an_allowed_identity_may_publish_an_instruction() {
     let _serial = one_at_a_time();
     let acl_dir = std::env::temp_dir().join(format!("ar-acl-{}", std::process::id()));
     std::fs::create_dir_all(&acl_dir).expect("dir");
-    let users = acl_dir.join("users.txt");
-    std::fs::write(&users, "monitor:monitor-secret\noperator:operator-secret\n").expect("users");
-    let shipped = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../deploy/zenoh/bridge-acl.json5"),
-    )
-    .expect("shipped ACL config");
+    // As install.sh writes them: generated passwords, owner-only files.
+    let templates = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/zenoh");
+    monitor::fleet::generate_local(&templates, &acl_dir).expect("credentials");
+    let users = monitor::fleet::read_users(&acl_dir.join("users.txt")).expect("users");
     let acl = acl_dir.join("bridge-acl.json5");
-    std::fs::write(
-        &acl,
-        shipped.replace(
-            "/etc/actor-reasoner/zenoh/users.txt",
-            &users.display().to_string(),
-        ),
-    )
-    .expect("acl config");
     let extra = format!(
         "zenoh_config = \"{}\"\naccept_remote_instructions = true\n",
         acl.display()
@@ -82,9 +71,9 @@ fn only_an_allowed_identity_may_publish_an_instruction() {
         client(stack.zenoh_port, "operator", "wrong-password").is_err(),
         "a wrong password must not connect"
     );
-    let monitor = client(stack.zenoh_port, "monitor", "monitor-secret").expect("monitor session");
+    let monitor = client(stack.zenoh_port, "monitor", &users["monitor"]).expect("monitor session");
     let operator =
-        client(stack.zenoh_port, "operator", "operator-secret").expect("operator session");
+        client(stack.zenoh_port, "operator", &users["operator"]).expect("operator session");
     let key = ar_bridge::remote_instruction_key("testcar");
     let mut received = Vec::new();
     let started = Instant::now();
