@@ -58,6 +58,9 @@ fn load_memory(a: &ActorSection) -> Result<Memory, ServiceError> {
 /// retrieval must not wait for the Reasoner to know what was meant.
 fn load_understanding() -> Result<intent::Understanding, ServiceError> {
     let cache = model_fetch::default_cache_dir();
+    // Checked before they are loaded: a file damaged on disk is a clear error.
+    model_fetch::verify_all_before_load(&cache, &model_fetch::MINILM_FILES)
+        .map_err(|e| ServiceError::Setup(e.to_string()))?;
     intent::Understanding::load_default(&cache, None).map_err(|e| {
         ServiceError::Setup(format!(
             "embedder or intent model in {}: {e} (run `actor-reasoner models fetch`)",

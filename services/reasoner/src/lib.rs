@@ -24,6 +24,8 @@ const ENCOUNTER_GAP: Duration = Duration::from_secs(1);
 
 fn load(config: &StackConfig) -> Result<Reasoner, ServiceError> {
     let cache = model_fetch::default_cache_dir();
+    model_fetch::verify_all_before_load(&cache, &model_fetch::MINILM_FILES)
+        .map_err(|e| ServiceError::Setup(e.to_string()))?;
     let understanding = Understanding::load_default(&cache, None).map_err(|e| {
         ServiceError::Setup(format!(
             "loading the embedder and intent model from {}: {e} (run `actor-reasoner models fetch`)",
@@ -39,7 +41,12 @@ fn load(config: &StackConfig) -> Result<Reasoner, ServiceError> {
         .model
         .clone()
         .unwrap_or_else(reasoner::loader::default_model_path);
-    let llm = reasoner::loader::load_llm(&path, config.reasoner.weights);
+    // A damaged file is refused before candle reads it (the Reasoner then degrades).
+    let llm = model_fetch::verify_before_load(&cache, &path)
+        .map_err(|e| e.to_string())
+        .and_then(|()| {
+            reasoner::loader::load_llm(&path, config.reasoner.weights).map_err(|e| e.to_string())
+        });
     let observer = reasoner::ObserverConfig::for_humans(config.reasoner.humans);
     let reasoner = match llm {
         Ok(llm) => Reasoner::new(llm, Some(understanding), reasoner_config, observer)

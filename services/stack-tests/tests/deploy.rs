@@ -17,7 +17,18 @@ fn the_example_config_is_valid_and_names_every_default() {
     // The example shows the defaults, except where a vehicle needs a real path.
     assert_eq!(config.perception, defaults.perception);
     assert_eq!(config.actuation, defaults.actuation);
-    assert_eq!(config.ipc, defaults.ipc);
+    // iceoryx2's files go to the units' runtime directory, not the shared /tmp.
+    assert_eq!(
+        config.ipc.root_dir.as_deref(),
+        Some(Path::new("/run/actor-reasoner/iceoryx2/"))
+    );
+    assert_eq!(
+        stack::config::IpcSection {
+            root_dir: None,
+            ..config.ipc
+        },
+        defaults.ipc
+    );
     assert_eq!(config.map, defaults.map);
     assert_eq!(config.bridge, defaults.bridge);
 }
@@ -38,7 +49,11 @@ fn units() -> Vec<PathBuf> {
 #[test]
 fn systemd_units_verify() {
     let units = units();
-    assert_eq!(units.len(), 6, "five services and a target: {units:?}");
+    assert_eq!(
+        units.len(),
+        7,
+        "five services, their failure notice and a target: {units:?}"
+    );
     let dir = std::env::temp_dir().join(format!("ar-units-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let binaries: Vec<(&str, PathBuf)> = [
@@ -136,10 +151,10 @@ fn every_unit_is_hardened() {
 #[test]
 fn services_share_one_user_and_keep_shared_memory_visible() {
     let mut users = std::collections::BTreeSet::new();
-    for unit in units()
-        .iter()
-        .filter(|p| p.extension().is_some_and(|e| e == "service"))
-    {
+    for unit in units().iter().filter(|p| {
+        p.extension().is_some_and(|e| e == "service")
+            && !p.to_string_lossy().ends_with("ar-failed@.service")
+    }) {
         let text = std::fs::read_to_string(unit).expect("unit");
         let setting = |key: &str| {
             text.lines()
@@ -151,8 +166,17 @@ fn services_share_one_user_and_keep_shared_memory_visible() {
         assert_eq!(setting("Type").as_deref(), Some("notify"), "{name}");
         assert!(setting("WatchdogSec").is_some(), "{name}: WatchdogSec");
         assert_eq!(setting("Restart").as_deref(), Some("on-failure"), "{name}");
-        for (key, forbidden) in [
+        // One runtime directory for the stack's iceoryx2 files, outliving any one unit.
+        for (key, value) in [
+            ("RuntimeDirectory", "actor-reasoner"),
+            ("RuntimeDirectoryMode", "0700"),
+            ("RuntimeDirectoryPreserve", "yes"),
             ("PrivateTmp", "yes"),
+            ("OnFailure", "ar-failed@%n.service"),
+        ] {
+            assert_eq!(setting(key).as_deref(), Some(value), "{name}: {key}");
+        }
+        for (key, forbidden) in [
             ("RemoveIPC", "yes"),
             ("DynamicUser", "yes"),
             ("PrivateDevices", "yes"),
@@ -209,11 +233,14 @@ fn the_install_script_stages_every_file() {
     use std::os::unix::fs::PermissionsExt;
     for secret in ["users.txt", "bridge-acl.json5"] {
         let path = stage.join("etc/actor-reasoner/zenoh").join(secret);
-        let mode = std::fs::metadata(&path).expect("staged").permissions().mode();
+        let mode = std::fs::metadata(&path)
+            .expect("staged")
+            .permissions()
+            .mode();
         assert_eq!(mode & 0o777, 0o600, "{secret}");
     }
-    let users = std::fs::read_to_string(stage.join("etc/actor-reasoner/zenoh/users.txt"))
-        .expect("users");
+    let users =
+        std::fs::read_to_string(stage.join("etc/actor-reasoner/zenoh/users.txt")).expect("users");
     assert!(
         users.lines().count() == 2 && !users.contains("change-me"),
         "{users}"

@@ -83,6 +83,8 @@ pub struct IpcSection {
     pub prefix: String,
     /// Vehicle name, part of every topic name (`av/<vehicle>/scene`).
     pub vehicle: String,
+    /// iceoryx2's directory for its service and node files (default /tmp/iceoryx2/).
+    pub root_dir: Option<PathBuf>,
 }
 
 impl Default for IpcSection {
@@ -90,6 +92,7 @@ impl Default for IpcSection {
         Self {
             prefix: "ar_".into(),
             vehicle: "av1".into(),
+            root_dir: None,
         }
     }
 }
@@ -493,6 +496,7 @@ impl StackConfig {
         crate::ipc::IpcSettings {
             prefix: self.ipc.prefix.clone(),
             vehicle: self.ipc.vehicle.clone(),
+            root_dir: self.ipc.root_dir.clone(),
         }
     }
 }

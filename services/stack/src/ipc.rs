@@ -31,6 +31,11 @@ const SUBSCRIBER_BUFFER: usize = 16;
 pub enum IpcError {
     #[error("iceoryx2 prefix {prefix:?} is not a valid file-name prefix: {detail}")]
     BadPrefix { prefix: String, detail: String },
+    #[error("iceoryx2 root directory {dir}: {detail}")]
+    BadRootDir {
+        dir: std::path::PathBuf,
+        detail: String,
+    },
     #[error("creating iceoryx2 node {node}: {detail}")]
     Node { node: String, detail: String },
     #[error("opening topic {topic}: {detail}")]
@@ -65,6 +70,8 @@ pub struct IpcSettings {
     pub prefix: String,
     /// The vehicle the topics belong to (part of every service name).
     pub vehicle: String,
+    /// Where iceoryx2 keeps its service and node files (`None`: its default, /tmp/iceoryx2/).
+    pub root_dir: Option<std::path::PathBuf>,
 }
 
 /// One process's iceoryx2 node.
@@ -84,6 +91,18 @@ impl Ipc {
                 prefix: settings.prefix.clone(),
                 detail: format!("{e:?}"),
             })?;
+        if let Some(dir) = &settings.root_dir {
+            // iceoryx2 joins its directories to the root as text: it must end in '/'.
+            let mut text = dir.display().to_string();
+            if !text.ends_with('/') {
+                text.push('/');
+            }
+            let root = Path::new(text.as_bytes()).map_err(|e| IpcError::BadRootDir {
+                dir: dir.clone(),
+                detail: format!("{e:?}"),
+            })?;
+            config.global.set_root_path(&root);
+        }
         let node_error = |detail: String| IpcError::Node {
             node: node_name.to_string(),
             detail,

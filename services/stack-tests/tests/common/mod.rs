@@ -122,6 +122,8 @@ impl Stack {
         let config = format!(
             r#"[ipc]
 prefix = "{prefix}"
+# A private iceoryx2 directory, as the deployed units have (not the shared /tmp/iceoryx2).
+root_dir = "{root_dir}"
 vehicle = "testcar"
 
 [perception]
@@ -155,6 +157,7 @@ gn_btp_headers = true
 listen = ["tcp/127.0.0.1:{zenoh_port}"]
 {extra}"#,
             memory = memory.display(),
+            root_dir = dir.join("iceoryx2").display(),
             summary = dir.join("summary.jsonl").display(),
         );
         let config_path = dir.join("stack.toml");
@@ -186,6 +189,7 @@ listen = ["tcp/127.0.0.1:{zenoh_port}"]
         stack::ipc::IpcSettings {
             prefix: self.prefix.clone(),
             vehicle: "testcar".into(),
+            root_dir: Some(self.dir.join("iceoryx2")),
         }
     }
 
