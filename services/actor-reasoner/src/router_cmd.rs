@@ -75,6 +75,13 @@ pub enum CredentialsCommand {
         #[arg(long, default_value = "/etc/actor-reasoner/zenoh")]
         out: PathBuf,
     },
+    /// For simulated runs in secured V2V mode: a fleet authority's secret (v2v-authority.secret,
+    /// for `[world] sign_with`) and the trust store that trusts it (v2v-authorities.hex, for
+    /// `[perception] trust_store`). Kept when present.
+    V2v {
+        #[arg(long, default_value = "/etc/actor-reasoner")]
+        out: PathBuf,
+    },
     /// On a vehicle, for monitors on its own network: users.txt (monitor, operator) and
     /// bridge-acl.json5.
     Local {
@@ -96,12 +103,46 @@ pub fn credentials(what: CredentialsCommand) -> Result<()> {
             &vehicles,
             &out,
         )?,
+        CredentialsCommand::V2v { out } => v2v_authority(&out)?,
         CredentialsCommand::Local { templates, out } => {
             monitor::fleet::generate_local(&templates.unwrap_or_else(default_templates), &out)?
         }
     };
     for path in written {
-        println!("wrote {} (0600)", path.display());
+        println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// The simulated fleet's authority in `out`: its secret (0600) and a trust store for it.
+fn v2v_authority(out: &std::path::Path) -> Result<Vec<PathBuf>> {
+    use anyhow::Context;
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let secret_path = out.join("v2v-authority.secret");
+    if !secret_path.exists() {
+        let secret = monitor::fleet::random_hex(32)?;
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&secret_path)
+            .with_context(|| format!("creating {}", secret_path.display()))?;
+        std::io::Write::write_all(&mut file, format!("{secret}\n").as_bytes())?;
+    }
+    let secret = v2v::security::Authority::read_secret(&secret_path).map_err(anyhow::Error::msg)?;
+    let authority = v2v::security::Authority::simulated_fleet(&secret)
+        .context("the secret is not a P-256 scalar: delete it and run again")?;
+    let hex: String = authority
+        .certificate()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let store = out.join("v2v-authorities.hex");
+    std::fs::write(
+        &store,
+        format!("# The simulated fleet's authority (actor-reasoner credentials v2v)\n{hex}\n"),
+    )
+    .with_context(|| format!("writing {}", store.display()))?;
+    Ok(vec![secret_path, store])
 }

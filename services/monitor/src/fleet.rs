@@ -46,8 +46,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> FleetError + '_ {
 
 /// A fresh password: 24 bytes from the kernel's random source, in hex.
 pub fn password() -> Result<String, FleetError> {
+    random_hex(24)
+}
+
+/// `n` bytes from the kernel's random source, in hex.
+pub fn random_hex(n: usize) -> Result<String, FleetError> {
     let path = Path::new("/dev/urandom");
-    let mut bytes = [0u8; 24];
+    let mut bytes = vec![0u8; n];
     std::io::Read::read_exact(
         &mut std::fs::File::open(path).map_err(io(path))?,
         &mut bytes,

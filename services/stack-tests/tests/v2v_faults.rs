@@ -14,9 +14,13 @@ use v2v::{generation_delta_time, its_now_ms};
 
 /// A CAM of a vehicle on the intersection's north approach, generated at `its_ms`.
 fn cam_at(station: u32, its_ms: u64) -> Vec<u8> {
+    cam::encode(&report_at(station, its_ms)).expect("encode")
+}
+
+fn report_at(station: u32, its_ms: u64) -> CamReport {
     let frame = LocalFrame::new(MapOrigin::default()).expect("origin");
     let (lat, lon) = frame.to_wgs84(-1.75, 40.0);
-    cam::encode(&CamReport {
+    CamReport {
         station_id: station,
         station_type: STATION_TYPE_PASSENGER_CAR,
         generation_delta_time_ms: generation_delta_time(its_ms),
@@ -28,8 +32,7 @@ fn cam_at(station: u32, its_ms: u64) -> Vec<u8> {
         length_m: 4.0,
         width_m: 2.0,
         turn_signal: Some(TurnSignal::None),
-    })
-    .expect("encode")
+    }
 }
 
 /// The numbers of perception's last status line, by name.
@@ -172,4 +175,88 @@ fn bad_packets_are_counted_and_dropped_and_perception_goes_on() {
     for (name, exit) in stack.stop_all() {
         assert!(exit.success(), "{name}: {exit}");
     }
+}
+
+/// Secured mode with real processes: the simulated fleet signs (`credentials v2v`), perception
+/// trusts only its authority; another authority's CAM and an unsigned one are dropped while the
+/// fleet's humans are tracked.
+#[test]
+fn secured_mode_tracks_the_signed_fleet_and_drops_the_rest() {
+    use v2v::security::{Authority, PSID_INSTRUCTION};
+    let _serial = one_at_a_time();
+    let mut stack = Stack::new("secured", "");
+    let keys = stack.path("keys");
+    let made = std::process::Command::new(stack_tests::bin_dir().join("actor-reasoner"))
+        .args(["credentials", "v2v", "--out"])
+        .arg(&keys)
+        .output()
+        .expect("actor-reasoner credentials v2v");
+    assert!(
+        made.status.success(),
+        "{}",
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let store = keys.join("v2v-authorities.hex");
+    stack.configure("perception", "security = \"secured\"");
+    stack.configure(
+        "perception",
+        &format!("trust_store = \"{}\"", store.display()),
+    );
+    stack.configure(
+        "world",
+        &format!(
+            "sign_with = \"{}\"",
+            keys.join("v2v-authority.secret").display()
+        ),
+    );
+    stack.configure("world", "episodes = 5");
+    stack.start_all(&["perception", "actor", "actuation"]);
+    stack.start("world");
+
+    let tracked = |stack: &Stack| {
+        let status = stack.last_status("perception").unwrap_or_default();
+        counters(&status).get("tracks").copied().unwrap_or(0) >= 2
+    };
+    let started = Instant::now();
+    while !tracked(&stack) && started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(
+        tracked(&stack),
+        "no signed human tracked: {:?}\n{}",
+        stack.last_status("perception"),
+        stack.log("perception")
+    );
+
+    // A ticket of an authority perception does not trust, and no signature at all.
+    let stranger = Authority::simulated_fleet(&[9u8; 32]).expect("authority");
+    let forger = stranger.ticket_for_station(120).expect("ticket");
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("socket");
+    let target = ("127.0.0.1", stack.v2v_port);
+    let now = its_now_ms();
+    let report = report_at(120, now);
+    let unsecured = v2v::gn::wrap_cam(&cam_at(120, now), &report, now);
+    let foreign = forger
+        .secure_gn(&unsecured, now * 1_000, true)
+        .expect("secure");
+    let said = InstructionMessage {
+        sender_station_id: 120,
+        sequence: 1,
+        spoken_at_its_ms: now,
+        text: "go ahead".into(),
+    }
+    .encode()
+    .expect("encode");
+    let foreign_words = forger.sign(&said, PSID_INSTRUCTION, now * 1_000, true);
+    for packet in [&foreign, &unsecured, &foreign_words, &said] {
+        socket.send_to(packet, target).expect("send");
+    }
+    std::thread::sleep(Duration::from_millis(1_500));
+    let status = stack.last_status("perception").unwrap_or_default();
+    stack.stop_all();
+    eprintln!("perception: {status}");
+    let c = counters(&status);
+    assert!(c.get("unverified").copied().unwrap_or(0) >= 2, "{status}");
+    assert!(c.get("unsigned").copied().unwrap_or(0) >= 2, "{status}");
+    assert!(c.get("CAMs").copied().unwrap_or(0) >= 10, "{status}");
 }

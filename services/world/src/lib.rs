@@ -12,6 +12,8 @@
 //! brakes on its own at `world.ecu_stop_decel_mps2` or harder, as a vehicle's ECU does when
 //! commands stop, and holds the brake until actuation speaks again.
 
+pub mod signing;
+
 use ipc_schema::{ActuationState, ActuationStatus};
 use serde::{Deserialize, Serialize};
 use sim::{AvCommand, EpisodeKind, EpisodeRecord, World, WorldConfig};
@@ -92,6 +94,8 @@ struct Radio {
     last_lights: Option<Instant>,
     instruction_sequence: u32,
     gn_btp_headers: bool,
+    /// Signs the humans' CAMs and words (`world.sign_with`).
+    signing: Option<signing::Signing>,
 }
 
 impl Radio {
@@ -117,7 +121,8 @@ impl Radio {
             );
             let bytes = cam::encode(&report)
                 .map_err(|e| ServiceError::Setup(format!("encoding a CAM: {e}")))?;
-            let bytes = if self.gn_btp_headers {
+            // Secured CAMs are GeoNetworking packets by definition.
+            let bytes = if self.gn_btp_headers || self.signing.is_some() {
                 v2v::gn::wrap_cam(&bytes, &report, its_ms)
             } else {
                 bytes
@@ -125,6 +130,11 @@ impl Radio {
             // Index 0 is the AV: its state is the vehicle's own, not the radio's.
             if index == 0 {
                 self.send_to(&bytes, self.ego_target)?;
+            } else if let Some(signing) = self.signing.as_mut() {
+                match signing.cam(report.station_id, &bytes, its_ms) {
+                    Some(secured) => self.send(&secured)?,
+                    None => tracing::warn!("station {}: not signed", report.station_id),
+                }
             } else {
                 self.send(&bytes)?;
             }
@@ -138,7 +148,15 @@ impl Radio {
                 text: said.text.clone(),
             };
             match message.encode() {
-                Ok(bytes) => self.send(&bytes)?,
+                Ok(bytes) => match self.signing.as_mut() {
+                    Some(signing) => {
+                        match signing.instruction(message.sender_station_id, &bytes, its_ms) {
+                            Some(signed) => self.send(&signed)?,
+                            None => tracing::warn!("instruction not signed"),
+                        }
+                    }
+                    None => self.send(&bytes)?,
+                },
                 Err(e) => tracing::warn!("not sent: {e}"),
             }
         }
@@ -235,6 +253,13 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
             last_lights: None,
             instruction_sequence: 0,
             gn_btp_headers: w.gn_btp_headers,
+            signing: match &w.sign_with {
+                Some(path) => Some(
+                    signing::Signing::open(path)
+                        .map_err(|e| ServiceError::Setup(format!("world.sign_with: {e}")))?,
+                ),
+                None => None,
+            },
         },
         supervision: Supervision::new("world"),
         step: Duration::from_secs_f64(world_config.dt_s / w.speed),

@@ -119,7 +119,24 @@ pub struct Authority {
     digest: [u8; 8],
 }
 
+/// The simulated fleet's authority and tickets are valid from 2024-01-01 (ITS seconds) for
+/// 65 535 hours (to mid-2031): fixed, so its certificate follows from its secret alone and a
+/// trust store written once stays right.
+const FLEET_VALID_FROM_ITS_S: u32 = 631_152_000;
+const FLEET_VALID_HOURS: u16 = u16::MAX;
+
 impl Authority {
+    /// The simulated fleet's authority of `secret` (the simulator's radio, and the trust store
+    /// `actor-reasoner credentials v2v` writes for it).
+    pub fn simulated_fleet(secret: &[u8; 32]) -> Option<Self> {
+        Self::new(
+            secret,
+            "ar-world",
+            FLEET_VALID_FROM_ITS_S,
+            FLEET_VALID_HOURS,
+        )
+    }
+
     /// A self-signed authority from a 32-byte secret (a P-256 scalar), valid from
     /// `start_its_s` for `hours`.
     pub fn new(secret: &[u8; 32], name: &str, start_its_s: u32, hours: u16) -> Option<Self> {
@@ -138,6 +155,32 @@ impl Authority {
             key,
             certificate,
         })
+    }
+
+    /// The secret in `path`: 64 hex digits (as `actor-reasoner credentials v2v` writes it).
+    pub fn read_secret(path: &std::path::Path) -> Result<[u8; 32], String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let hex = text.trim();
+        let mut secret = [0u8; 32];
+        if hex.len() != 64 {
+            return Err(format!("{}: not 64 hex digits", path.display()));
+        }
+        for (i, byte) in secret.iter_mut().enumerate() {
+            *byte = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
+                .map_err(|_| format!("{}: not 64 hex digits", path.display()))?;
+        }
+        Ok(secret)
+    }
+
+    /// A ticket for `station` whose key is derived from this authority's: one secret signs a
+    /// whole simulated fleet (the simulator's radio; a real vehicle holds its own key).
+    pub fn ticket_for_station(&self, station: u32) -> Option<Ticket> {
+        use sha2::Digest;
+        let mut hasher = sha2::Sha256::new();
+        hasher.update(self.key.to_bytes());
+        hasher.update(station.to_be_bytes());
+        let secret: [u8; 32] = hasher.finalize().into();
+        self.issue(&secret, FLEET_VALID_FROM_ITS_S, FLEET_VALID_HOURS)
     }
 
     /// Its certificate (COER), for a trust store.
