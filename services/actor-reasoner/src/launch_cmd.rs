@@ -114,6 +114,7 @@ pub struct SoakArgs {
     /// Human drivers per episode, 1 to 3.
     #[arg(long, default_value_t = 1)]
     pub hvs: usize,
+    /// Seed of the simulated episodes.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// The memory the Actor retrieves from (see `demo --memory`).

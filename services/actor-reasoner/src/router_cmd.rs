@@ -72,6 +72,7 @@ pub enum CredentialsCommand {
         /// The templates (deploy/zenoh).
         #[arg(long)]
         templates: Option<PathBuf>,
+        /// Where the router's files go.
         #[arg(long, default_value = "/etc/actor-reasoner/zenoh")]
         out: PathBuf,
     },
@@ -79,14 +80,17 @@ pub enum CredentialsCommand {
     /// for `[world] sign_with`) and the trust store that trusts it (v2v-authorities.hex, for
     /// `[perception] trust_store`). Kept when present.
     V2v {
+        /// Where the secret and the trust store go.
         #[arg(long, default_value = "/etc/actor-reasoner")]
         out: PathBuf,
     },
     /// On a vehicle, for monitors on its own network: users.txt (monitor, operator) and
     /// bridge-acl.json5.
     Local {
+        /// The templates (deploy/zenoh).
         #[arg(long)]
         templates: Option<PathBuf>,
+        /// Where the vehicle's zenoh files go.
         #[arg(long, default_value = "/etc/actor-reasoner/zenoh")]
         out: PathBuf,
     },
