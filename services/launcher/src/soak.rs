@@ -1,5 +1,7 @@
 //! The soak: the whole stack on simulated encounters, at its 100 Hz, for an hour or more, each
-//! process's resident memory (VmRSS from /proc) sampled every minute. Memory that grows with
+//! process's resident memory (VmRSS from /proc, and RssAnon: its anonymous part, which page
+//! reclaim does not shrink, so a leak shows there without the page cache's noise) sampled
+//! every minute. Memory that grows with
 //! time is a leak a car would carry to its next restart; the soak reports each process's
 //! growth from the end of a warm-up (models loaded, caches filled) to the end of the run.
 
@@ -18,35 +20,40 @@ pub struct SoakPlan {
     /// Samples before this are the warm-up: growth is measured from the first after it.
     pub warm_up_minutes: u64,
     pub sample_every: Duration,
-    /// One row per sample: minute, service, pid, restarts, VmRSS in kB.
+    /// One row per sample: minute, service, pid, restarts, VmRSS and RssAnon in kB.
     pub csv: PathBuf,
 }
 
-/// VmRSS of `pid` in kB.
-fn rss_kb(pid: u32) -> Option<u64> {
+/// (VmRSS, RssAnon) of `pid` in kB.
+fn rss_kb(pid: u32) -> Option<(u64, u64)> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()
+    let field = |name: &str| -> Option<u64> {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))?
+            .split_whitespace()
+            .next()?
+            .parse()
+            .ok()
+    };
+    Some((field("VmRSS:")?, field("RssAnon:")?))
 }
 
 /// What one service's memory did.
 #[derive(Debug, Default)]
 struct Series {
-    /// (minute, kB) per sample.
-    samples: Vec<(f64, u64)>,
+    /// (minute, VmRSS kB, RssAnon kB) per sample.
+    samples: Vec<(f64, u64, u64)>,
     restarts: u32,
 }
 
 impl Series {
-    /// (kB at the first sample after the warm-up, kB at the end, growth in %).
-    fn growth(&self, warm_up_minutes: f64) -> Option<(u64, u64, f64)> {
-        let start = self.samples.iter().find(|(m, _)| *m >= warm_up_minutes)?.1;
-        let end = self.samples.last()?.1;
+    /// (kB at the first sample after the warm-up, kB at the end, growth in %), of VmRSS
+    /// (`anonymous` false) or RssAnon.
+    fn growth(&self, warm_up_minutes: f64, anonymous: bool) -> Option<(u64, u64, f64)> {
+        let pick = |s: &(f64, u64, u64)| if anonymous { s.2 } else { s.1 };
+        let start = pick(self.samples.iter().find(|s| s.0 >= warm_up_minutes)?);
+        let end = pick(self.samples.last()?);
         Some((
             start,
             end,
@@ -62,11 +69,17 @@ fn sample(
     csv: &mut dyn Write,
 ) -> Result<()> {
     for (name, pid, restarts) in supervisor.running() {
-        let Some(kb) = rss_kb(pid) else { continue };
+        let Some((rss, anon)) = rss_kb(pid) else {
+            continue;
+        };
         let s = series.entry(name.binary()).or_default();
-        s.samples.push((minute, kb));
+        s.samples.push((minute, rss, anon));
         s.restarts = restarts;
-        writeln!(csv, "{minute:.1},{},{pid},{restarts},{kb}", name.binary())?;
+        writeln!(
+            csv,
+            "{minute:.1},{},{pid},{restarts},{rss},{anon}",
+            name.binary()
+        )?;
     }
     csv.flush()?;
     Ok(())
@@ -86,7 +99,7 @@ pub fn run(plan: &SoakPlan, exe: &Path, out: &mut dyn Write) -> Result<()> {
         std::fs::File::create(&plan.csv)
             .with_context(|| format!("creating {}", plan.csv.display()))?,
     );
-    writeln!(csv, "minute,service,pid,restarts,vm_rss_kb")?;
+    writeln!(csv, "minute,service,pid,restarts,vm_rss_kb,rss_anon_kb")?;
     writeln!(
         out,
         "soak: {} minutes, memory sampled every {:?} into {}",
@@ -110,7 +123,14 @@ pub fn run(plan: &SoakPlan, exe: &Path, out: &mut dyn Write) -> Result<()> {
             sample(&supervisor, minute, &mut series, &mut csv)?;
             let line: Vec<String> = series
                 .iter()
-                .filter_map(|(n, s)| Some(format!("{n} {} MB", s.samples.last()?.1 / 1_024)))
+                .filter_map(|(n, s)| {
+                    let last = s.samples.last()?;
+                    Some(format!(
+                        "{n} {} MB ({} anon)",
+                        last.1 / 1_024,
+                        last.2 / 1_024
+                    ))
+                })
                 .collect();
             writeln!(out, "  minute {minute:5.1}: {}", line.join(", "))?;
             next_sample += plan.sample_every;
@@ -134,18 +154,24 @@ fn report(
 ) -> Result<()> {
     writeln!(
         out,
-        "\n| process | VmRSS at {warm_up_minutes:.0} min (MB) | at the end (MB) | growth | restarts |\n|---|---|---|---|---|"
+        "\n| process | VmRSS at {warm_up_minutes:.0} min / end (MB) | growth | RssAnon at {warm_up_minutes:.0} min / end (MB) | growth | restarts |\n|---|---|---|---|---|---|"
     )?;
+    let mb = |kb: u64| kb as f64 / 1_024.0;
     for (name, s) in series {
-        match s.growth(warm_up_minutes) {
-            Some((start, end, growth)) => writeln!(
+        match (
+            s.growth(warm_up_minutes, false),
+            s.growth(warm_up_minutes, true),
+        ) {
+            (Some((r0, r1, rg)), Some((a0, a1, ag))) => writeln!(
                 out,
-                "| {name} | {:.1} | {:.1} | {growth:+.2} % | {} |",
-                start as f64 / 1_024.0,
-                end as f64 / 1_024.0,
+                "| {name} | {:.1} / {:.1} | {rg:+.2} % | {:.1} / {:.1} | {ag:+.2} % | {} |",
+                mb(r0),
+                mb(r1),
+                mb(a0),
+                mb(a1),
                 s.restarts
             )?,
-            None => writeln!(out, "| {name} | (not sampled after the warm-up) | | | |")?,
+            _ => writeln!(out, "| {name} | (not sampled after the warm-up) | | | | |")?,
         }
     }
     Ok(())
