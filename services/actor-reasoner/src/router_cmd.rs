@@ -137,11 +137,7 @@ fn v2v_authority(out: &std::path::Path) -> Result<Vec<PathBuf>> {
     let secret = v2v::security::Authority::read_secret(&secret_path).map_err(anyhow::Error::msg)?;
     let authority = v2v::security::Authority::simulated_fleet(&secret)
         .context("the secret is not a P-256 scalar: delete it and run again")?;
-    let hex: String = authority
-        .certificate()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let hex = v2v::security::hex(authority.certificate());
     let store = out.join("v2v-authorities.hex");
     std::fs::write(
         &store,

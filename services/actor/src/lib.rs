@@ -157,7 +157,7 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
                 supervision.status(&tick.status());
             }
         }
-        listener.stop();
+        // The listener stops its thread when dropped, before the scope joins it.
         supervision.stopping();
         Ok(())
     })

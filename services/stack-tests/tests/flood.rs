@@ -68,12 +68,13 @@ fn ten_thousand_instructions_a_second_keep_the_actor_inside_its_period() {
 
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").expect("socket");
     let target = format!("127.0.0.1:{}", stack.v2v_port);
-    let batch = FLOOD_PER_S / 100;
     let started = Instant::now();
     let mut sent = 0u64;
     let mut tick = 0u64;
     while started.elapsed() < FLOOD_FOR {
-        for _ in 0..batch {
+        // What the schedule says is due by now: a late round catches up.
+        let due = (started.elapsed().as_secs_f64() * FLOOD_PER_S as f64) as u64;
+        while sent < due {
             let station = stations[(sent % stations.len() as u64) as usize];
             let message = InstructionMessage {
                 sender_station_id: station,
@@ -84,9 +85,10 @@ fn ten_thousand_instructions_a_second_keep_the_actor_inside_its_period() {
             }
             .encode()
             .expect("encode");
-            if socket.send_to(&message, &target).is_ok() {
-                sent += 1;
-            }
+            socket
+                .send_to(&message, &target)
+                .expect("send over loopback");
+            sent += 1;
         }
         tick += 1;
         let next = started + Duration::from_millis(10 * tick);

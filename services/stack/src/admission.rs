@@ -176,6 +176,23 @@ impl PerStationRate {
     }
 }
 
+/// The age of something stamped `at_ms` when the clock reads `now_ms` (negative: stamped
+/// ahead), if it is at most `max_age_ms` old and at most `clock_tolerance_ms` ahead; else
+/// `Err` with that age.
+pub fn fresh_age_ms(
+    at_ms: u64,
+    now_ms: u64,
+    max_age_ms: u64,
+    clock_tolerance_ms: u64,
+) -> Result<i64, i64> {
+    let age_ms = now_ms as i64 - at_ms as i64;
+    if age_ms > max_age_ms as i64 || -age_ms > clock_tolerance_ms as i64 {
+        Err(age_ms)
+    } else {
+        Ok(age_ms)
+    }
+}
+
 /// Why an instruction was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refused {
@@ -235,16 +252,17 @@ impl InstructionAdmission {
         now_ms: u64,
     ) -> Result<(), Refused> {
         let limits = self.limits;
-        let age_ms = now_ms as i64 - spoken_at_ms as i64;
-        if age_ms > limits.max_instruction_age_ms as i64
-            || -age_ms > limits.clock_tolerance_ms as i64
-        {
-            return Err(Refused::Stale {
-                station,
-                age_ms,
-                limit_ms: limits.max_instruction_age_ms,
-            });
-        }
+        fresh_age_ms(
+            spoken_at_ms,
+            now_ms,
+            limits.max_instruction_age_ms,
+            limits.clock_tolerance_ms,
+        )
+        .map_err(|age_ms| Refused::Stale {
+            station,
+            age_ms,
+            limit_ms: limits.max_instruction_age_ms,
+        })?;
         if text.chars().any(char::is_control) {
             return Err(Refused::ControlCharacters { station });
         }

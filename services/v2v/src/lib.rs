@@ -298,16 +298,17 @@ impl PacketGate {
             .map_err(Dropped::Unverified)?;
         let (signer, generated) = (verified.signer, verified.generated_its_ms);
         // The signed time is whole: a recording replayed a wrap (65.5 s) later is stale.
-        let age_ms = now_its_ms as i64 - generated as i64;
-        if age_ms > self.limits.max_cam_age_ms as i64
-            || -age_ms > self.limits.clock_tolerance_ms as i64
-        {
-            return Err(Dropped::Stale {
-                what: "signed CAM",
-                age_ms,
-                limit_ms: self.limits.max_cam_age_ms,
-            });
-        }
+        stack::admission::fresh_age_ms(
+            generated,
+            now_its_ms,
+            self.limits.max_cam_age_ms,
+            self.limits.clock_tolerance_ms,
+        )
+        .map_err(|age_ms| Dropped::Stale {
+            what: "signed CAM",
+            age_ms,
+            limit_ms: self.limits.max_cam_age_ms,
+        })?;
         let report = guarded_decode(&unsecured, c_its_parser::Headers::GnBtp)
             .map_err(Dropped::MalformedCam)?;
         let station = report.station_id;

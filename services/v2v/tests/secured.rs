@@ -224,11 +224,7 @@ fn only_the_ticket_that_signs_a_stations_cams_speaks_for_it() {
 fn a_trust_store_file_is_read_and_bad_lines_are_named() {
     let dir = std::env::temp_dir().join(format!("v2v-trust-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let hex: String = authority(1)
-        .certificate()
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let hex = v2v::security::hex(authority(1).certificate());
     let good = dir.join("good.trust");
     std::fs::write(&good, format!("# the test root\n{hex}\n")).expect("write");
     assert_eq!(TrustStore::load(&good).expect("loads").authorities(), 1);

@@ -95,8 +95,23 @@ pub fn hashed_id8(certificate: &[u8]) -> [u8; 8] {
     id
 }
 
-fn hex(bytes: &[u8]) -> String {
+/// Bytes as lower-case hex (certificates in a trust store, secrets, digests in errors).
+pub fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Hex digits as bytes; `None` for an odd count or a non-hex digit.
+pub fn from_hex(text: &str) -> Option<Vec<u8>> {
+    if !text.len().is_multiple_of(2) {
+        return None;
+    }
+    (0..text.len())
+        .step_by(2)
+        .map(|i| {
+            text.get(i..i + 2)
+                .and_then(|h| u8::from_str_radix(h, 16).ok())
+        })
+        .collect()
 }
 
 /// IEEE 1609.2 5.3.1: SHA-256(data) || SHA-256(signer's certificate, or nothing).
@@ -224,14 +239,7 @@ impl TrustStore {
                 line: n + 1,
                 detail,
             };
-            let bytes = (0..line.len())
-                .step_by(2)
-                .map(|i| {
-                    line.get(i..i + 2)
-                        .and_then(|h| u8::from_str_radix(h, 16).ok())
-                })
-                .collect::<Option<Vec<u8>>>()
-                .ok_or_else(|| bad("not hex".into()))?;
+            let bytes = from_hex(line).ok_or_else(|| bad("not hex".into()))?;
             store.trust(&bytes).map_err(|e| bad(e.to_string()))?;
         }
         if store.authorities.is_empty() {

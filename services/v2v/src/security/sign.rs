@@ -160,16 +160,9 @@ impl Authority {
     /// The secret in `path`: 64 hex digits (as `actor-reasoner credentials v2v` writes it).
     pub fn read_secret(path: &std::path::Path) -> Result<[u8; 32], String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let hex = text.trim();
-        let mut secret = [0u8; 32];
-        if hex.len() != 64 {
-            return Err(format!("{}: not 64 hex digits", path.display()));
-        }
-        for (i, byte) in secret.iter_mut().enumerate() {
-            *byte = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
-                .map_err(|_| format!("{}: not 64 hex digits", path.display()))?;
-        }
-        Ok(secret)
+        super::from_hex(text.trim())
+            .and_then(|bytes| <[u8; 32]>::try_from(bytes).ok())
+            .ok_or_else(|| format!("{}: not 64 hex digits", path.display()))
     }
 
     /// A ticket for `station` whose key is derived from this authority's: one secret signs a
