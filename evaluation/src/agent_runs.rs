@@ -90,6 +90,8 @@ pub struct AgentReport {
 
 pub struct AgentSetup {
     memory: Option<Memory>,
+    /// What the Reasoner-only driver is given as the Actor's memory (it never retrieves).
+    empty: Memory,
     /// One Reasoner per worker, for the variants that retrieve and for the Reasoner-only
     /// driver (in its own mode).
     deployment: Vec<Reasoner>,
@@ -167,6 +169,7 @@ impl AgentSetup {
         };
         Ok(Self {
             memory,
+            empty: Memory::new(embedder::EMBEDDING_DIM, RetrievalConfig::default()),
             deployment: reasoners(needs_memory, ReasonerMode::Deployment)?,
             alone: reasoners(
                 variants.contains(&Variant::ReasonerOnly),
@@ -177,6 +180,32 @@ impl AgentSetup {
             guard: args.guard.then(actor::GuardConfig::default),
             trace: args.trace.clone(),
         })
+    }
+
+    /// One Actor-Reasoner of `variant` per loaded worker, for episodes that another simulator
+    /// runs (co-simulation with SUMO).
+    pub fn policies(&mut self, variant: Variant) -> Result<Vec<crate::ActorReasoner<'_>>> {
+        let memory = self.memory.as_ref().unwrap_or(&self.empty);
+        let (latency, guard) = (self.latency, self.guard);
+        let reasoners = match variant {
+            Variant::ReasonerOnly => &mut self.alone,
+            _ => &mut self.deployment,
+        };
+        if reasoners.is_empty() {
+            return Err(EvalError::invalid(
+                "the Reasoner for this variant was not loaded",
+            ));
+        }
+        Ok(reasoners
+            .iter_mut()
+            .map(|reasoner| {
+                let policy = crate::ActorReasoner::new(memory, reasoner, variant, latency);
+                match guard {
+                    Some(config) => policy.with_guard(config),
+                    None => policy,
+                }
+            })
+            .collect())
     }
 
     /// The Reasoner's model, as verdicts name it.
@@ -211,8 +240,7 @@ impl AgentSetup {
         config: &WorldConfig,
         on_episode: &(dyn Fn() + Sync),
     ) -> Result<(Vec<EpisodeRecord>, AgentReport)> {
-        let empty = Memory::new(embedder::EMBEDDING_DIM, RetrievalConfig::default());
-        let memory = self.memory.as_ref().unwrap_or(&empty);
+        let memory = self.memory.as_ref().unwrap_or(&self.empty);
         let reasoners = match variant {
             Variant::ReasonerOnly => &mut self.alone,
             _ => &mut self.deployment,

@@ -119,50 +119,58 @@ pub struct EpisodeMonitor {
 
 impl EpisodeMonitor {
     pub fn new(world: &World) -> Self {
-        let av = world.av();
-        let mut zones = Vec::new();
-        for (hv, veh) in world.vehicles().iter().enumerate().skip(1) {
-            for cp in &world.scenario().pair(av.route, veh.route).conflicts {
-                zones.push(ZoneTrack {
-                    hv,
-                    kind: cp.kind,
-                    s_av: cp.s_first,
-                    s_hv: cp.s_second,
-                    av_enter: None,
-                    av_leave: None,
-                    hv_enter: None,
-                    hv_leave: None,
-                    dangerous: None,
-                });
-            }
-        }
-        let n = world.vehicles().len();
-        let v0 = av.speed_mps;
+        let v0 = world.av().speed_mps;
         let mut monitor = Self {
-            zones,
-            prev_s: world.vehicles().iter().map(|v| v.s_m).collect(),
+            zones: Vec::new(),
+            prev_s: vec![world.av().s_m],
             speed_sum: v0,
             speed_samples: 1,
             speed_max: v0,
             speed_min: v0,
             min_ttc: f64::INFINITY,
-            standstill_s: vec![0.0; n],
+            standstill_s: vec![0.0],
             collision: None,
             hv_hv_collisions: 0,
             deadlock: false,
             exit_time: None,
         };
-        // Vehicles spawned inside a zone count as having entered at t = 0.
-        for z in &mut monitor.zones {
-            let (sa, sh) = (monitor.prev_s[0], monitor.prev_s[z.hv]);
-            if sa >= z.s_av - CONFLICT_ZONE_HALF_M {
-                z.av_enter = Some(0.0);
-            }
-            if sh >= z.s_hv - CONFLICT_ZONE_HALF_M {
-                z.hv_enter = Some(0.0);
-            }
-        }
+        monitor.admit_new_vehicles(world);
         monitor
+    }
+
+    /// Starts watching the humans the monitor has not seen: all of them at the start, and
+    /// those a co-simulation adds later. One spawned inside a zone counts as having entered
+    /// it now.
+    fn admit_new_vehicles(&mut self, world: &World) {
+        let vehicles = world.vehicles();
+        let av = &vehicles[0];
+        let seen = self.prev_s.len();
+        for (hv, human) in vehicles.iter().enumerate().skip(seen) {
+            for cp in &world.scenario().pair(av.route, human.route).conflicts {
+                // Joining later, a conflict one of the two has already cleared is no encounter.
+                let cleared = av.s_m > cp.s_first + CONFLICT_ZONE_HALF_M
+                    || human.s_m > cp.s_second + CONFLICT_ZONE_HALF_M;
+                if world.step_count() > 0 && cleared {
+                    continue;
+                }
+                let entered = |s: f64, s_cp: f64| {
+                    (s >= s_cp - CONFLICT_ZONE_HALF_M).then_some(world.time_s())
+                };
+                self.zones.push(ZoneTrack {
+                    hv,
+                    kind: cp.kind,
+                    s_av: cp.s_first,
+                    s_hv: cp.s_second,
+                    av_enter: entered(av.s_m, cp.s_first),
+                    av_leave: None,
+                    hv_enter: entered(human.s_m, cp.s_second),
+                    hv_leave: None,
+                    dangerous: None,
+                });
+            }
+            self.prev_s.push(human.s_m);
+            self.standstill_s.push(0.0);
+        }
     }
 
     /// True once the episode has been decided (collision involving the AV or deadlock).
@@ -190,8 +198,19 @@ impl EpisodeMonitor {
         })
     }
 
+    /// True while an encounter has its first vehicle out of the zone and its second, still
+    /// on the map, not yet in it: its PET is still unknown, whatever the horizon.
+    pub fn encounters_without_pet(&self, world: &World) -> bool {
+        self.zones.iter().any(|z| {
+            let one_left = z.av_leave.is_some() != z.hv_leave.is_some();
+            let second_entered = z.av_enter.is_some() && z.hv_enter.is_some();
+            one_left && !second_entered && world.vehicles()[z.hv].active
+        })
+    }
+
     /// Call after every `World::step`.
     pub fn observe(&mut self, world: &World) {
+        self.admit_new_vehicles(world);
         let t = world.time_s();
         let dt = world.config().dt_s;
         let t_prev = t - dt;

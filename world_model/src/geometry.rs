@@ -139,6 +139,29 @@ impl Path {
         best
     }
 
+    /// Nearest point of the path to `p` among arc lengths in `[s_from, s_to]`: (arc length,
+    /// distance). Tracks a vehicle along a path that comes back near itself (a roundabout's
+    /// entry and exit), where the nearest point overall may lie on the wrong stretch.
+    pub fn project_between(&self, p: Vec2, s_from: f64, s_to: f64) -> (f64, f64) {
+        let (lo, hi) = (s_from.max(0.0), s_to.min(self.length_m()));
+        if lo > hi {
+            return self.project(p);
+        }
+        let mut best = (lo, f64::INFINITY);
+        for i in self.segment_at(lo)..=self.segment_at(hi) {
+            let a = self.points[i];
+            let d = self.points[i + 1].minus(a);
+            let len = d.norm();
+            let along = (p.minus(a).dot(d) / (len * len)).clamp(0.0, 1.0) * len;
+            let s = (self.cumulative_m[i] + along).clamp(lo, hi);
+            let dist = self.pose_at(s).position.distance(p);
+            if dist < best.1 {
+                best = (s, dist);
+            }
+        }
+        best
+    }
+
     /// Heading of the segment at arc length `s`.
     pub fn heading_at(&self, s: f64) -> f64 {
         self.pose_at(s).heading_rad
@@ -299,6 +322,11 @@ mod tests {
         assert!((before.position.x + 2.0).abs() < 1e-12);
         let (s, d) = path.project(Vec2::new(12.0, 4.0));
         assert!((s - 14.0).abs() < 1e-12 && (d - 2.0).abs() < 1e-12);
+        // Near the corner, the window decides which leg a point is taken to be on.
+        let (s, _) = path.project_between(Vec2::new(9.0, 1.0), 0.0, 9.5);
+        assert!((s - 9.0).abs() < 1e-12, "{s}");
+        let (s, _) = path.project_between(Vec2::new(9.0, 1.0), 10.5, 20.0);
+        assert!((s - 11.0).abs() < 1e-12, "{s}");
     }
 
     #[test]

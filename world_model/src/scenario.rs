@@ -144,11 +144,19 @@ impl Scenario {
     }
 
     pub fn build(kind: ScenarioKind) -> Scenario {
-        let mut routes = match kind {
+        let routes = match kind {
             ScenarioKind::Intersection => intersection_routes(),
             ScenarioKind::Roundabout => roundabout_routes(),
             ScenarioKind::Merge => merge_routes(),
         };
+        Scenario::from_routes(kind, routes)
+    }
+
+    /// A scenario of any routes (a co-simulated network's): every conflict between two of
+    /// them from their geometry, and each stop line moved clear of the first conflict zone on
+    /// its route, as for the paper's three. `kind` says which of the three it plays as (the
+    /// memory block the Actor retrieves from).
+    pub fn from_routes(kind: ScenarioKind, mut routes: Vec<Route>) -> Scenario {
         let n = routes.len();
         let mut pairs = vec![RoutePair::default(); n * n];
         for a in 0..n {

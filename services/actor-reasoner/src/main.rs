@@ -2,6 +2,7 @@
 
 mod bench_cmd;
 mod calibrate;
+mod cosim_cmd;
 mod eval;
 mod intent_cmd;
 mod launch_cmd;
@@ -54,6 +55,9 @@ impl ScenarioArg {
 enum Command {
     /// Evaluate AV policies over seeded episodes and summarise the paper's metrics.
     Eval(eval::EvalArgs),
+    /// Co-simulation with Eclipse SUMO: SUMO's humans, our policy driving the AV; the
+    /// paper's metrics, with SUMO's own SSM device beside our PET.
+    Cosim(cosim_cmd::CosimArgs),
     /// The paper's tables and figures as markdown from the runs of `eval --results DIR`.
     Report(report_cmd::ReportArgs),
     /// Fit the humans' safety weight and rationality (maximum-entropy IRL) from trajectories.
@@ -156,6 +160,7 @@ fn main() -> Result<()> {
         .init();
     match cli.command {
         Command::Eval(args) => eval::run(args),
+        Command::Cosim(args) => cosim_cmd::run(args),
         Command::Report(args) => report_cmd::run(args),
         Command::Demo(args) => launch_cmd::demo(args),
         Command::Launch(args) => launch_cmd::launch(args),

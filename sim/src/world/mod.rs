@@ -1,5 +1,6 @@
 //! The simulated world: one AV and its human-driven neighbours moving along their routes.
 
+mod external;
 mod humans;
 mod scripted;
 mod spec;
@@ -433,26 +434,27 @@ impl World {
         accel
     }
 
+    /// The acceleration `command` asks of the AV, within its limits (a command that is not a
+    /// number brakes fully).
+    pub fn av_acceleration_mps2(&self, command: AvCommand) -> f64 {
+        match command {
+            AvCommand::Meta(action) => action.acceleration_mps2(),
+            AvCommand::Acceleration(a) if a.is_finite() => a,
+            AvCommand::Acceleration(_) => -self.config.av_max_decel_mps2,
+        }
+        .clamp(
+            -self.config.av_max_decel_mps2,
+            self.config.av_max_accel_mps2,
+        )
+    }
+
     /// Advances the world by one step: the AV follows `command`, the humans play their game.
     pub fn step(&mut self, command: AvCommand) {
         self.new_instructions.clear();
         self.new_collisions.clear();
         // Decide on the state at the start of the step, then move everyone together.
         let observed_by_ceiling = self.decide_humans();
-        self.hv_accel_buffer[0] = match command {
-            AvCommand::Meta(action) => action.acceleration_mps2(),
-            AvCommand::Acceleration(a) => {
-                if a.is_finite() {
-                    a
-                } else {
-                    -self.config.av_max_decel_mps2
-                }
-            }
-        }
-        .clamp(
-            -self.config.av_max_decel_mps2,
-            self.config.av_max_accel_mps2,
-        );
+        self.hv_accel_buffer[0] = self.av_acceleration_mps2(command);
         let dt = self.config.dt_s;
         for (v, veh) in self.vehicles.iter_mut().enumerate() {
             if !veh.active {
