@@ -2,7 +2,8 @@
 //! vehicle and by the simulator, so the two cannot drift apart.
 //!
 //! - [`scenario`]: the three maps (intersection, roundabout, merge) with routes as arc-length
-//!   paths and conflict points computed from the geometry; [`geometry`] under it.
+//!   paths and conflict points computed from the geometry; [`geometry`] under it; [`map_file`]:
+//!   the routes of another network (a SUMO one) as a file.
 //! - [`kinematics`]: 10 Hz longitudinal motion, time to a point, IDM, vehicle dimensions.
 //! - [`scene`]: vehicles on routes and the scene frame (with per-human conflict data) they make.
 //! - [`opponent`]: which human the AV interacts with when several are about; [`guard`]: the
@@ -24,6 +25,7 @@ pub mod game;
 pub mod geometry;
 pub mod guard;
 pub mod kinematics;
+pub mod map_file;
 pub mod opponent;
 pub mod population;
 pub mod rng;

@@ -99,6 +99,11 @@ pub struct CosimArgs {
     /// Write one JSON line per episode here (our record, SSM's conflicts, the PET pairs).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the routes the episodes' vehicles drove as a map file here, for the deployed
+    /// stack against SUMO (`[map] routes_file` beside `[world] sumo_config`); one
+    /// configuration only.
+    #[arg(long)]
+    pub write_map: Option<PathBuf>,
     /// Where SUMO's per-episode logs and SSM output go (default: a directory under the
     /// system's temporary directory).
     #[arg(long)]
@@ -147,8 +152,8 @@ struct EpisodeLine<'a> {
     wall_s: f64,
 }
 
-pub fn run(args: CosimArgs) -> Result<()> {
-    let install = SumoInstall::locate()?;
+/// The configurations a run plays, checked before any SUMO starts.
+fn configs_of(args: &CosimArgs) -> Result<Vec<PathBuf>> {
     let configs: Vec<PathBuf> = match (&args.sumo_config, args.shipped) {
         (Some(path), _) => vec![path.clone()],
         (None, Some(shipped)) => shipped
@@ -158,6 +163,12 @@ pub fn run(args: CosimArgs) -> Result<()> {
             .collect(),
         (None, None) => bail!("give --sumo-config FILE.sumocfg or --shipped NAME"),
     };
+    if args.write_map.is_some() && configs.len() != 1 {
+        bail!(
+            "--write-map needs one SUMO configuration, not {}",
+            configs.len()
+        );
+    }
     for config in &configs {
         if !config.exists() {
             bail!("{}: no such SUMO configuration", config.display());
@@ -166,6 +177,103 @@ pub fn run(args: CosimArgs) -> Result<()> {
     if !(args.max_s > 0.0 && args.depart_offset_s >= 0.0) {
         bail!("--max-s must be positive and --depart-offset-s at least 0");
     }
+    Ok(configs)
+}
+
+fn plan_for(args: &CosimArgs, config: &Path, work_dir: PathBuf) -> CosimPlan {
+    let world = WorldConfig::default();
+    CosimPlan {
+        sumo_config: config.to_path_buf(),
+        av_id: args.av.clone(),
+        kind: args.kind.map(|k| match k {
+            KindArg::Intersection => ipc_schema::ScenarioKind::Intersection,
+            KindArg::Roundabout => ipc_schema::ScenarioKind::Roundabout,
+            KindArg::Merge => ipc_schema::ScenarioKind::Merge,
+        }),
+        seed: args.seed,
+        depart_offset_s: args.depart_offset_s,
+        world: WorldConfig {
+            max_steps: (args.max_s / world.dt_s).round() as u32,
+            ..world
+        },
+        work_dir,
+        av_wait_s: 60.0,
+        every_pet: !args.fast,
+    }
+}
+
+/// What one configuration's episodes add up to.
+#[derive(Default)]
+struct Tally {
+    summaries: Vec<Summary>,
+    pets_within: usize,
+    pets: usize,
+    sumo_steps: u64,
+    wall_s: f64,
+}
+
+impl Tally {
+    fn add(&mut self, e: &CosimEpisode) {
+        self.pets_within += e
+            .pets
+            .iter()
+            .filter(|p| (p.ours_s - p.sumo_s).abs() <= 0.2)
+            .count();
+        self.pets += e.pets.len();
+        self.sumo_steps += e.sumo_steps;
+        self.wall_s += e.wall.as_secs_f64();
+    }
+
+    fn print(&self, name: &str, config: &Path) {
+        println!("\n{} ({})", name, config.display());
+        print!("{}", evaluation::tables::summary_table(&self.summaries));
+        if let Some(paired) = evaluation::tables::paired_table(&self.summaries) {
+            print!("{paired}");
+        }
+        println!(
+            "PET against SUMO's SSM device: {} of {} encounters within 0.2 s; {:.0} SUMO steps/s per episode",
+            self.pets_within,
+            self.pets,
+            self.sumo_steps as f64 / self.wall_s.max(1e-9)
+        );
+    }
+}
+
+/// The routes the episodes' vehicles drove, merged by name, for `--write-map`.
+#[derive(Default)]
+struct MapRoutes {
+    kind: Option<ipc_schema::ScenarioKind>,
+    routes: std::collections::BTreeMap<String, world_model::scenario::Route>,
+}
+
+impl MapRoutes {
+    fn add(&mut self, e: &CosimEpisode) {
+        self.kind = Some(e.record.scenario);
+        for route in &e.scenario.routes {
+            self.routes
+                .entry(route.name.clone())
+                .or_insert_with(|| route.clone());
+        }
+    }
+
+    fn write(self, path: &Path) -> Result<()> {
+        let Some(kind) = self.kind else {
+            bail!("no episode ran: no routes for {}", path.display());
+        };
+        let count = self.routes.len();
+        let routes: Vec<_> = self.routes.into_values().collect();
+        let scenario = world_model::scenario::Scenario::from_routes(kind, routes);
+        world_model::map_file::MapFile::of(&scenario)
+            .save(path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!("map of {count} route(s), a {kind}: {}", path.display());
+        Ok(())
+    }
+}
+
+pub fn run(args: CosimArgs) -> Result<()> {
+    let install = SumoInstall::locate()?;
+    let configs = configs_of(&args)?;
     let variants: Vec<evaluation::Variant> =
         args.policy.iter().filter_map(|p| p.variant()).collect();
     let mut setup = if variants.is_empty() {
@@ -181,7 +289,6 @@ pub fn run(args: CosimArgs) -> Result<()> {
         .workers
         .unwrap_or_else(rayon::current_num_threads)
         .max(1);
-    let world = WorldConfig::default();
     let work_root = args.work_dir.clone().unwrap_or_else(|| {
         std::env::temp_dir().join(format!("actor-reasoner-cosim-{}", std::process::id()))
     });
@@ -194,8 +301,10 @@ pub fn run(args: CosimArgs) -> Result<()> {
                 .with_context(|| format!("cannot create {}", p.display()))
         })
         .transpose()?;
-    let total = args.episodes * (configs.len() * args.policy.len()) as u64;
-    let progress = progress_bar(args.quiet, total)?;
+    let progress = progress_bar(
+        args.quiet,
+        args.episodes * (configs.len() * args.policy.len()) as u64,
+    )?;
     println!(
         "SUMO {} at {}; {} episode(s) per scenario and policy, seed {}",
         install.version(),
@@ -203,70 +312,37 @@ pub fn run(args: CosimArgs) -> Result<()> {
         args.episodes,
         args.seed
     );
+    let mut map = MapRoutes::default();
     for config in &configs {
         let name = config
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_default();
-        let plan = CosimPlan {
-            sumo_config: config.clone(),
-            av_id: args.av.clone(),
-            kind: args.kind.map(|k| match k {
-                KindArg::Intersection => ipc_schema::ScenarioKind::Intersection,
-                KindArg::Roundabout => ipc_schema::ScenarioKind::Roundabout,
-                KindArg::Merge => ipc_schema::ScenarioKind::Merge,
-            }),
-            seed: args.seed,
-            depart_offset_s: args.depart_offset_s,
-            world: WorldConfig {
-                max_steps: (args.max_s / world.dt_s).round() as u32,
-                ..world.clone()
-            },
-            work_dir: work_root.join(&name),
-            av_wait_s: 60.0,
-            every_pet: !args.fast,
-        };
-        let mut summaries = Vec::new();
-        let mut pets = (0usize, 0usize);
-        let (mut steps, mut wall_s) = (0u64, 0.0f64);
+        let plan = plan_for(&args, config, work_root.join(&name));
+        let mut tally = Tally::default();
         for policy in &args.policy {
             progress.set_message(format!("{name}/{policy:?}"));
             let mut drivers = policies_for(*policy, &mut setup, workers)?;
             let episodes = run_group(&install, &plan, args.episodes, &mut drivers, &progress)?;
             drop(drivers);
             for e in &episodes {
-                pets.0 += e
-                    .pets
-                    .iter()
-                    .filter(|p| (p.ours_s - p.sumo_s).abs() <= 0.2)
-                    .count();
-                pets.1 += e.pets.len();
-                steps += e.sumo_steps;
-                wall_s += e.wall.as_secs_f64();
+                tally.add(e);
+                map.add(e);
                 if let Some(out) = out.as_mut() {
                     write_line(out, config, e)?;
                 }
             }
             let records: Vec<&sim::EpisodeRecord> = episodes.iter().map(|e| &e.record).collect();
-            summaries.extend(Summary::of(&records));
+            tally.summaries.extend(Summary::of(&records));
         }
-        progress.suspend(|| {
-            println!("\n{} ({})", name, config.display());
-            print!("{}", evaluation::tables::summary_table(&summaries));
-            if let Some(paired) = evaluation::tables::paired_table(&summaries) {
-                print!("{paired}");
-            }
-            println!(
-                "PET against SUMO's SSM device: {} of {} encounters within 0.2 s; {:.0} SUMO steps/s per episode",
-                pets.0,
-                pets.1,
-                steps as f64 / wall_s.max(1e-9)
-            );
-        });
+        progress.suspend(|| tally.print(&name, config));
     }
     progress.finish_and_clear();
     if let Some(out) = out.as_mut() {
         out.flush()?;
+    }
+    if let Some(path) = &args.write_map {
+        map.write(path)?;
     }
     Ok(())
 }

@@ -14,6 +14,7 @@ use stack::config::StackConfig;
 use stack::ipc::Ipc;
 use stack::service::{ServiceError, Supervision};
 use std::net::UdpSocket;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use v2v::geo::LocalFrame;
 use v2v::{Packet, PacketGate, its_now_ms};
@@ -240,6 +241,23 @@ impl Intake<'_> {
     }
 }
 
+/// The routes of `[map] routes_file`, checked to be of `[map] scenario`.
+fn map_of(
+    path: &std::path::Path,
+    scenario: ipc_schema::ScenarioKind,
+) -> Result<world_model::scenario::Scenario, ServiceError> {
+    let map = world_model::map_file::MapFile::load(path)
+        .map_err(|e| ServiceError::Setup(format!("map.routes_file: {e}")))?;
+    if map.scenario != scenario {
+        return Err(ServiceError::Setup(format!(
+            "map.routes_file {}: its routes are a {}, [map] scenario is the {scenario}",
+            path.display(),
+            map.scenario
+        )));
+    }
+    Ok(map.scenario())
+}
+
 // Kept whole: the service's event loop: its inputs, state and outputs are named in one place.
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     v2v::install_quiet_decoder_panic_hook();
@@ -262,6 +280,9 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         },
         frame,
     );
+    if let Some(path) = &config.map.routes_file {
+        perception = perception.on_map(Arc::new(map_of(path, config.map.scenario)?));
+    }
     let (mut gate, mut ego_gate) = gates(p)?;
     let period = Duration::from_secs_f64(1.0 / p.scene_rate_hz);
     let mut supervision = Supervision::new("perception");

@@ -106,6 +106,13 @@ impl Perception {
         }
     }
 
+    /// The same perception on another map: the routes of a network the simulator does not
+    /// know (`[map] routes_file`).
+    pub fn on_map(mut self, scenario: Arc<Scenario>) -> Self {
+        self.scenario = scenario;
+        self
+    }
+
     pub fn track_count(&self) -> usize {
         self.tracks.len()
     }

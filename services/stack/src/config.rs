@@ -102,6 +102,10 @@ impl Default for IpcSection {
 pub struct MapSection {
     pub scenario: ScenarioKind,
     pub origin: MapOrigin,
+    /// The routes of a network the simulator does not know (a SUMO network's), as a map file
+    /// (`world_model::map_file`, written by `actor-reasoner cosim --write-map`); without it
+    /// the map is `scenario`'s built-in one. Its scenario must be `scenario`.
+    pub routes_file: Option<PathBuf>,
 }
 
 impl Default for MapSection {
@@ -109,6 +113,7 @@ impl Default for MapSection {
         Self {
             scenario: ScenarioKind::Intersection,
             origin: MapOrigin::default(),
+            routes_file: None,
         }
     }
 }
@@ -293,6 +298,12 @@ pub struct WorldSection {
     /// The simulated vehicle's own brake when actuation falls silent for
     /// `actuation.heartbeat_timeout_ms`, as a vehicle's ECU does when commands stop.
     pub ecu_stop_decel_mps2: f64,
+    /// Play SUMO's humans instead of the simulator's: a SUMO configuration (as `cosim
+    /// --sumo-config`) whose vehicle `sumo_av` is the AV; perception then needs the network's
+    /// routes (`[map] routes_file`).
+    pub sumo_config: Option<PathBuf>,
+    /// The SUMO vehicle the stack drives.
+    pub sumo_av: String,
 }
 
 impl Default for WorldSection {
@@ -312,6 +323,8 @@ impl Default for WorldSection {
             humans: ipc_schema::HumanPopulation::Reference,
             encounter: None,
             ecu_stop_decel_mps2: 3.0,
+            sumo_config: None,
+            sumo_av: "AV".into(),
         }
     }
 }
@@ -434,6 +447,14 @@ impl StackConfig {
             return Err(ConfigError::Invalid {
                 key: "perception.trust_store",
                 detail: "secured mode needs the authorities it trusts".into(),
+            });
+        }
+        if self.world.sumo_config.is_some() && self.map.routes_file.is_none() {
+            return Err(ConfigError::Invalid {
+                key: "map.routes_file",
+                detail: "world.sumo_config needs the SUMO network's routes for perception \
+                         (actor-reasoner cosim --write-map FILE)"
+                    .into(),
             });
         }
         if self.perception.ego_listen == self.perception.listen {

@@ -13,6 +13,7 @@
 //! commands stop, and holds the brake until actuation speaks again.
 
 pub mod signing;
+mod sumo;
 
 use ipc_schema::{ActuationState, ActuationStatus};
 use serde::{Deserialize, Serialize};
@@ -99,6 +100,32 @@ struct Radio {
 }
 
 impl Radio {
+    /// The simulated radio of `[world]`, on the map's frame.
+    fn open(config: &StackConfig) -> Result<Radio, ServiceError> {
+        let w = &config.world;
+        let socket = UdpSocket::bind(("127.0.0.1", 0))
+            .map_err(ServiceError::io("binding the simulated radio"))?;
+        let frame = LocalFrame::new(config.map.origin)
+            .map_err(|e| ServiceError::Setup(format!("map origin: {e}")))?;
+        Ok(Radio {
+            socket,
+            target: w.v2v_target,
+            ego_target: w.ego_target,
+            frame,
+            station_id_base: w.station_id_base,
+            last_lights: None,
+            instruction_sequence: 0,
+            gn_btp_headers: w.gn_btp_headers,
+            signing: match &w.sign_with {
+                Some(path) => Some(
+                    signing::Signing::open(path)
+                        .map_err(|e| ServiceError::Setup(format!("world.sign_with: {e}")))?,
+                ),
+                None => None,
+            },
+        })
+    }
+
     fn broadcast(&mut self, world: &World) -> Result<(), ServiceError> {
         let its_ms = its_now_ms();
         let with_lights = self
@@ -189,6 +216,8 @@ struct Stage<'a> {
     hv_count: usize,
     /// Actuation silent for this long: the vehicle brakes on its own.
     actuation_timeout: Duration,
+    /// SUMO, when `[world] sumo_config` plays SUMO's humans.
+    sumo: Option<cosim::SumoInstall>,
 }
 
 /// What the vehicle applies when actuation has fallen silent: no throttle, and never less
@@ -225,10 +254,6 @@ pub fn world_of(config: &StackConfig) -> Result<(WorldConfig, usize), ServiceErr
 pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
     let w = &config.world;
     let ipc = Ipc::open("ar-world", &config.ipc_settings())?;
-    let socket = UdpSocket::bind(("127.0.0.1", 0))
-        .map_err(ServiceError::io("binding the simulated radio"))?;
-    let frame = LocalFrame::new(config.map.origin)
-        .map_err(|e| ServiceError::Setup(format!("map origin: {e}")))?;
     let mut summary_file = match &w.summary {
         Some(path) => Some(
             std::fs::OpenOptions::new()
@@ -244,32 +269,24 @@ pub fn run(config: &StackConfig) -> Result<(), ServiceError> {
         config,
         ipc: &ipc,
         actuation: ipc.reader::<ActuationState>()?,
-        radio: Radio {
-            socket,
-            target: w.v2v_target,
-            ego_target: w.ego_target,
-            frame,
-            station_id_base: w.station_id_base,
-            last_lights: None,
-            instruction_sequence: 0,
-            gn_btp_headers: w.gn_btp_headers,
-            signing: match &w.sign_with {
-                Some(path) => Some(
-                    signing::Signing::open(path)
-                        .map_err(|e| ServiceError::Setup(format!("world.sign_with: {e}")))?,
-                ),
-                None => None,
-            },
-        },
+        radio: Radio::open(config)?,
         supervision: Supervision::new("world"),
         step: Duration::from_secs_f64(world_config.dt_s / w.speed),
         world_config,
         hv_count,
         actuation_timeout: Duration::from_millis(config.actuation.heartbeat_timeout_ms),
+        sumo: match &w.sumo_config {
+            Some(_) => Some(
+                cosim::SumoInstall::locate()
+                    .map_err(|e| ServiceError::Setup(format!("world.sumo_config: {e}")))?,
+            ),
+            None => None,
+        },
     };
-    let what = match &w.encounter {
-        Some(path) => format!("the encounter {}", path.display()),
-        None => format!(
+    let what = match (&w.sumo_config, &w.encounter) {
+        (Some(path), _) => format!("SUMO's {} (the AV {:?})", path.display(), w.sumo_av),
+        (None, Some(path)) => format!("the encounter {}", path.display()),
+        (None, None) => format!(
             "{} with {hv_count} human(s), seed {}",
             config.map.scenario, w.seed
         ),
@@ -337,6 +354,9 @@ impl Stage<'_> {
     /// One episode through the stack; `None` when the process is asked to stop.
     fn play(&mut self, episode: u64) -> Result<Option<EpisodeSummary>, ServiceError> {
         let w = &self.config.world;
+        if let (Some(install), Some(path)) = (self.sumo.clone(), &w.sumo_config) {
+            return self.play_sumo(episode, &install, path);
+        }
         let kind = EpisodeKind {
             scenario: self.config.map.scenario,
             hv_count: self.hv_count,

@@ -3,36 +3,17 @@
 
 use crate::CosimError;
 use crate::files::{NetworkFacts, SsmConflict, read_ssm};
-use crate::network::{LaneCache, route_of};
+use crate::session::{Session, Tracked};
 use crate::sumo::{SumoInstall, SumoProcess};
-use ipc_schema::{DrivingStyle, ScenarioKind, VehicleRole};
+use ipc_schema::{DrivingStyle, ScenarioKind};
 use sim::metrics::{EpisodeMonitor, EpisodeRecord};
-use sim::world::{CollisionEvent, EpisodeSpec, VehicleSpec};
-use sim::{Policy, World, WorldConfig};
-use std::collections::BTreeMap;
+use sim::world::{EpisodeSpec, VehicleSpec};
+use sim::{AvCommand, Policy, World, WorldConfig};
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
-use traci::{Client, Domain, Subscription, Value, var};
-use world_model::geometry::{Pose, Vec2};
-use world_model::scenario::{Route, Scenario};
-use world_model::scene::Vehicle;
-
-/// The answer to a simulation subscription (its command 0xdb plus 0x10).
-const SIMULATION_ANSWER: u8 = 0xeb;
-/// The answer to a vehicle subscription (0xd4 plus 0x10).
-const VEHICLE_ANSWER: u8 = 0xe4;
 
 /// SUMO time run after an episode is decided, before SSM's log is read.
 const SSM_TAIL_S: f64 = 1.0;
-
-const VEHICLE_VARIABLES: [u8; 5] = [
-    var::POSITION,
-    var::SPEED,
-    var::ACCELERATION,
-    var::ANGLE,
-    var::ALLOWED_SPEED,
-];
 
 /// What a co-simulation runs.
 #[derive(Clone, Debug)]
@@ -77,315 +58,8 @@ pub struct CosimEpisode {
     /// SUMO steps run (from SUMO's start) and the wall time of the episode.
     pub sumo_steps: u64,
     pub wall: Duration,
-}
-
-/// A SUMO vehicle as we track it.
-struct Tracked {
-    sumo_id: String,
-    route: usize,
-    length_m: f64,
-    vehicle: Vehicle,
-}
-
-struct Session {
-    client: Client,
-    process: SumoProcess,
-    lanes: LaneCache,
-    routes: Vec<Route>,
-    route_of_edges: BTreeMap<Vec<String>, usize>,
-    scenario: Arc<Scenario>,
-    kind: Option<ScenarioKind>,
-    facts: NetworkFacts,
-    av_id: String,
-    av: Option<Tracked>,
-    humans: Vec<Tracked>,
-    dt_s: f64,
-    av_limit_mps: f64,
-    steps: u64,
-}
-
-fn style_of(vehicle_type: &str) -> DrivingStyle {
-    let t = vehicle_type.to_ascii_lowercase();
-    if t.contains("aggressive") {
-        DrivingStyle::Aggressive
-    } else if t.contains("conservative") {
-        DrivingStyle::Conservative
-    } else {
-        DrivingStyle::General
-    }
-}
-
-fn answer(what: &str, value: &Value) -> CosimError {
-    CosimError::Answer {
-        what: what.to_string(),
-        detail: format!("a {}", value.type_name()),
-    }
-}
-
-impl Session {
-    /// A TraCI failure, told as SUMO's exit when SUMO is what went away.
-    fn failed(&mut self, error: traci::TraciError) -> CosimError {
-        std::thread::sleep(Duration::from_millis(50));
-        match self.process.exit_status() {
-            Some(status) => CosimError::SumoExited {
-                status,
-                output: self.process.output_tail(),
-            },
-            None => CosimError::Traci(error),
-        }
-    }
-
-    fn get(&mut self, variable: u8, id: &str) -> Result<Value, CosimError> {
-        let got = self.client.get(Domain::Vehicle, variable, id);
-        got.map_err(|e| self.failed(e))
-    }
-
-    fn route_index(&mut self, edges: Vec<String>) -> Result<usize, CosimError> {
-        if let Some(index) = self.route_of_edges.get(&edges) {
-            return Ok(*index);
-        }
-        let geometry = self.lanes.route_geometry(&mut self.client, &edges)?;
-        let route = route_of(edges.join(" "), &geometry)?;
-        self.routes.push(route);
-        let index = self.routes.len() - 1;
-        self.route_of_edges.insert(edges, index);
-        let kind = self.kind.unwrap_or(ScenarioKind::Intersection);
-        self.scenario = Arc::new(Scenario::from_routes(kind, self.routes.clone()));
-        Ok(index)
-    }
-
-    /// Starts tracking a vehicle that departed; the AV is handed to our policy.
-    fn admit(&mut self, id: &str) -> Result<(), CosimError> {
-        let edges = self.get(var::EDGES, id)?;
-        let edges = edges
-            .as_str_list()
-            .ok_or_else(|| answer(&format!("route of {id}"), &edges))?
-            .to_vec();
-        let is_av = id == self.av_id;
-        if is_av && self.kind.is_none() {
-            self.kind = Some(self.facts.kind_of(&edges));
-        }
-        let route = self.route_index(edges)?;
-        if is_av {
-            let kind = self.kind.unwrap_or(ScenarioKind::Intersection);
-            self.scenario = Arc::new(Scenario::from_routes(kind, self.routes.clone()));
-        }
-        let vehicle_type = self.get(var::TYPE, id)?;
-        let length = self.get(var::LENGTH, id)?;
-        let length_m = length
-            .as_f64()
-            .unwrap_or(world_model::kinematics::VEHICLE_LENGTH_M);
-        let sub = self
-            .client
-            .subscribe(Domain::Vehicle, id, &VEHICLE_VARIABLES);
-        let sub = sub.map_err(|e| self.failed(e))?;
-        if is_av {
-            // SUMO's own control of the AV off: no safe speed, no right of way, no limits
-            // of its own, no lane changes; it drives the speed it is given.
-            for (variable, mode) in [(var::SPEED_MODE, 0), (var::LANE_CHANGE_MODE, 0)] {
-                let set = self
-                    .client
-                    .set(Domain::Vehicle, variable, id, &Value::Int(mode));
-                set.map_err(|e| self.failed(e))?;
-            }
-        }
-        let mut tracked = Tracked {
-            sumo_id: id.to_string(),
-            route,
-            length_m,
-            vehicle: Vehicle {
-                id: 0,
-                role: if is_av {
-                    VehicleRole::Av
-                } else {
-                    VehicleRole::Hv
-                },
-                style: (!is_av).then(|| style_of(vehicle_type.as_str().unwrap_or_default())),
-                route,
-                s_m: 0.0,
-                speed_mps: 0.0,
-                accel_mps2: 0.0,
-                speed_limit_mps: self.av_limit_mps,
-                pose: Pose::default(),
-                active: true,
-            },
-        };
-        update(&self.routes, &mut tracked, &sub, true, self.av_limit_mps);
-        if is_av {
-            self.av = Some(tracked);
-        } else {
-            self.humans.push(tracked);
-        }
-        Ok(())
-    }
-
-    /// One SUMO step: departures, arrivals, every vehicle's new state, and the AV's
-    /// collisions and those among humans.
-    fn step(&mut self) -> Result<Vec<CollisionEvent>, CosimError> {
-        let subs = self.client.step(0.0);
-        let subs = subs.map_err(|e| self.failed(e))?;
-        self.steps += 1;
-        let list = |sub: Option<&Subscription>, variable| -> Vec<String> {
-            sub.and_then(|s| s.value(variable))
-                .and_then(Value::as_str_list)
-                .map(<[String]>::to_vec)
-                .unwrap_or_default()
-        };
-        let simulation = subs.iter().find(|s| s.domain_response == SIMULATION_ANSWER);
-        let departed = list(simulation, var::DEPARTED_VEHICLES_IDS);
-        let arrived = list(simulation, var::ARRIVED_VEHICLES_IDS);
-        let colliding = list(simulation, var::COLLIDING_VEHICLES_IDS);
-        for sub in subs.iter().filter(|s| s.domain_response == VEHICLE_ANSWER) {
-            if let Some(t) = self.tracked_mut(&sub.object_id) {
-                update_tracked(t, sub);
-            }
-        }
-        let routes = self.routes.clone();
-        for t in self.av.iter_mut().chain(self.humans.iter_mut()) {
-            refresh_arc_length(&routes, t);
-        }
-        for id in arrived {
-            if let Some(t) = self.tracked_mut(&id) {
-                t.vehicle.active = false;
-                if t.vehicle.role == VehicleRole::Av {
-                    // Off the end of its route: past its exit.
-                    t.vehicle.s_m = t.vehicle.s_m.max(routes[t.route].path.length_m());
-                }
-            }
-        }
-        for id in departed {
-            self.admit(&id)?;
-        }
-        Ok(self.collisions(&colliding))
-    }
-
-    fn tracked_mut(&mut self, id: &str) -> Option<&mut Tracked> {
-        self.av
-            .iter_mut()
-            .chain(self.humans.iter_mut())
-            .find(|t| t.sumo_id == id)
-    }
-
-    /// SUMO's colliding vehicles as events: the AV with the nearest other one, then the
-    /// humans among themselves in pairs.
-    fn collisions(&self, colliding: &[String]) -> Vec<CollisionEvent> {
-        let index = |id: &String| self.humans.iter().position(|h| &h.sumo_id == id);
-        let mut humans: Vec<usize> = colliding.iter().filter_map(index).collect();
-        let mut events = Vec::new();
-        if let Some(av) = &self.av
-            && colliding.contains(&av.sumo_id)
-        {
-            let at = av.vehicle.pose.position;
-            let nearest = humans.iter().copied().min_by(|a, b| {
-                let d = |h: usize| self.humans[h].vehicle.pose.position.distance(at);
-                d(*a).total_cmp(&d(*b))
-            });
-            if let Some(h) = nearest {
-                humans.retain(|x| *x != h);
-                events.push(CollisionEvent {
-                    time_s: 0.0,
-                    first_id: 0,
-                    second_id: (h + 1) as u32,
-                });
-            }
-        }
-        for pair in humans.chunks(2) {
-            if let [a, b] = pair {
-                events.push(CollisionEvent {
-                    time_s: 0.0,
-                    first_id: (*a + 1) as u32,
-                    second_id: (*b + 1) as u32,
-                });
-            }
-        }
-        events
-    }
-
-    /// The vehicles as the world holds them: the AV first, each human at its index.
-    fn vehicles(&self) -> Vec<Vehicle> {
-        self.av
-            .iter()
-            .chain(self.humans.iter())
-            .enumerate()
-            .map(|(i, t)| Vehicle {
-                id: i as u32,
-                ..t.vehicle.clone()
-            })
-            .collect()
-    }
-
-    /// Gives the AV the speed our policy's acceleration reaches in one step.
-    fn drive_av(&mut self, accel_mps2: f64) -> Result<(), CosimError> {
-        let Some(av) = &self.av else {
-            return Ok(());
-        };
-        if !av.vehicle.active {
-            return Ok(());
-        }
-        let speed = (av.vehicle.speed_mps + accel_mps2 * self.dt_s).clamp(0.0, self.av_limit_mps);
-        let id = av.sumo_id.clone();
-        let set = self
-            .client
-            .set(Domain::Vehicle, var::SPEED, &id, &Value::Double(speed));
-        set.map_err(|e| self.failed(e))
-    }
-}
-
-/// A vehicle's state from its subscription: SUMO gives the front bumper's middle and a
-/// compass angle; ours is the centre and a mathematical heading.
-fn update_tracked(t: &mut Tracked, sub: &Subscription) {
-    let v = &mut t.vehicle;
-    if let Some((x, y)) = sub.value(var::POSITION).and_then(Value::as_position) {
-        let heading = sub
-            .value(var::ANGLE)
-            .and_then(Value::as_f64)
-            .map_or(v.pose.heading_rad, |deg| (90.0 - deg).to_radians());
-        let front = Vec2::new(x, y);
-        v.pose = Pose {
-            position: front.minus(Vec2::from_angle(heading).scale(0.5 * t.length_m)),
-            heading_rad: heading,
-        };
-    }
-    if let Some(speed) = sub.value(var::SPEED).and_then(Value::as_f64) {
-        v.speed_mps = speed.max(0.0);
-    }
-    if let Some(accel) = sub.value(var::ACCELERATION).and_then(Value::as_f64) {
-        v.accel_mps2 = accel;
-    }
-    if v.role == VehicleRole::Hv
-        && let Some(limit) = sub.value(var::ALLOWED_SPEED).and_then(Value::as_f64)
-    {
-        v.speed_limit_mps = limit.max(0.1);
-    }
-}
-
-fn update(routes: &[Route], t: &mut Tracked, sub: &Subscription, first: bool, av_limit: f64) {
-    update_tracked(t, sub);
-    if t.vehicle.role == VehicleRole::Av {
-        t.vehicle.speed_limit_mps = av_limit;
-    }
-    let path = &routes[t.route].path;
-    t.vehicle.s_m = if first {
-        path.project(t.vehicle.pose.position).0
-    } else {
-        t.vehicle.s_m
-    };
-}
-
-/// The arc length from the position, searched just around where the vehicle was (a route
-/// that comes back near itself would otherwise jump).
-fn refresh_arc_length(routes: &[Route], t: &mut Tracked) {
-    if !t.vehicle.active {
-        return;
-    }
-    let path = &routes[t.route].path;
-    let reach = t.vehicle.speed_mps.max(1.0) * 1.0 + 2.0;
-    let (s, _) = path.project_between(
-        t.vehicle.pose.position,
-        t.vehicle.s_m - 1.0,
-        t.vehicle.s_m + reach,
-    );
-    t.vehicle.s_m = s;
+    /// The routes the episode's vehicles drove, as a map (`cosim --write-map`).
+    pub scenario: std::sync::Arc<world_model::scenario::Scenario>,
 }
 
 /// The SUMO options every episode runs with besides its configuration's.
@@ -425,6 +99,165 @@ fn sumo_args(plan: &CosimPlan, seed: u64, ssm: &std::path::Path) -> Vec<String> 
     args
 }
 
+/// One co-simulated episode in progress: SUMO started, the AV departed, the world and our
+/// metrics following SUMO step by step. [`run_episode`] drives it with a policy; `ar-world`
+/// can drive it with the deployed stack's actuation.
+pub struct CosimRun {
+    session: Session,
+    world: World,
+    monitor: EpisodeMonitor,
+    every_pet: bool,
+    episode: u64,
+    seed: u64,
+    ssm_path: PathBuf,
+    started: Instant,
+}
+
+impl CosimRun {
+    /// Starts SUMO for episode `episode` of `plan` and runs it until the AV departs.
+    pub fn start(
+        install: &SumoInstall,
+        plan: &CosimPlan,
+        episode: u64,
+    ) -> Result<CosimRun, CosimError> {
+        let started = Instant::now();
+        let seed = sim::episode_seed(plan.seed, episode);
+        std::fs::create_dir_all(&plan.work_dir).map_err(CosimError::io(&plan.work_dir))?;
+        let ssm_path = plan.work_dir.join(format!("ssm-{episode}.xml"));
+        let log = plan.work_dir.join(format!("sumo-{episode}.log"));
+        let (net, built) = crate::sumo::network_for(install, &plan.sumo_config, &plan.work_dir)?;
+        let facts = NetworkFacts::read(&net)?;
+        let mut args = sumo_args(plan, seed, &ssm_path);
+        if built {
+            args.extend(["--net-file".to_string(), net.display().to_string()]);
+        }
+        let (process, client) = SumoProcess::start(install, &plan.sumo_config, &args, &log)?;
+        let mut session = Session::open(process, client, facts, plan)?;
+        let wait_steps = (plan.av_wait_s / plan.world.dt_s).ceil() as u64;
+        while session.av.is_none() {
+            if session.steps >= wait_steps {
+                return Err(CosimError::NoAv {
+                    av: plan.av_id.clone(),
+                    waited_s: plan.av_wait_s,
+                });
+            }
+            session.step()?;
+        }
+        let world = World::external(
+            session.scenario.clone(),
+            plan.world.clone(),
+            session.vehicles(),
+        )?;
+        let monitor = EpisodeMonitor::new(&world);
+        Ok(CosimRun {
+            session,
+            world,
+            monitor,
+            every_pet: plan.every_pet,
+            episode,
+            seed,
+            ssm_path,
+            started,
+        })
+    }
+
+    /// The world as SUMO last left it (the AV first).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Our id (index) of each human, as SUMO names it.
+    pub fn human_ids(&self) -> Vec<String> {
+        self.session
+            .humans
+            .iter()
+            .map(|h| h.sumo_id.clone())
+            .collect()
+    }
+
+    /// One step: the AV follows `command`, SUMO moves everyone, the world and the metrics
+    /// follow.
+    pub fn step(&mut self, command: AvCommand) -> Result<(), CosimError> {
+        self.session
+            .drive_av(self.world.av_acceleration_mps2(command))?;
+        let mut collisions = self.session.step()?;
+        let time_s = self.world.time_s() + self.world.config().dt_s;
+        for c in &mut collisions {
+            c.time_s = time_s;
+        }
+        self.world.sync_external(
+            self.session.scenario.clone(),
+            self.session.vehicles(),
+            collisions,
+        );
+        self.monitor.observe(&self.world);
+        Ok(())
+    }
+
+    /// Whether the episode is over: decided (a collision, a deadlock, the AV's exit with no
+    /// PET pending; with `every_pet`, every encounter's PET known) or at its step limit.
+    pub fn done(&self) -> bool {
+        let open = self.monitor.pending_interactions(&self.world)
+            || (self.every_pet && self.monitor.encounters_without_pet(&self.world));
+        self.monitor.terminal()
+            || (self.monitor.exited() && !open)
+            || self.world.step_count() >= self.world.config().max_steps
+    }
+
+    /// Ends the episode: SUMO runs on a moment (its SSM device judges an encounter a step or
+    /// more after our metrics do), is closed and writes its log, which is read beside ours.
+    pub fn finish(self, policy: &str) -> Result<CosimEpisode, CosimError> {
+        let CosimRun {
+            mut session,
+            world,
+            monitor,
+            episode,
+            seed,
+            ssm_path,
+            started,
+            ..
+        } = self;
+        let metrics = monitor.finish(&world);
+        let humans: Vec<String> = session.humans.iter().map(|h| h.sumo_id.clone()).collect();
+        let spec = spec_of(&session, seed);
+        let sumo_steps = session.steps;
+        let scenario = session.scenario.clone();
+        for _ in 0..(SSM_TAIL_S / world.config().dt_s).ceil() as u64 {
+            session.step()?;
+        }
+        let av_id = session
+            .av
+            .as_ref()
+            .map(|t| t.sumo_id.clone())
+            .unwrap_or_default();
+        let Session {
+            client, process, ..
+        } = session;
+        client.close()?;
+        process.wait(Duration::from_secs(30))?;
+        let ssm = read_ssm(&ssm_path)?;
+        let pets = pet_pairs(&metrics, &humans, &av_id, &ssm);
+        Ok(CosimEpisode {
+            record: EpisodeRecord {
+                scenario: spec.scenario,
+                hv_count: humans.len(),
+                policy: policy.to_string(),
+                episode,
+                seed,
+                spec,
+                metrics,
+                instructions: Vec::new(),
+            },
+            ssm,
+            pets,
+            humans,
+            sumo_steps,
+            wall: started.elapsed(),
+            scenario,
+        })
+    }
+}
+
 /// Runs episode `episode` of `plan` with `policy` driving the AV.
 pub fn run_episode(
     install: &SumoInstall,
@@ -432,116 +265,13 @@ pub fn run_episode(
     episode: u64,
     policy: &mut dyn Policy,
 ) -> Result<CosimEpisode, CosimError> {
-    let started = Instant::now();
-    let seed = sim::episode_seed(plan.seed, episode);
-    std::fs::create_dir_all(&plan.work_dir).map_err(CosimError::io(&plan.work_dir))?;
-    let ssm_path = plan.work_dir.join(format!("ssm-{episode}.xml"));
-    let log = plan.work_dir.join(format!("sumo-{episode}.log"));
-    let (net, built) = crate::sumo::network_for(install, &plan.sumo_config, &plan.work_dir)?;
-    let facts = NetworkFacts::read(&net)?;
-    let mut args = sumo_args(plan, seed, &ssm_path);
-    if built {
-        args.extend(["--net-file".to_string(), net.display().to_string()]);
+    let mut run = CosimRun::start(install, plan, episode)?;
+    policy.reset(run.world());
+    while !run.done() {
+        let command = policy.act(run.world());
+        run.step(command)?;
     }
-    let (process, mut client) = SumoProcess::start(install, &plan.sumo_config, &args, &log)?;
-    client.version()?;
-    client.subscribe(
-        Domain::Simulation,
-        "",
-        &[
-            var::DEPARTED_VEHICLES_IDS,
-            var::ARRIVED_VEHICLES_IDS,
-            var::COLLIDING_VEHICLES_IDS,
-        ],
-    )?;
-    let mut session = Session {
-        client,
-        process,
-        lanes: LaneCache::default(),
-        routes: Vec::new(),
-        route_of_edges: BTreeMap::new(),
-        scenario: Arc::new(Scenario::from_routes(
-            ScenarioKind::Intersection,
-            Vec::new(),
-        )),
-        kind: plan.kind,
-        facts,
-        av_id: plan.av_id.clone(),
-        av: None,
-        humans: Vec::new(),
-        dt_s: plan.world.dt_s,
-        av_limit_mps: plan.world.av_speed_limit_mps,
-        steps: 0,
-    };
-    let wait_steps = (plan.av_wait_s / plan.world.dt_s).ceil() as u64;
-    while session.av.is_none() {
-        if session.steps >= wait_steps {
-            return Err(CosimError::NoAv {
-                av: plan.av_id.clone(),
-                waited_s: plan.av_wait_s,
-            });
-        }
-        session.step()?;
-    }
-    let mut world = World::external(
-        session.scenario.clone(),
-        plan.world.clone(),
-        session.vehicles(),
-    )?;
-    policy.reset(&world);
-    let mut monitor = EpisodeMonitor::new(&world);
-    while world.step_count() < plan.world.max_steps {
-        let command = policy.act(&world);
-        session.drive_av(world.av_acceleration_mps2(command))?;
-        let mut collisions = session.step()?;
-        let time_s = world.time_s() + plan.world.dt_s;
-        for c in &mut collisions {
-            c.time_s = time_s;
-        }
-        world.sync_external(session.scenario.clone(), session.vehicles(), collisions);
-        monitor.observe(&world);
-        // Past its exit the AV drives on until every encounter has its PET (SSM's is set
-        // beside it) or the step limit.
-        let open = monitor.pending_interactions(&world)
-            || (plan.every_pet && monitor.encounters_without_pet(&world));
-        if monitor.terminal() || (monitor.exited() && !open) {
-            break;
-        }
-    }
-    let metrics = monitor.finish(&world);
-    let humans: Vec<String> = session.humans.iter().map(|h| h.sumo_id.clone()).collect();
-    let spec = spec_of(&session, seed);
-    let sumo_steps = session.steps;
-    // SSM judges an encounter a step or more after our metrics do: let SUMO run on a moment
-    // before it writes its log.
-    for _ in 0..(SSM_TAIL_S / plan.world.dt_s).ceil() as u64 {
-        session.step()?;
-    }
-    let Session {
-        client, process, ..
-    } = session;
-    client.close()?;
-    process.wait(Duration::from_secs(30))?;
-    let ssm = read_ssm(&ssm_path)?;
-    let pets = pet_pairs(&metrics, &humans, &plan.av_id, &ssm);
-    let kind = spec.scenario;
-    Ok(CosimEpisode {
-        record: EpisodeRecord {
-            scenario: kind,
-            hv_count: humans.len(),
-            policy: policy.name().to_string(),
-            episode,
-            seed,
-            spec,
-            metrics,
-            instructions: Vec::new(),
-        },
-        ssm,
-        pets,
-        humans,
-        sumo_steps,
-        wall: started.elapsed(),
-    })
+    run.finish(policy.name())
 }
 
 /// What the episode was, as far as our records go: each vehicle's route and its state when

@@ -10,9 +10,10 @@
 pub mod episode;
 pub mod files;
 pub mod network;
+mod session;
 pub mod sumo;
 
-pub use episode::{CosimEpisode, CosimPlan, PetPair, run_episode};
+pub use episode::{CosimEpisode, CosimPlan, CosimRun, PetPair, run_episode};
 pub use sumo::{SumoInstall, SumoProcess};
 
 use std::path::{Path, PathBuf};
