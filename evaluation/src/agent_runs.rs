@@ -102,6 +102,25 @@ pub struct AgentSetup {
     trace: Option<PathBuf>,
 }
 
+/// The loaded Reasoners that drive `variant`: the Reasoner-only driver's own, or the
+/// deployment-mode ones the other variants retrieve beside.
+fn reasoners_for<'r>(
+    variant: Variant,
+    deployment: &'r mut Vec<Reasoner>,
+    alone: &'r mut Vec<Reasoner>,
+) -> Result<&'r mut Vec<Reasoner>> {
+    let reasoners = match variant {
+        Variant::ReasonerOnly => alone,
+        _ => deployment,
+    };
+    if reasoners.is_empty() {
+        return Err(EvalError::invalid(
+            "the Reasoner for this variant was not loaded",
+        ));
+    }
+    Ok(reasoners)
+}
+
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
     (!v.is_empty()).then(|| {
         v.sort_by(f64::total_cmp);
@@ -187,15 +206,7 @@ impl AgentSetup {
     pub fn policies(&mut self, variant: Variant) -> Result<Vec<crate::ActorReasoner<'_>>> {
         let memory = self.memory.as_ref().unwrap_or(&self.empty);
         let (latency, guard) = (self.latency, self.guard);
-        let reasoners = match variant {
-            Variant::ReasonerOnly => &mut self.alone,
-            _ => &mut self.deployment,
-        };
-        if reasoners.is_empty() {
-            return Err(EvalError::invalid(
-                "the Reasoner for this variant was not loaded",
-            ));
-        }
+        let reasoners = reasoners_for(variant, &mut self.deployment, &mut self.alone)?;
         Ok(reasoners
             .iter_mut()
             .map(|reasoner| {
@@ -241,15 +252,7 @@ impl AgentSetup {
         on_episode: &(dyn Fn() + Sync),
     ) -> Result<(Vec<EpisodeRecord>, AgentReport)> {
         let memory = self.memory.as_ref().unwrap_or(&self.empty);
-        let reasoners = match variant {
-            Variant::ReasonerOnly => &mut self.alone,
-            _ => &mut self.deployment,
-        };
-        if reasoners.is_empty() {
-            return Err(EvalError::invalid(
-                "the Reasoner for this variant was not loaded",
-            ));
-        }
+        let reasoners = reasoners_for(variant, &mut self.deployment, &mut self.alone)?;
         let workers = reasoners.len().min(episodes.max(1) as usize);
         let worker = WorkerPlan {
             memory,

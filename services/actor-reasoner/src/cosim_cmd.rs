@@ -61,7 +61,8 @@ pub struct CosimArgs {
     /// files; its network is built with netconvert from a `.netccfg` beside it when missing.
     #[arg(long, conflicts_with = "shipped", required_unless_present = "shipped")]
     pub sumo_config: Option<PathBuf>,
-    /// One of the shipped SUMO scenarios (data/sumo), or all of them, instead of --sumo-config.
+    /// One of the shipped SUMO scenarios (data/sumo of the working directory, else of the
+    /// source tree the binary was built from), or all of them, instead of --sumo-config.
     #[arg(long, value_enum)]
     pub shipped: Option<ShippedScenario>,
     /// The id of the SUMO vehicle our policy drives.
@@ -113,7 +114,13 @@ pub struct CosimArgs {
     pub quiet: bool,
 }
 
+/// The shipped SUMO scenarios: `data/sumo` of the working directory (the repository root, as
+/// the README runs commands), else of the source tree this binary was built from.
 fn data_dir() -> PathBuf {
+    let here = PathBuf::from("data/sumo");
+    if here.join("humans.rou.xml").exists() {
+        return here;
+    }
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/sumo")
 }
 

@@ -381,14 +381,9 @@ impl Stage<'_> {
         };
         let mut next_step = Instant::now() + self.step;
         while world.step_count() < self.world_config.max_steps {
-            self.radio.broadcast(&world)?;
-            let now = Instant::now();
-            if next_step > now && !self.ipc.sleep(next_step - now) {
+            if !self.pace(&world, &mut next_step, &mut seen)? {
                 return Ok(None);
             }
-            next_step += self.step;
-            self.take_actuation(&mut seen)?;
-            seen.brake_if_actuation_is_silent(self.actuation_timeout, w.ecu_stop_decel_mps2);
             world.step(AvCommand::Acceleration(seen.applied_mps2));
             monitor.observe(&world);
             seen.instructions
@@ -461,6 +456,29 @@ impl Stage<'_> {
     }
 
     /// What actuation applied and showed since the last step.
+    /// One step's wall-clock part: the radio sends `world`, the step's time passes, and
+    /// actuation's latest output (or the ECU's own brake) is what the AV will apply; false
+    /// when the process is asked to stop.
+    fn pace(
+        &mut self,
+        world: &World,
+        next_step: &mut Instant,
+        seen: &mut Seen,
+    ) -> Result<bool, ServiceError> {
+        self.radio.broadcast(world)?;
+        let now = Instant::now();
+        if *next_step > now && !self.ipc.sleep(*next_step - now) {
+            return Ok(false);
+        }
+        *next_step += self.step;
+        self.take_actuation(seen)?;
+        seen.brake_if_actuation_is_silent(
+            self.actuation_timeout,
+            self.config.world.ecu_stop_decel_mps2,
+        );
+        Ok(true)
+    }
+
     fn take_actuation(&mut self, seen: &mut Seen) -> Result<(), ServiceError> {
         let mut heard = false;
         self.actuation.drain(|a| {

@@ -49,14 +49,9 @@ impl Stage<'_> {
         };
         let mut next_step = Instant::now() + self.step;
         while !run.done() {
-            self.radio.broadcast(run.world())?;
-            let now = Instant::now();
-            if next_step > now && !self.ipc.sleep(next_step - now) {
+            if !self.pace(run.world(), &mut next_step, &mut seen)? {
                 return Ok(None);
             }
-            next_step += self.step;
-            self.take_actuation(&mut seen)?;
-            seen.brake_if_actuation_is_silent(self.actuation_timeout, w.ecu_stop_decel_mps2);
             run.step(AvCommand::Acceleration(seen.applied_mps2))
                 .map_err(failed)?;
             if self.supervision.tick() {

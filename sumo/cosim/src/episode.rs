@@ -135,7 +135,7 @@ impl CosimRun {
         let mut session = Session::open(process, client, facts, plan)?;
         let wait_steps = (plan.av_wait_s / plan.world.dt_s).ceil() as u64;
         while session.av.is_none() {
-            if session.steps >= wait_steps {
+            if session.steps >= wait_steps || session.ended {
                 return Err(CosimError::NoAv {
                     av: plan.av_id.clone(),
                     waited_s: plan.av_wait_s,
@@ -201,6 +201,7 @@ impl CosimRun {
             || (self.every_pet && self.monitor.encounters_without_pet(&self.world));
         self.monitor.terminal()
             || (self.monitor.exited() && !open)
+            || self.session.ended
             || self.world.step_count() >= self.world.config().max_steps
     }
 

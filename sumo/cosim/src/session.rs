@@ -51,6 +51,8 @@ pub(crate) struct Session {
     dt_s: f64,
     av_limit_mps: f64,
     pub(crate) steps: u64,
+    /// SUMO has no vehicle left to run or to insert: its simulation is over.
+    pub(crate) ended: bool,
 }
 
 fn style_of(vehicle_type: &str) -> DrivingStyle {
@@ -88,6 +90,7 @@ impl Session {
                 var::DEPARTED_VEHICLES_IDS,
                 var::ARRIVED_VEHICLES_IDS,
                 var::COLLIDING_VEHICLES_IDS,
+                var::MIN_EXPECTED_VEHICLES,
             ],
         )?;
         Ok(Session {
@@ -108,6 +111,7 @@ impl Session {
             dt_s: plan.world.dt_s,
             av_limit_mps: plan.world.av_speed_limit_mps,
             steps: 0,
+            ended: false,
         })
     }
 
@@ -223,6 +227,9 @@ impl Session {
         let departed = list(simulation, var::DEPARTED_VEHICLES_IDS);
         let arrived = list(simulation, var::ARRIVED_VEHICLES_IDS);
         let colliding = list(simulation, var::COLLIDING_VEHICLES_IDS);
+        self.ended = simulation
+            .and_then(|s| s.value(var::MIN_EXPECTED_VEHICLES))
+            .is_some_and(|v| matches!(v, Value::Int(0)));
         for sub in subs.iter().filter(|s| s.domain_response == VEHICLE_ANSWER) {
             if let Some(t) = self.tracked_mut(&sub.object_id) {
                 update_tracked(t, sub);

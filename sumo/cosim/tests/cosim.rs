@@ -95,6 +95,28 @@ fn a_traci_round_trip_against_a_real_sumo() {
         matches!(refused, Err(traci::TraciError::Refused { ref description, .. }) if description.contains("no-such-vehicle")),
         "{refused:?}"
     );
+    // A vehicle added and removed through TraCI.
+    client
+        .add_vehicle("extra", "human_route", "general", "now", "max")
+        .expect("added");
+    let mut added = false;
+    for _ in 0..5 {
+        for s in client.step(0.0).expect("step") {
+            added |= s
+                .value(var::DEPARTED_VEHICLES_IDS)
+                .and_then(Value::as_str_list)
+                .is_some_and(|l| l.iter().any(|v| v == "extra"));
+        }
+    }
+    assert!(added, "the added vehicle departed");
+    client.remove_vehicle("extra").expect("removed");
+    client.step(0.0).expect("step");
+    assert!(client.get(Domain::Vehicle, var::SPEED, "extra").is_err());
+    let unknown = client.add_vehicle("again", "no-such-route", "general", "now", "max");
+    assert!(
+        matches!(unknown, Err(traci::TraciError::Refused { ref description, .. }) if description.contains("no-such-route")),
+        "{unknown:?}"
+    );
     client.close().expect("closed");
     process.wait(Duration::from_secs(10)).expect("sumo exited");
 }
@@ -112,10 +134,9 @@ fn a_co_simulated_episode_where_the_human_and_the_av_both_pass() {
         episode.record.scenario,
         ipc_schema::ScenarioKind::Intersection
     );
+    // Both went through the conflict zone: the second entered it after the first left.
     assert!(
-        m.interactions
-            .iter()
-            .any(|i| i.first_through != sim::metrics::FirstThrough::Neither),
+        m.interactions.iter().any(|i| i.pet_s.is_some()),
         "{:?}",
         m.interactions
     );

@@ -47,6 +47,10 @@ pub mod var {
     pub const ARRIVED_VEHICLES_IDS: u8 = 0x7a;
     pub const MIN_EXPECTED_VEHICLES: u8 = 0x7d;
     pub const COLLIDING_VEHICLES_IDS: u8 = 0x81;
+    /// Set on a vehicle: remove it (the simulation domain reads 0x81 as colliding ids).
+    pub const REMOVE: u8 = 0x81;
+    /// Set on a vehicle: add it with every departure parameter.
+    pub const ADD_FULL: u8 = 0x85;
     pub const SPEED_MODE: u8 = 0xb3;
     pub const LANE_CHANGE_MODE: u8 = 0xb6;
     /// A vehicle's speed limit: its lane's times its speed factor.
@@ -307,6 +311,42 @@ impl Client {
             ));
         }
         Ok(sub)
+    }
+
+    /// Adds vehicle `id` on route `route_id` of type `type_id`, departing at `depart` (SUMO's
+    /// depart values: "now", a time) at `depart_speed` ("max", "0", a speed).
+    pub fn add_vehicle(
+        &mut self,
+        id: &str,
+        route_id: &str,
+        type_id: &str,
+        depart: &str,
+        depart_speed: &str,
+    ) -> Result<(), TraciError> {
+        let text = |s: &str| Value::Str(s.to_string());
+        let parameters = Value::Compound(vec![
+            text(route_id),
+            text(type_id),
+            text(depart),
+            text("first"),
+            text("base"),
+            text(depart_speed),
+            text("current"),
+            text("max"),
+            text("current"),
+            text(""),
+            text(""),
+            text(""),
+            Value::Int(0),
+            Value::Int(0),
+        ]);
+        self.set(Domain::Vehicle, var::ADD_FULL, id, &parameters)
+    }
+
+    /// Removes vehicle `id` from the simulation (SUMO's "vaporized").
+    pub fn remove_vehicle(&mut self, id: &str) -> Result<(), TraciError> {
+        const VAPORIZED: i8 = 3;
+        self.set(Domain::Vehicle, var::REMOVE, id, &Value::Byte(VAPORIZED))
     }
 
     /// Ends the simulation: SUMO writes its outputs and exits.
