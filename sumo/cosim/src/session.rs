@@ -74,15 +74,14 @@ fn answer(what: &str, value: &Value) -> CosimError {
 }
 
 impl Session {
-    /// A session on a started SUMO: its version checked, departures, arrivals and collisions
-    /// subscribed.
+    /// A session on a started SUMO: departures, arrivals, collisions and the vehicles still
+    /// to come subscribed.
     pub(crate) fn open(
         process: SumoProcess,
         mut client: Client,
         facts: NetworkFacts,
         plan: &crate::CosimPlan,
     ) -> Result<Session, CosimError> {
-        client.version()?;
         client.subscribe(
             Domain::Simulation,
             "",

@@ -10,6 +10,12 @@ use traci::Client;
 /// How long `sumo` may take to open its TraCI port.
 const START_TIMEOUT: Duration = Duration::from_secs(20);
 
+/// Ports tried before giving up when each turns out taken.
+const PORT_ATTEMPTS: u32 = 3;
+
+/// How long SUMO may take to answer the version check once its port is open.
+const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// How long one TraCI answer may take (a step of a small network takes well under 1 ms).
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(30);
 
@@ -52,14 +58,37 @@ pub struct SumoProcess {
 }
 
 impl SumoProcess {
-    /// Starts `sumo -c config` with `args` and connects to it. Its output goes to `log`.
+    /// Starts `sumo -c config` with `args`, connects to it and checks its TraCI version. Its
+    /// output goes to `log`.
     pub fn start(
         install: &SumoInstall,
         config: &Path,
         args: &[String],
         log: &Path,
     ) -> Result<(SumoProcess, Client), CosimError> {
-        let port = free_port()?;
+        // The port is free when picked and bound by SUMO a moment later: another process can
+        // take it in between (SUMO then exits with "Address already in use"); pick again.
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            match Self::start_on(install, config, args, log, free_port()?) {
+                Err(CosimError::SumoExited { output, .. })
+                    if attempt < PORT_ATTEMPTS && output.contains("Address already in use") =>
+                {
+                    tracing::warn!("SUMO's TraCI port was taken; trying another");
+                }
+                result => return result,
+            }
+        }
+    }
+
+    fn start_on(
+        install: &SumoInstall,
+        config: &Path,
+        args: &[String],
+        log: &Path,
+        port: u16,
+    ) -> Result<(SumoProcess, Client), CosimError> {
         let log_file = std::fs::File::create(log).map_err(CosimError::io(log))?;
         let err_file = log_file.try_clone().map_err(CosimError::io(log))?;
         let child = Command::new(install.sumo())
@@ -95,8 +124,27 @@ impl SumoProcess {
                     output: self.output_tail(),
                 });
             }
-            match Client::connect(addr, ANSWER_TIMEOUT) {
-                Ok(client) => return Ok(client),
+            match Client::connect(addr, HANDSHAKE_TIMEOUT) {
+                // Whoever listens must be our SUMO: another listener on the port (SUMO then
+                // exits, the port taken) never answers the version check.
+                Ok(mut client) => {
+                    return match client.version() {
+                        Ok(_) => {
+                            client.set_timeout(ANSWER_TIMEOUT)?;
+                            Ok(client)
+                        }
+                        Err(error) => {
+                            std::thread::sleep(Duration::from_millis(50));
+                            match self.exit_status() {
+                                Some(status) => Err(CosimError::SumoExited {
+                                    status,
+                                    output: self.output_tail(),
+                                }),
+                                None => Err(CosimError::Traci(error)),
+                            }
+                        }
+                    };
+                }
                 Err(error) if started.elapsed() > START_TIMEOUT => {
                     return Err(CosimError::Traci(error));
                 }
@@ -238,4 +286,30 @@ fn newer_than_its_sources(built: &Path, recipe_dir: &Path) -> bool {
                 .all(|e| modified(&e.path()).is_some_and(|t| t <= built_at))
         })
         .unwrap_or(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The retry in [`SumoProcess::start`] keys on SUMO's own words for a taken port.
+    #[test]
+    fn a_taken_port_is_told_as_sumos_address_in_use() {
+        let install = SumoInstall::locate().unwrap_or_else(|e| panic!("{e}"));
+        let taken = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).expect("a listener");
+        let port = taken.local_addr().expect("its address").port();
+        let config =
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/sumo/merge/merge.sumocfg");
+        let dir = std::env::temp_dir().join(format!("ar-cosim-port-{}", std::process::id()));
+        let (net, _) = network_for(&install, &config, &dir).expect("network");
+        let args = ["--net-file".to_string(), net.display().to_string()];
+        match SumoProcess::start_on(&install, &config, &args, &dir.join("sumo.log"), port) {
+            Err(CosimError::SumoExited { output, .. }) => {
+                assert!(output.contains("Address already in use"), "{output}");
+            }
+            Err(other) => panic!("{other}"),
+            Ok(_) => panic!("SUMO served on a taken port"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

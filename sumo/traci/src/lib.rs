@@ -176,6 +176,18 @@ impl Client {
         Ok(Client { stream, timeout })
     }
 
+    /// Changes how long each answer may take from now on.
+    pub fn set_timeout(&mut self, timeout: Duration) -> Result<(), TraciError> {
+        let io = |source| TraciError::Io {
+            command: "setting the socket's timeout".into(),
+            source,
+        };
+        self.stream.set_read_timeout(Some(timeout)).map_err(io)?;
+        self.stream.set_write_timeout(Some(timeout)).map_err(io)?;
+        self.timeout = timeout;
+        Ok(())
+    }
+
     /// The TraCI API version and SUMO's version string, refused below [`MIN_API_VERSION`].
     pub fn version(&mut self) -> Result<(i32, String), TraciError> {
         let command = "getVersion".to_string();
