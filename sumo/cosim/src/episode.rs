@@ -166,15 +166,6 @@ impl CosimRun {
         &self.world
     }
 
-    /// Our id (index) of each human, as SUMO names it.
-    pub fn human_ids(&self) -> Vec<String> {
-        self.session
-            .humans
-            .iter()
-            .map(|h| h.sumo_id.clone())
-            .collect()
-    }
-
     /// One step: the AV follows `command`, SUMO moves everyone, the world and the metrics
     /// follow.
     pub fn step(&mut self, command: AvCommand) -> Result<(), CosimError> {

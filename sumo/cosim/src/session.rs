@@ -201,7 +201,11 @@ impl Session {
                 active: true,
             },
         };
-        update(&self.routes, &mut tracked, &sub, true, self.av_limit_mps);
+        update_tracked(&mut tracked, &sub);
+        tracked.vehicle.s_m = self.routes[route]
+            .path
+            .project(tracked.vehicle.pose.position)
+            .0;
         if is_av {
             self.av = Some(tracked);
         } else {
@@ -234,12 +238,10 @@ impl Session {
                 update_tracked(t, sub);
             }
         }
-        let routes = self.routes.clone();
+        let routes = &self.routes;
         for t in self.av.iter_mut().chain(self.humans.iter_mut()) {
-            refresh_arc_length(&routes, t);
-        }
-        for id in arrived {
-            if let Some(t) = self.tracked_mut(&id) {
+            refresh_arc_length(routes, t);
+            if arrived.contains(&t.sumo_id) {
                 t.vehicle.active = false;
                 if t.vehicle.role == VehicleRole::Av {
                     // Off the end of its route: past its exit.
@@ -351,19 +353,6 @@ fn update_tracked(t: &mut Tracked, sub: &Subscription) {
     {
         v.speed_limit_mps = limit.max(0.1);
     }
-}
-
-fn update(routes: &[Route], t: &mut Tracked, sub: &Subscription, first: bool, av_limit: f64) {
-    update_tracked(t, sub);
-    if t.vehicle.role == VehicleRole::Av {
-        t.vehicle.speed_limit_mps = av_limit;
-    }
-    let path = &routes[t.route].path;
-    t.vehicle.s_m = if first {
-        path.project(t.vehicle.pose.position).0
-    } else {
-        t.vehicle.s_m
-    };
 }
 
 /// The arc length from the position, searched just around where the vehicle was (a route
