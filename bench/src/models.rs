@@ -19,7 +19,7 @@ pub struct EmbedderOptions {
 /// What `bench llm` measures.
 #[derive(Clone, Debug)]
 pub struct LlmOptions {
-    /// A llama or qwen2 GGUF (default: the fetched SmolLM2-135M-Instruct).
+    /// A llama, qwen2 or gemma3 GGUF (default: the fetched SmolLM2-135M-Instruct).
     pub model: Option<PathBuf>,
     pub decode_tokens: usize,
     /// Also run llama.cpp on the same files, ids and threads.

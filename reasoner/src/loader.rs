@@ -71,7 +71,7 @@ fn fetch_hint(cause: &intent::IntentError) -> &'static str {
 /// What a Reasoner is made of: the one description the command line and the services fill.
 #[derive(Clone, Debug)]
 pub struct ReasonerSpec {
-    /// A llama or qwen2 GGUF; `None`: the fetched default model.
+    /// A llama, qwen2 or gemma3 GGUF; `None`: the fetched default model.
     pub model: Option<PathBuf>,
     pub mode: crate::ReasonerMode,
     /// The weight of the LLM's own answers against the evidence; `None`: by model size.

@@ -202,7 +202,7 @@ impl Continuation<'_> {
             ended = self.ends_after(guess[kept], stop);
             kept += 1;
         }
-        self.cache.truncate(before + known.len() + kept)?;
+        self.cache.truncate(before + known.len() + kept);
         self.logits = Some(logits.get(kept)?);
         Ok((picks[kept], kept, ended))
     }

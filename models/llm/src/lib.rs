@@ -340,6 +340,7 @@ impl Llm {
         ids.resize(128 + 24 + 16, ids.last().copied().unwrap_or(0));
         let mut prefix = KvCache::default();
         self.model.forward(&ids[..128], &mut prefix, 1)?;
+        prefix.share();
         let mut best = f64::INFINITY;
         for _ in 0..2 {
             let started = std::time::Instant::now();
@@ -466,6 +467,7 @@ impl Llm {
         if !ids.is_empty() {
             self.model.forward(&ids, &mut cache, 1)?;
         }
+        cache.share();
         Ok(PrefixCache {
             cache,
             prefix: prefix.to_string(),

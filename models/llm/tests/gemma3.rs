@@ -113,3 +113,51 @@ fn gemma3_270m_loads_renders_gemma_turns_and_decodes() {
     assert!(!text.trim().is_empty(), "{text:?}");
     eprintln!("Gemma 3 270M says {text:?}");
 }
+
+/// A decode step attends in loops over the cache (in chunks merged after, sliding layers
+/// cut at their window), a long prompt through batched matrix products with masks: past the
+/// window of 512 both give the same logits. On f32 weights, whose products are the same for
+/// one row or many: candle 0.11.1 quantizes the activations of one row for its Q6_K kernel
+/// and those of a batch for its repacked tiles differently, which alone moves the logits of
+/// the shipped Q4_K_M file by a few per cent.
+#[test]
+fn gemma3_decode_steps_past_the_window_equal_the_batched_pass() {
+    let dir = common::scratch("gemma3-steps");
+    let requantized = dir.join("gemma-3-270m-f32.gguf");
+    llm::write_in_format(&model_path(), llm::WeightFormat::F32, &requantized).expect("writes");
+    let mut file = std::fs::File::open(&requantized).expect("model");
+    let content = gguf_file::Content::read(&mut file).expect("header");
+    let model = Transformer::from_gguf(&content, &mut file, Architecture::Gemma3, &Device::Cpu)
+        .expect("loads");
+    let window = model.config().sliding_window.expect("gemma3 slides").window;
+    let prompt: Vec<u32> = (0..window as u32 + 48).map(|i| 1000 + 37 * i).collect();
+    let (head, steps) = prompt.split_at(prompt.len() - 20);
+    let batched = model
+        .forward(&prompt, &mut KvCache::default(), steps.len())
+        .expect("batched")
+        .to_vec2::<f32>()
+        .expect("rows");
+    let mut cache = KvCache::default();
+    model.forward(head, &mut cache, 1).expect("head");
+    for (step, id) in steps.iter().enumerate() {
+        let ours = model
+            .forward(&[*id], &mut cache, 1)
+            .expect("step")
+            .squeeze(0)
+            .expect("row")
+            .to_vec1::<f32>()
+            .expect("f32");
+        let theirs = &batched[step];
+        let scale = theirs.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let difference = ours
+            .iter()
+            .zip(theirs)
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            difference < 1e-3 * scale,
+            "position {}: {difference} of {scale}",
+            head.len() + step
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

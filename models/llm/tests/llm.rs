@@ -117,12 +117,12 @@ fn bad_files_are_clear_errors() {
     );
 }
 
-/// candle 0.11 quantizes activations row by row and takes different kernels for one-token and
-/// many-token steps, so a cached prefix (or token-by-token decoding) is not bit-identical to one
-/// pass over the whole prompt (as was assumed before measuring): measured 0.57 of logits up to 33. The
-/// test bounds that noise and checks that the cache is reusable.
+/// On Q8_0 weights (`Llm::load`) every product is computed row by row and the attention in
+/// the same order however the prompt is fed, so a cached prefix and token-by-token decoding
+/// give exactly the whole prompt's logits. (With candle 0.11's kernels for one-token and
+/// many-token steps and its batched attention they differed by 0.57 of logits up to 33.)
 #[test]
-fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {
+fn a_cached_prefix_answers_exactly_like_the_whole_prompt() {
     let llm = Llm::load(&model_path()).expect("loads");
     let template = llm.template();
     let full = template
@@ -158,8 +158,8 @@ fn a_cached_prefix_answers_like_the_whole_prompt_within_quantization_noise() {
         diff(&direct, &cached),
         diff(&direct, &stepwise)
     );
-    assert!(diff(&direct, &cached) < 0.05 * scale);
-    assert!(diff(&direct, &stepwise) < 0.05 * scale);
+    assert_eq!(diff(&direct, &cached), 0.0);
+    assert_eq!(diff(&direct, &stepwise), 0.0);
     let argmax = |v: &[f32]| {
         v.iter()
             .enumerate()

@@ -69,7 +69,7 @@ pub struct BenchEmbedderArgs {
 
 #[derive(Args, Debug)]
 pub struct BenchLlmArgs {
-    /// A llama or qwen2 GGUF (default: the fetched SmolLM2-135M-Instruct).
+    /// A llama, qwen2 or gemma3 GGUF (default: the fetched SmolLM2-135M-Instruct).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Tokens decoded greedily after each prompt.

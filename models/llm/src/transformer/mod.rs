@@ -8,29 +8,77 @@
 //! draft is a view. A forward returns the logits of as many trailing positions as asked, which
 //! is what checking a drafted continuation in one pass needs.
 
-use candle_core::quantized::{QMatMul, gguf_file};
+use candle_core::quantized::{GgmlDType, QMatMul, QTensor, gguf_file};
 use candle_core::{D, DType, Device, Module, Result, Tensor};
 
 mod config;
+mod int8;
+mod kv;
 
 pub use config::{Architecture, ModelConfig, SlidingWindow};
+use int8::Int8Matrix;
+pub use kv::KvCache;
+
+/// The start of an output buffer that the pool's threads write at disjoint places.
+#[derive(Clone, Copy)]
+struct SharedOut(*mut f32);
+
+impl SharedOut {
+    fn new(out: &mut [f32]) -> Self {
+        SharedOut(out.as_mut_ptr())
+    }
+
+    /// # Safety
+    /// `offset` within the buffer, which outlives every use; no two threads write one place.
+    unsafe fn at(self, offset: usize) -> *mut f32 {
+        unsafe { self.0.add(offset) }
+    }
+}
+// SAFETY: the users write disjoint places (see `at`).
+unsafe impl Sync for SharedOut {}
+unsafe impl Send for SharedOut {}
+
+/// A weight matrix on the kernel that multiplies its format fastest here: Q8_0 on ours
+/// (`int8`), every other format on candle's.
+enum Linear {
+    Candle(QMatMul),
+    Int8(Int8Matrix),
+}
+
+impl Linear {
+    fn new(tensor: QTensor) -> Result<Self> {
+        if tensor.dtype() == GgmlDType::Q8_0
+            && let Some(matrix) = Int8Matrix::from_qtensor(&tensor)?
+        {
+            return Ok(Linear::Int8(matrix));
+        }
+        Ok(Linear::Candle(QMatMul::from_qtensor(tensor)?))
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        match self {
+            Linear::Candle(matrix) => matrix.forward(x),
+            Linear::Int8(matrix) => matrix.forward(x),
+        }
+    }
+}
 
 struct Layer {
     attn_norm: Tensor,
-    wq: QMatMul,
-    wk: QMatMul,
-    wv: QMatMul,
+    wq: Linear,
+    wk: Linear,
+    wv: Linear,
     /// Biases of q, k and v (Qwen2's).
     qkv_bias: Option<(Tensor, Tensor, Tensor)>,
     /// Gemma 3's per-head norms of q and k.
     qk_norm: Option<(Tensor, Tensor)>,
-    wo: QMatMul,
+    wo: Linear,
     /// Gemma 3's norms of the attention's and the feed-forward's outputs.
     post_norms: Option<(Tensor, Tensor)>,
     ffn_norm: Tensor,
-    w_gate: QMatMul,
-    w_up: QMatMul,
-    w_down: QMatMul,
+    w_gate: Linear,
+    w_up: Linear,
+    w_down: Linear,
 }
 
 impl Layer {
@@ -43,9 +91,8 @@ impl Layer {
         device: &Device,
     ) -> Result<Self> {
         let mut tensor = |name: &str| content.tensor(reader, &format!("blk.{i}.{name}"), device);
-        let mut matrix = |part: &str| -> Result<QMatMul> {
-            QMatMul::from_qtensor(tensor(&format!("{part}.weight"))?)
-        };
+        let mut matrix =
+            |part: &str| -> Result<Linear> { Linear::new(tensor(&format!("{part}.weight"))?) };
         let (wq, wk, wv, wo) = (
             matrix("attn_q")?,
             matrix("attn_k")?,
@@ -99,43 +146,12 @@ pub struct Transformer {
     embedding: Tensor,
     layers: Vec<Layer>,
     norm: Tensor,
-    output: QMatMul,
+    output: Linear,
     /// Rotary tables `(cos, sin)` of the global layers and, with a sliding window, of the
     /// sliding ones.
     rotary: (Tensor, Tensor),
     sliding_rotary: Option<(Tensor, Tensor)>,
     device: Device,
-}
-
-/// Keys and values of every position fed so far, per layer: `(1, kv_heads, len, head_width)`.
-#[derive(Clone, Default)]
-pub struct KvCache {
-    layers: Vec<(Tensor, Tensor)>,
-    len: usize,
-}
-
-impl KvCache {
-    /// Positions held.
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// Forgets every position from `len` on (a rejected draft).
-    pub fn truncate(&mut self, len: usize) -> Result<()> {
-        if len >= self.len {
-            return Ok(());
-        }
-        for (k, v) in &mut self.layers {
-            *k = k.narrow(2, 0, len)?;
-            *v = v.narrow(2, 0, len)?;
-        }
-        self.len = len;
-        Ok(())
-    }
 }
 
 impl Transformer {
@@ -153,9 +169,9 @@ impl Transformer {
         let embedding = embedding_q.dequantize(device)?;
         let norm = tensor("output_norm.weight")?.dequantize(device)?;
         let output = match tensor("output.weight") {
-            Ok(t) => QMatMul::from_qtensor(t)?,
+            Ok(t) => Linear::new(t)?,
             // Tied embeddings (SmolLM2, small Qwen2).
-            Err(_) => QMatMul::from_qtensor(embedding_q)?,
+            Err(_) => Linear::new(embedding_q)?,
         };
         // Llama 3.1's rope scaling, as llama.cpp's converter stores it: one divisor per
         // rotary frequency.
@@ -214,7 +230,11 @@ impl Transformer {
         logit_positions: usize,
     ) -> Result<Tensor> {
         let seq = ids.len();
-        let start = cache.len;
+        if cache.layers() != self.layers.len() {
+            // A cache another model wrote (or a fresh one).
+            cache.clear();
+        }
+        let start = cache.len();
         if seq == 0 || logit_positions == 0 || logit_positions > seq {
             candle_core::bail!("forward of {seq} tokens asked for {logit_positions} logit rows");
         }
@@ -225,9 +245,26 @@ impl Transformer {
                 self.config.context
             );
         }
+        let x = match self.layers_forward(ids, cache) {
+            Ok(x) => x,
+            Err(e) => {
+                // Layers fed before the failure hold positions the others lack.
+                cache.cut_layers(start);
+                return Err(e);
+            }
+        };
+        cache.advance(seq);
+        let last = x.narrow(1, seq - logit_positions, logit_positions)?;
+        let last = candle_nn::ops::rms_norm(&last, &self.norm, self.config.rms_eps)?;
+        self.output.forward(&last)?.squeeze(0)
+    }
+
+    /// Every block over `ids` after what `cache` holds, appending each block's keys and
+    /// values to it: the last block's output `(1, seq, width)`.
+    fn layers_forward(&self, ids: &[u32], cache: &mut KvCache) -> Result<Tensor> {
+        let (seq, start) = (ids.len(), cache.len());
         let input = Tensor::new(ids, &self.device)?;
         let mut x = self.embedding.embedding(&input)?.unsqueeze(0)?;
-        let (mask, sliding_mask) = self.masks(seq, start)?;
         let narrow = |(cos, sin): &(Tensor, Tensor)| -> Result<(Tensor, Tensor)> {
             Ok((cos.narrow(0, start, seq)?, sin.narrow(0, start, seq)?))
         };
@@ -236,24 +273,20 @@ impl Transformer {
             Some(tables) => Some(narrow(tables)?),
             None => None,
         };
-        let sliding = self.config.sliding_window;
-        if cache.layers.len() != self.layers.len() {
-            cache.layers.clear();
-        }
         let eps = self.config.rms_eps;
         for (i, layer) in self.layers.iter().enumerate() {
-            let (layer_mask, (cos, sin)) = match (sliding, &sliding_rotary) {
-                (Some(s), Some(tables)) if s.is_sliding(i) => (sliding_mask.as_ref(), tables),
-                _ => (mask.as_ref(), &rotary),
+            let sliding = self.config.sliding_window.filter(|s| s.is_sliding(i));
+            let rotary = match (sliding, &sliding_rotary) {
+                (Some(_), Some(tables)) => tables,
+                _ => &rotary,
             };
             let h = candle_nn::ops::rms_norm(&x, &layer.attn_norm, eps)?;
-            let past = cache.layers.get(i);
-            let (mut attn, k, v) = self.attention(layer, &h, past, layer_mask, cos, sin)?;
-            if i < cache.layers.len() {
-                cache.layers[i] = (k, v);
-            } else {
-                cache.layers.push((k, v));
-            }
+            let seen = Seen {
+                cache: &mut *cache,
+                layer: i,
+                window: sliding.map(|s| s.window),
+            };
+            let mut attn = self.attention(layer, &h, seen, rotary)?;
             if let Some((after_attention, _)) = &layer.post_norms {
                 attn = candle_nn::ops::rms_norm(&attn, after_attention, eps)?;
             }
@@ -273,40 +306,19 @@ impl Transformer {
             }
             x = (x + ffn)?;
         }
-        cache.len = start + seq;
-        let last = x.narrow(1, seq - logit_positions, logit_positions)?;
-        let last = candle_nn::ops::rms_norm(&last, &self.norm, self.config.rms_eps)?;
-        self.output.forward(&last)?.squeeze(0)
-    }
-
-    /// The masks of `seq` new positions after `start`: the global layers' (none for one
-    /// position) and the sliding layers', which also hide what is older than the window.
-    fn masks(&self, seq: usize, start: usize) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let mask = if seq > 1 {
-            Some(attention_mask(seq, start, None, &self.device)?)
-        } else {
-            None
-        };
-        let sliding_mask = match self.config.sliding_window {
-            Some(s) if start + seq > s.window => {
-                Some(attention_mask(seq, start, Some(s.window), &self.device)?)
-            }
-            _ => mask.clone(),
-        };
-        Ok((mask, sliding_mask))
+        Ok(x)
     }
 
     fn attention(
         &self,
         layer: &Layer,
         h: &Tensor,
-        past: Option<&(Tensor, Tensor)>,
-        mask: Option<&Tensor>,
-        cos: &Tensor,
-        sin: &Tensor,
-    ) -> Result<(Tensor, Tensor, Tensor)> {
+        seen: Seen<'_>,
+        (cos, sin): &(Tensor, Tensor),
+    ) -> Result<Tensor> {
         let c = &self.config;
         let (_, seq, _) = h.dims3()?;
+        let start = seen.cache.len();
         let split = |t: Tensor, heads: usize| -> Result<Tensor> {
             t.reshape((1, seq, heads, c.head_width))?
                 .transpose(1, 2)?
@@ -340,26 +352,30 @@ impl Transformer {
         };
         let q = rotate(&q, cos, sin)?;
         let k = rotate(&k, cos, sin)?;
-        let (k, v) = match past {
-            Some((pk, pv)) if pk.dim(2)? > 0 => {
-                (Tensor::cat(&[pk, &k], 2)?, Tensor::cat(&[pv, &v], 2)?)
-            }
-            _ => (k, v),
+        let flat = |t: &Tensor| -> Result<Vec<f32>> { t.flatten_all()?.to_vec1::<f32>() };
+        // (1, kv_heads, seq, head_width): each KV head's new positions in a row.
+        seen.cache
+            .append(seen.layer, &flat(&k)?, &flat(&v)?, c.kv_heads, c.head_width);
+        let view = seen.cache.view(seen.layer);
+        let heads = kv::Heads {
+            heads: c.heads,
+            kv_heads: c.kv_heads,
+            head_width: c.head_width,
+            scale: c.attention_scale as f32,
+            window: seen.window,
         };
-        let group = c.heads / c.kv_heads;
-        let kr = candle_transformers::utils::repeat_kv(k.clone(), group)?;
-        let vr = candle_transformers::utils::repeat_kv(v.clone(), group)?;
-        let mut att = (q.matmul(&kr.t()?)? * c.attention_scale)?;
-        if let Some(mask) = mask {
-            att = att.broadcast_add(mask)?;
-        }
-        let att = candle_nn::ops::softmax_last_dim(&att)?;
-        let y = att.matmul(&vr.contiguous()?)?;
-        let y = y
-            .transpose(1, 2)?
-            .reshape((1, seq, c.heads * c.head_width))?;
-        Ok((layer.wo.forward(&y)?, k, v))
+        let y = kv::attend(view, &flat(&q)?, start, heads);
+        let y = Tensor::from_vec(y, (1, seq, c.heads * c.head_width), &self.device)?;
+        layer.wo.forward(&y)
     }
+}
+
+/// What one layer's attention sees: the cache (which it extends) and, for a sliding layer,
+/// its window.
+struct Seen<'a> {
+    cache: &'a mut KvCache,
+    layer: usize,
+    window: Option<usize>,
 }
 
 /// `(cos, sin)` for every position: rotary base `base`, positions divided by
@@ -391,31 +407,6 @@ fn rotary_tables(
         .reshape((config.context, 1))?;
     let angles = positions.matmul(&inverse)?;
     Ok((angles.cos()?, angles.sin()?))
-}
-
-/// Additive mask `(seq, start + seq)`: position `start + i` sees keys up to itself, and
-/// with a `window` only the last `window` of them.
-fn attention_mask(
-    seq: usize,
-    start: usize,
-    window: Option<usize>,
-    device: &Device,
-) -> Result<Tensor> {
-    let keys = start + seq;
-    let values: Vec<f32> = (0..seq)
-        .flat_map(|i| {
-            let query = start + i;
-            (0..keys).map(move |j| {
-                let too_old = window.is_some_and(|w| query - j.min(query) >= w);
-                if j > query || too_old {
-                    f32::NEG_INFINITY
-                } else {
-                    0.0
-                }
-            })
-        })
-        .collect();
-    Tensor::from_vec(values, (seq, keys), device)
 }
 
 /// Index of the largest value of each row of `(rows, vocab)` logits.
