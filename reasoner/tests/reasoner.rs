@@ -158,18 +158,17 @@ fn deployment_verdicts_are_well_formed_and_reuse_the_message() {
 }
 
 /// Checking earlier messages as drafts changes how many passes a message takes, not what it
-/// says. Run in f32: a drafted token is checked in a batched pass, and candle's Q8_0 kernels
-/// give logits up to about one unit apart between a batched pass and a one-token step (both
-/// as far from the f32 model), so with Q8_0 a near-tie may fall the other way; in f32 the two
-/// agree to 1e-4.
+/// says. On Q8_0, the deployed format: a drafted token is checked in a batched pass, and the
+/// int8 kernel and the attention compute a batched pass and one-token steps in the same
+/// order, so even a near-tie falls the same way.
 #[test]
 fn drafted_messages_are_the_messages_greedy_decoding_writes() {
     let config = |draft_messages| ReasonerConfig {
         draft_messages,
         ..ReasonerConfig::default()
     };
-    let mut drafted = reasoner_with(config(true), WeightFormat::F32);
-    let mut plain = reasoner_with(config(false), WeightFormat::F32);
+    let mut drafted = reasoner_with(config(true), WeightFormat::Q8_0);
+    let mut plain = reasoner_with(config(false), WeightFormat::Q8_0);
     let (mut passes_drafted, mut passes_plain) = (0, 0);
     for case in cases().iter().take(12) {
         let a = verdict_on(&mut drafted, case, None);

@@ -52,15 +52,16 @@ pub enum LlmError {
 pub enum WeightFormat {
     /// As the file stores them.
     AsShipped,
-    /// Q4_1 (and other 4/5-bit block formats without a fast kernel in candle 0.11) re-quantized
-    /// to Q8_0 at load, which candle runs with SIMD.
+    /// Every matrix re-quantized to Q8_0 at load (from any block format, f16 or bf16), so
+    /// all of them run on the int8 kernel (`transformer/int8.rs`).
     Q8_0,
     /// Every matrix expanded to f32 at load: batched prefill runs on candle's f32 GEMM, which
     /// on some CPUs is several times faster than its Q8_0 kernel (four times as much memory).
     F32,
 }
 
-/// Re-quantizes slow block formats to Q8_0, writing a new GGUF image in memory.
+/// Writes every quantized or half-precision tensor in `target` (Q8_0 or f32), as a new GGUF
+/// image in memory.
 fn requantize(
     content: &gguf_file::Content,
     file: &mut std::fs::File,
@@ -78,13 +79,8 @@ fn requantize(
     let mut tensors: Vec<(String, QTensor)> = Vec::with_capacity(names.len());
     for name in names {
         let q = content.tensor(file, name, &device).map_err(bad)?;
-        let convert = match target {
-            GgmlDType::F32 => q.dtype() != GgmlDType::F32,
-            _ => matches!(
-                q.dtype(),
-                GgmlDType::Q4_1 | GgmlDType::Q4_0 | GgmlDType::Q5_0 | GgmlDType::Q5_1
-            ),
-        };
+        // Vectors (norms, biases) are f32 in every GGUF and stay so.
+        let convert = q.dtype() != target && q.dtype() != GgmlDType::F32;
         let fits = target == GgmlDType::F32 || q.shape().dims().last().is_some_and(|d| d % 32 == 0);
         let q = if convert && fits {
             QTensor::quantize(&q.dequantize(&device).map_err(bad)?, target).map_err(bad)?

@@ -114,17 +114,17 @@ fn gemma3_270m_loads_renders_gemma_turns_and_decodes() {
     eprintln!("Gemma 3 270M says {text:?}");
 }
 
-/// A decode step attends in loops over the cache (in chunks merged after, sliding layers
-/// cut at their window), a long prompt through batched matrix products with masks: past the
-/// window of 512 both give the same logits. On f32 weights, whose products are the same for
-/// one row or many: candle 0.11.1 quantizes the activations of one row for its Q6_K kernel
-/// and those of a batch for its repacked tiles differently, which alone moves the logits of
-/// the shipped Q4_K_M file by a few per cent.
+/// Decode steps past the window of 512 (positions split between a shared prefix and the
+/// steps' own, chunks partly outside the window) give exactly the logits of the whole prompt
+/// in one pass, on Q8_0 weights (every matrix on the int8 kernel, products row by row). On the
+/// shipped Q4_K_M file they would not: candle 0.11.1 quantizes the activations of one row for
+/// its Q6_K kernel and those of a batch for its repacked tiles differently, which alone moves
+/// the logits by a few per cent.
 #[test]
-fn gemma3_decode_steps_past_the_window_equal_the_batched_pass() {
+fn gemma3_decode_steps_past_the_window_equal_the_whole_prompt() {
     let dir = common::scratch("gemma3-steps");
-    let requantized = dir.join("gemma-3-270m-f32.gguf");
-    llm::write_in_format(&model_path(), llm::WeightFormat::F32, &requantized).expect("writes");
+    let requantized = dir.join("gemma-3-270m-q8_0.gguf");
+    llm::write_in_format(&model_path(), llm::WeightFormat::Q8_0, &requantized).expect("writes");
     let mut file = std::fs::File::open(&requantized).expect("model");
     let content = gguf_file::Content::read(&mut file).expect("header");
     let model = Transformer::from_gguf(&content, &mut file, Architecture::Gemma3, &Device::Cpu)
@@ -137,8 +137,10 @@ fn gemma3_decode_steps_past_the_window_equal_the_batched_pass() {
         .expect("batched")
         .to_vec2::<f32>()
         .expect("rows");
-    let mut cache = KvCache::default();
-    model.forward(head, &mut cache, 1).expect("head");
+    let mut prefix = KvCache::default();
+    model.forward(head, &mut prefix, 1).expect("head");
+    prefix.share();
+    let mut cache = prefix.clone();
     for (step, id) in steps.iter().enumerate() {
         let ours = model
             .forward(&[*id], &mut cache, 1)

@@ -283,8 +283,8 @@ fn the_forward_pass_matches_candles_llama() {
 fn drafted_generation_writes_what_greedy_decoding_writes() {
     use llm::Stop;
     let llm = Llm::load(&model_path()).expect("loads");
-    // A confident continuation: drafting must not depend on near-ties between tokens, which
-    // batched and one-token passes may break differently (their sums run in different orders).
+    // On Q8_0 a batched pass and one-token steps compute the same numbers, so this would hold
+    // on near-ties too; a confident continuation keeps the test about drafting.
     let cache = llm
         .cache_prefix(
             &llm.template()

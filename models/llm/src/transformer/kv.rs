@@ -81,7 +81,7 @@ impl KvCache {
 
     /// Makes every position held shared, so clones of this cache (the conversations that
     /// continue a cached prefix) copy none of them.
-    pub(crate) fn share(&mut self) {
+    pub fn share(&mut self) {
         for head in self.layers.iter_mut().flatten() {
             if head.own.keys.is_empty() {
                 continue;
