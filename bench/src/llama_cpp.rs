@@ -169,7 +169,7 @@ fn side_by_side_rows(
     })?;
     writeln!(
         out,
-        "ours (candle 0.11.1) and llama.cpp on the same files, {} threads, {}-token prompt (median of {}), {} greedy tokens (best of {})",
+        "ours (models/llm: its int8 kernel and attention, candle 0.11.1 for the rest) and llama.cpp on the same files, {} threads, {}-token prompt (median of {}), {} greedy tokens (best of {})",
         options.threads,
         prompt.len(),
         options.repeats,
