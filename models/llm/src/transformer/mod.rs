@@ -409,6 +409,20 @@ fn rotary_tables(
     Ok((angles.cos()?, angles.sin()?))
 }
 
+/// `n` values in [-1, 1) from a fixed seed (the kernels' tests).
+#[cfg(test)]
+fn pseudo_random(n: usize, seed: u64) -> Vec<f32> {
+    let mut state = seed;
+    (0..n)
+        .map(|_| {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
 /// Index of the largest value of each row of `(rows, vocab)` logits.
 pub fn argmax_rows(logits: &Tensor) -> Result<Vec<u32>> {
     logits.argmax(D::Minus1)?.to_vec1::<u32>()
