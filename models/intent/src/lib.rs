@@ -11,6 +11,9 @@
 mod corpus;
 mod heard;
 mod roles;
+mod spelling;
+
+pub(crate) use spelling::words;
 mod understanding;
 
 pub use corpus::{LabelledPhrase, parse_corpus};
@@ -184,47 +187,6 @@ pub struct IntentModel {
     /// reading the training split's misses, never the held-out split's).
     #[serde(skip)]
     pub cross_validated_answers: Vec<InstructionIntent>,
-}
-
-/// Lower-case words with contractions spelt out ("I'm" -> "i am", "won't" -> "will not").
-pub(crate) fn words(text: &str) -> Vec<String> {
-    let lower = text.to_lowercase().replace(['\u{2019}', '`'], "'");
-    let mut out = Vec::new();
-    for raw in lower.split(|c: char| !(c.is_alphanumeric() || c == '\'')) {
-        let w = raw.trim_matches('\'');
-        if w.is_empty() {
-            continue;
-        }
-        let expanded: &[&str] = match w {
-            "won't" => &["will", "not"],
-            "can't" => &["can", "not"],
-            "i'm" => &["i", "am"],
-            _ => &[],
-        };
-        if !expanded.is_empty() {
-            out.extend(expanded.iter().map(|s| s.to_string()));
-        } else if let Some(stem) = w.strip_suffix("n't") {
-            out.push(stem.to_string());
-            out.push("not".into());
-        } else if let Some((stem, tail)) = w.split_once('\'') {
-            out.push(stem.to_string());
-            out.push(
-                match tail {
-                    "ll" => "will",
-                    "m" => "am",
-                    "re" => "are",
-                    "ve" => "have",
-                    "d" => "would",
-                    "s" => "is",
-                    other => other,
-                }
-                .to_string(),
-            );
-        } else {
-            out.push(w.to_string());
-        }
-    }
-    out
 }
 
 fn fnv1a(text: &str) -> u64 {

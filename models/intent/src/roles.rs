@@ -78,7 +78,7 @@ fn party(word: &str) -> Option<Party> {
 
 // Kept whole: two vocabulary lists, one word a line; splitting them would only scatter the lists.
 /// A word of going (Some(true)) or of waiting (Some(false)).
-fn motion(word: &str) -> Option<bool> {
+pub(crate) fn motion(word: &str) -> Option<bool> {
     const GOING: &[&str] = &[
         "go",
         "goes",

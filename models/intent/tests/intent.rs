@@ -82,8 +82,8 @@ fn the_model_reads_held_out_paraphrases_far_better_than_the_nearest_reference_se
             model.read(&embedder, &p.text).expect("reads").intent,
         );
     }
-    // Measured 98.0 % on 198 held-out phrases (docs/INSTRUCTIONS.md); the nearest reference
-    // sentence gets 36 %. The issue asks for 95 %.
+    // Measured 95.7 % on 230 held-out phrases, 3 reversed (docs/INSTRUCTIONS.md; 98.0 % on
+    // the 198 before the colloquial batch); the nearest reference sentence gets 34 %.
     assert!(
         score.accuracy() >= 0.95,
         "held-out accuracy {:.3}",
