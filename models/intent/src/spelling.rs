@@ -1,8 +1,8 @@
 //! The words of a phrase as the role reader and the word n-grams read them: lower case,
-//! contractions spelt out, and informal spellings too, so both see the words they know: text-speak ("u", "ur", "thru", "pls", "w8"), words run
-//! together ("gonna", "lemme", "goahead"), apostrophes left out ("im", "dont", "ill"), slang
-//! for yes, no, sorry and thanks, and a dropped final g on a word of going or waiting
-//! ("goin", "comin", "stoppin").
+//! contractions spelt out, and informal spellings too, so both see the words they know:
+//! text-speak ("u", "ur", "thru", "pls", "w8"), words run together ("gonna", "lemme",
+//! "goahead"), apostrophes left out ("im", "dont", "ill"), slang for yes, no, sorry and
+//! thanks, and a dropped final g on a word of going or waiting ("goin", "comin", "stoppin").
 
 /// Lower-case words with contractions and informal spellings spelt out ("I'm" -> "i am",
 /// "won't" -> "will not", "ur" -> "your").
