@@ -55,8 +55,8 @@ pub enum WeightFormat {
     /// Every matrix re-quantized to Q8_0 at load (from any block format, f16 or bf16), so
     /// all of them run on the int8 kernel (`transformer/int8.rs`).
     Q8_0,
-    /// Every matrix expanded to f32 at load: batched prefill runs on candle's f32 GEMM, which
-    /// on some CPUs is several times faster than its Q8_0 kernel (four times as much memory).
+    /// Every matrix expanded to f32 at load: batched prefill runs on candle's f32 GEMM, on
+    /// some CPUs faster than the int8 kernel (four times as much memory, slower to decode).
     F32,
 }
 

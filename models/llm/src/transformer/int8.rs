@@ -8,7 +8,7 @@
 //! is the same integer arithmetic with the scales at hand.
 
 use candle_core::quantized::{GgmlDType, QTensor};
-use candle_core::{Device, Result, Tensor};
+use candle_core::{Result, Tensor};
 
 /// Values per block, each block with its own scale (GGML's `QK8_0`).
 pub const BLOCK: usize = 32;
@@ -34,43 +34,33 @@ struct QuantizedRows {
 }
 
 impl Int8Matrix {
-    /// The matrix of a 2-D GGUF tensor whose rows are whole blocks; `None` where they are
-    /// not (the caller keeps candle's kernel for it). Q8_0 values are taken as stored
-    /// (-128, which the sign trick below cannot negate, clamped to -127: llama.cpp's
-    /// quantizer never writes it); other formats are expanded and quantized the Q8_0 way.
+    /// The matrix of a 2-D Q8_0 GGUF tensor whose rows are whole blocks; `None` for any other
+    /// (the caller keeps candle's kernel for it). The values are taken as stored (-128, which
+    /// the sign trick below cannot negate, clamped to -127: llama.cpp's quantizer never
+    /// writes it).
     pub fn from_qtensor(tensor: &QTensor) -> Result<Option<Self>> {
         let (outputs, inputs) = match tensor.shape().dims() {
             [outputs, inputs] => (*outputs, *inputs),
             _ => return Ok(None),
         };
-        if inputs % BLOCK != 0 {
+        if tensor.dtype() != GgmlDType::Q8_0 || inputs % BLOCK != 0 {
             return Ok(None);
         }
         let blocks = outputs * inputs / BLOCK;
-        let (quants, scales) = if tensor.dtype() == GgmlDType::Q8_0 {
-            let data = tensor.data()?;
-            if data.len() != blocks * Q8_0_BLOCK_BYTES {
-                candle_core::bail!(
-                    "a Q8_0 tensor of {outputs}x{inputs} holds {} bytes, not {}",
-                    data.len(),
-                    blocks * Q8_0_BLOCK_BYTES
-                );
-            }
-            let mut quants = Vec::with_capacity(outputs * inputs);
-            let mut scales = Vec::with_capacity(blocks);
-            for block in data.chunks_exact(Q8_0_BLOCK_BYTES) {
-                scales.push(half::f16::from_le_bytes([block[0], block[1]]).to_f32());
-                quants.extend(block[2..].iter().map(|&b| (b as i8).max(-127)));
-            }
-            (quants, scales)
-        } else {
-            let values = tensor
-                .dequantize(&Device::Cpu)?
-                .flatten_all()?
-                .to_vec1::<f32>()?;
-            let rows = quantize_rows(&values, outputs, inputs);
-            (rows.quants, rows.scales)
-        };
+        let data = tensor.data()?;
+        if data.len() != blocks * Q8_0_BLOCK_BYTES {
+            candle_core::bail!(
+                "a Q8_0 tensor of {outputs}x{inputs} holds {} bytes, not {}",
+                data.len(),
+                blocks * Q8_0_BLOCK_BYTES
+            );
+        }
+        let mut quants = Vec::with_capacity(outputs * inputs);
+        let mut scales = Vec::with_capacity(blocks);
+        for block in data.chunks_exact(Q8_0_BLOCK_BYTES) {
+            scales.push(half::f16::from_le_bytes([block[0], block[1]]).to_f32());
+            quants.extend(block[2..].iter().map(|&b| (b as i8).max(-127)));
+        }
         Ok(Some(Self {
             outputs,
             inputs,
@@ -229,7 +219,7 @@ impl Kernel {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
+pub(super) mod avx2 {
     use super::{BLOCK, WeightRow};
     use std::arch::x86_64::*;
 
@@ -256,8 +246,9 @@ mod avx2 {
         sums.map(|v| horizontal_sum(v))
     }
 
+    /// The sum of the eight lanes.
     #[target_feature(enable = "avx2,fma")]
-    fn horizontal_sum(v: __m256) -> f32 {
+    pub(crate) fn horizontal_sum(v: __m256) -> f32 {
         let halves = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
         let pairs = _mm_add_ps(halves, _mm_movehl_ps(halves, halves));
         _mm_cvtss_f32(_mm_add_ss(pairs, _mm_movehdup_ps(pairs)))
@@ -268,6 +259,7 @@ mod avx2 {
 mod tests {
     use super::*;
     use crate::transformer::pseudo_random;
+    use candle_core::Device;
 
     #[test]
     fn every_kernel_computes_the_portable_dot_products() {

@@ -402,10 +402,7 @@ unsafe fn avx2_dot(a: &[f32], b: &[f32]) -> f32 {
         _mm256_add_ps(sums[0], sums[1]),
         _mm256_add_ps(sums[2], sums[3]),
     );
-    let halves = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
-    let pairs = _mm_add_ps(halves, _mm_movehl_ps(halves, halves));
-    let total = _mm_cvtss_f32(_mm_add_ss(pairs, _mm_movehdup_ps(pairs)));
-    total
+    super::int8::avx2::horizontal_sum(v)
         + a[i..n]
             .iter()
             .zip(&b[i..n])

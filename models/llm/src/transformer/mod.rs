@@ -3,12 +3,12 @@
 //!
 //! candle's quantized models keep each layer's cache inside the model and return the logits
 //! of the last position only. Here the weights are immutable (one copy, shared by every
-//! conversation) and a [`KvCache`] is a value: forking a conversation after a cached prompt
-//! prefix is a clone of a few reference-counted tensors, rolling it back after a rejected
-//! draft is a view. A forward returns the logits of as many trailing positions as asked, which
+//! conversation) and a [`KvCache`] is a value: forking a conversation after a shared prompt
+//! prefix copies only what it adds, rolling it back after a rejected draft is a truncation
+//! (`kv.rs`). A forward returns the logits of as many trailing positions as asked, which
 //! is what checking a drafted continuation in one pass needs.
 
-use candle_core::quantized::{GgmlDType, QMatMul, QTensor, gguf_file};
+use candle_core::quantized::{QMatMul, QTensor, gguf_file};
 use candle_core::{D, DType, Device, Module, Result, Tensor};
 
 mod config;
@@ -47,9 +47,7 @@ enum Linear {
 
 impl Linear {
     fn new(tensor: QTensor) -> Result<Self> {
-        if tensor.dtype() == GgmlDType::Q8_0
-            && let Some(matrix) = Int8Matrix::from_qtensor(&tensor)?
-        {
+        if let Some(matrix) = Int8Matrix::from_qtensor(&tensor)? {
             return Ok(Linear::Int8(matrix));
         }
         Ok(Linear::Candle(QMatMul::from_qtensor(tensor)?))
