@@ -95,6 +95,31 @@ pub fn best_outcome(outcomes: &[ReplayOutcome]) -> Option<&ReplayOutcome> {
     Some(best)
 }
 
+/// What a decision's replays teach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Lesson<'o> {
+    /// The best outcome (the original's on a tie), better than at least one other.
+    Best(&'o ReplayOutcome),
+    /// Every action ended alike (equally safe, the same exit or none): the decision did not
+    /// decide the episode, so its record stays an ordinary one, outranking nothing.
+    NoDifference,
+    /// Every action collided: the mistake came earlier and nothing taken here is worth
+    /// remembering (kept, a FASTER into the collision would be a reflected record).
+    NoSafeAction,
+}
+
+/// The lesson of `outcomes` (the original action's first); `None` when there are none.
+pub fn lesson_of(outcomes: &[ReplayOutcome]) -> Option<Lesson<'_>> {
+    let best = best_outcome(outcomes)?;
+    if best.collision {
+        return Some(Lesson::NoSafeAction);
+    }
+    if outcomes.iter().all(|o| !best.is_better_than(o)) {
+        return Some(Lesson::NoDifference);
+    }
+    Some(Lesson::Best(best))
+}
+
 /// The actions to replay in place of `original`.
 pub fn alternatives(original: MetaAction) -> impl Iterator<Item = MetaAction> {
     MetaAction::ALL
@@ -144,7 +169,7 @@ mod tests {
             best_outcome(&[same, tie, quicker]).map(|o| o.action),
             Some(MetaAction::Faster)
         );
-        // Two stalls: the one that got farther.
+        // Two stalls: getting farther before stalling is no better, the original stays.
         let short = outcome(MetaAction::Slower, false, 0, None);
         let farther = ReplayOutcome {
             progress_m: 130.0,
@@ -152,8 +177,49 @@ mod tests {
         };
         assert_eq!(
             best_outcome(&[short, farther]).map(|o| o.action),
-            Some(MetaAction::Faster)
+            Some(MetaAction::Slower)
         );
+    }
+
+    #[test]
+    fn a_decision_that_changed_nothing_or_could_not_avoid_a_collision_teaches_nothing() {
+        let stalled = |a, progress_m| ReplayOutcome {
+            progress_m,
+            ..outcome(a, false, 0, None)
+        };
+        let all_stalled = [
+            stalled(MetaAction::Slower, 90.0),
+            stalled(MetaAction::Idle, 110.0),
+            stalled(MetaAction::Faster, 130.0),
+        ];
+        assert_eq!(lesson_of(&all_stalled), Some(Lesson::NoDifference));
+        let all_collided = [
+            outcome(MetaAction::Faster, true, 1, None),
+            outcome(MetaAction::Idle, true, 2, None),
+            outcome(MetaAction::Slower, true, 0, None),
+        ];
+        assert_eq!(lesson_of(&all_collided), Some(Lesson::NoSafeAction));
+        let saved = [
+            outcome(MetaAction::Faster, true, 1, None),
+            outcome(MetaAction::Slower, false, 0, Some(9.0)),
+            outcome(MetaAction::Idle, false, 0, None),
+        ];
+        assert_eq!(
+            lesson_of(&saved).and_then(|l| match l {
+                Lesson::Best(o) => Some(o.action),
+                _ => None,
+            }),
+            Some(MetaAction::Slower)
+        );
+        // The original kept because it is better than an alternative: still a lesson.
+        let kept = [
+            outcome(MetaAction::Slower, false, 0, Some(9.0)),
+            outcome(MetaAction::Faster, true, 1, None),
+        ];
+        assert!(
+            matches!(lesson_of(&kept), Some(Lesson::Best(o)) if o.action == MetaAction::Slower)
+        );
+        assert_eq!(lesson_of(&[]), None);
     }
 
     fn log(time_s: f64, opponent: Option<u32>, candidate: bool) -> DecisionLog {

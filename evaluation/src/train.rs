@@ -156,6 +156,8 @@ pub struct TrainTotals {
     pub reflected: u64,
     pub corrected: u64,
     pub replays: u64,
+    /// Decisions left out because every action replayed in their place collided.
+    pub unsalvageable: u64,
     /// Unreflected records removed because a reflected one contradicted them.
     pub removed: u64,
 }
@@ -417,6 +419,7 @@ fn add_episode(totals: &mut TrainTotals, episode: &EpisodeTraining) {
     totals.reflected += u64::from(episode.reflected);
     totals.corrected += u64::from(episode.corrected);
     totals.replays += u64::from(episode.replays);
+    totals.unsalvageable += u64::from(episode.dropped);
 }
 
 /// The episodes still to run, scenario by scenario interleaved: (scenario, episode).

@@ -3,7 +3,7 @@
 
 use crate::actor_reasoner::{ActorReasoner, ReasonerLatency, Variant};
 use crate::reasoner_driver::{DecisionCandidate, DecisionLog, DriverStats, ReasonerDriver};
-use crate::reflection::{self, ReflectionSettings};
+use crate::reflection::{self, Lesson, ReflectionSettings};
 use ipc_schema::{DrivingStyle, HumanPopulation, MetaAction, ScenarioKind};
 use memory_index::{Memory, Reflection, ReplayOutcome};
 use reasoner::Reasoner;
@@ -81,6 +81,36 @@ pub struct EpisodeTraining {
     pub corrected: u32,
     /// Episodes run for reflection.
     pub replays: u32,
+    /// Decisions dropped because every action replayed in their place collided.
+    pub dropped: u32,
+}
+
+impl EpisodeTraining {
+    /// Removes the candidates at `indexes` (decisions keep pointing at the ones left).
+    fn drop_candidates(&mut self, indexes: &[usize]) {
+        if indexes.is_empty() {
+            return;
+        }
+        let mut new_index = Vec::with_capacity(self.candidates.len());
+        let mut kept = 0;
+        for i in 0..self.candidates.len() {
+            new_index.push((!indexes.contains(&i)).then(|| {
+                kept += 1;
+                kept - 1
+            }));
+        }
+        let mut i = 0;
+        self.candidates.retain(|_| {
+            i += 1;
+            new_index[i - 1].is_some()
+        });
+        for d in &mut self.decisions {
+            d.candidate = d
+                .candidate
+                .and_then(|c| new_index.get(c).copied().flatten());
+        }
+        self.dropped += indexes.len() as u32;
+    }
 }
 
 /// Everything an episode needs besides the Reasoner.
@@ -204,6 +234,7 @@ impl EpisodePlan<'_> {
             reflected: 0,
             corrected: 0,
             replays: 0,
+            dropped: 0,
         };
         let progress_m = driver.av_progress_m;
         drop(driver);
@@ -230,6 +261,7 @@ impl EpisodePlan<'_> {
             &out.metrics,
             self.reflection.max_decisions,
         );
+        let mut unsalvageable = Vec::new();
         for index in revisit {
             let original = out.decisions[index].action;
             let mut outcomes = Vec::new();
@@ -243,20 +275,28 @@ impl EpisodePlan<'_> {
                 outcomes.push(self.replay(reasoner, driving, spec, index, action)?);
                 out.replays += 1;
             }
-            let Some(best) = reflection::best_outcome(&outcomes).copied() else {
+            let Some(lesson) = reflection::lesson_of(&outcomes) else {
                 continue;
             };
-            let Some(candidate) = out.decisions[index]
-                .candidate
-                .and_then(|c| out.candidates.get_mut(c))
-            else {
+            let Some(c) = out.decisions[index].candidate else {
                 continue;
             };
             out.reflected += 1;
-            out.corrected += u32::from(best.action != original);
-            candidate.record.action = best.action;
-            candidate.record.provenance.reflection = Some(Reflection { original, outcomes });
+            match lesson {
+                Lesson::Best(best) => {
+                    let best = *best;
+                    out.corrected += u32::from(best.action != original);
+                    if let Some(candidate) = out.candidates.get_mut(c) {
+                        candidate.record.action = best.action;
+                        candidate.record.provenance.reflection =
+                            Some(Reflection { original, outcomes });
+                    }
+                }
+                Lesson::NoDifference => {}
+                Lesson::NoSafeAction => unsalvageable.push(c),
+            }
         }
+        out.drop_candidates(&unsalvageable);
         Ok(())
     }
 

@@ -87,15 +87,17 @@ pub struct ReplayOutcome {
 }
 
 impl ReplayOutcome {
-    /// Safety first (collision, then dangerous interactions, then stalling), then time, then
-    /// the distance driven: the lower the key, the better the outcome.
-    pub fn rank_key(&self) -> (bool, u32, bool, f64, f64) {
+    /// Safety first (collision, then dangerous interactions, then stalling), then time: the
+    /// lower the key, the better the outcome. The distance driven is not in it: of two stalled
+    /// episodes the one that got farther is no better, and ranking by it taught FASTER in close
+    /// races (the AV drove on until the episode stalled) that the Actor then followed into
+    /// collisions.
+    pub fn rank_key(&self) -> (bool, u32, bool, f64) {
         (
             self.collision,
             self.dangerous_interactions,
             self.stalled,
             self.exit_time_s.unwrap_or(f64::INFINITY),
-            -self.progress_m,
         )
     }
 

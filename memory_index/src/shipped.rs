@@ -8,7 +8,7 @@ use std::path::Path;
 
 pub const SHIPPED_MEMORY: &[u8] = include_bytes!("../shipped/memory.jsonl.gz");
 /// SHA-256 of [`SHIPPED_MEMORY`].
-pub const SHIPPED_SHA256: &str = "fb22d2ea782139cc4a43bde2188d37b8451fcdaeb7cdf0134d05d23ab13b4a09";
+pub const SHIPPED_SHA256: &str = "314b06f915cf1caecd23a89c59ede552b9e64382f3f41a0b8656a7971081a6f2";
 /// How the shipped memory was made (docs/MEMORY.md).
 pub const SHIPPED_RECIPE: &str = "actor-reasoner train --memory M --episodes 300 --weights f32 --workers 2 \
 (seed 1: 900 episodes, every scenario and human count, both populations, the envelope, two Actor rounds, reflection; \

@@ -161,7 +161,8 @@ fn summary(
         "trained {}: {episodes} episodes in {elapsed_s:.0} s on {workers} workers ({:.2} episodes/s); \
          outcomes {success} success / {collision} collision / {deadlock} deadlock / {timeout} timeout, \
          {} with a dangerous interaction; {} records kept ({:.1} per episode), {} skipped; \
-         {} decisions reflected by {} replays, {} corrected, {} contradicted records removed",
+         {} decisions reflected by {} replays, {} corrected, {} left out (every action collided), \
+         {} contradicted records removed",
         memory.display(),
         episodes as f64 / elapsed_s.max(1e-9),
         totals.dangerous_episodes,
@@ -171,6 +172,7 @@ fn summary(
         totals.reflected,
         totals.replays,
         totals.corrected,
+        totals.unsalvageable,
         totals.removed,
     )
 }
