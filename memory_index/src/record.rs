@@ -82,7 +82,8 @@ pub struct ReplayOutcome {
     pub stalled: bool,
     /// When the AV reached its exit (`None`: it did not).
     pub exit_time_s: Option<f64>,
-    /// How far the AV drove along its route (what tells two stalled outcomes apart).
+    /// How far the AV drove along its route (recorded beside the outcome; not ranked, see
+    /// [`ReplayOutcome::rank_key`]).
     pub progress_m: f64,
 }
 
