@@ -17,7 +17,7 @@ pub use guard::{GuardConfig, GuardOverride, guard};
 
 use embedder::Embedder;
 use intent::InstructionReading;
-use ipc_schema::{DrivingStyle, HvIntent, MetaAction};
+use ipc_schema::{DrivingStyle, EmptyLayerRule, HvIntent, MetaAction};
 use memory_index::{Experience, Memory, Query, RetrievalMode, ScenarioFeatures};
 use std::time::Instant;
 
@@ -174,6 +174,12 @@ impl<'m> Actor<'m> {
         decision.retrieval_ns = Some(started.elapsed().as_nanos() as u64);
         if let Ok(r) = result {
             decision.action = r.action;
+            if r.record_id.is_none()
+                && self.memory.config().empty_rule == EmptyLayerRule::SlowerWhenNeeded
+                && guard::braking_can_wait(scene, &GuardConfig::default())
+            {
+                decision.action = MetaAction::Idle;
+            }
             decision.record_id = r.record_id;
             decision.retrieval = Some((features, r));
         }
@@ -278,6 +284,61 @@ mod tests {
             actor.experience_text,
             before.text(),
             "asked again next tick"
+        );
+    }
+
+    /// A silent memory brakes at once under the reference's rule, and only once braking can
+    /// no longer wait under `slower-when-needed`.
+    #[test]
+    fn a_silent_memory_brakes_when_the_rule_says() {
+        let scene = |av_distance_m: f64| {
+            let mut ego = VehicleState::new(100, VehicleRole::Av, "n2-straight");
+            ego.speed_mps = 8.0;
+            let mut scene = SceneFrame::new(ScenarioKind::Intersection, ego);
+            let mut hv = VehicleState::new(101, VehicleRole::Hv, "e2-straight");
+            hv.speed_mps = 8.0;
+            let mut conflict = ConflictData::none(101);
+            conflict.set_kind(ConflictKind::Crossing);
+            conflict.ego_distance_to_conflict_m = av_distance_m;
+            conflict.other_distance_to_conflict_m = av_distance_m - 10.0;
+            scene.push_other(hv, conflict).expect("room");
+            scene
+        };
+        let experience = crate::initial_experience(None, None);
+        let belief = Belief {
+            experience: &experience,
+            style: DrivingStyle::General,
+            intent: HvIntent::Unknown,
+        };
+        let decide = |rule: EmptyLayerRule, av_distance_m: f64| {
+            let memory = Memory::new(
+                4,
+                memory_index::RetrievalConfig {
+                    empty_rule: rule,
+                    ..Default::default()
+                },
+            );
+            let mut actor = Actor::new(&memory, RetrievalMode::TwoLayer);
+            actor.experience_text = experience.text();
+            actor.experience_embedding = vec![0.5; 4];
+            let d = actor.decide(
+                ScenarioKind::Intersection,
+                &scene(av_distance_m),
+                0,
+                &belief,
+                None,
+            );
+            assert_eq!(d.record_id, None, "a fallback");
+            d.action
+        };
+        assert_eq!(decide(EmptyLayerRule::Slower, 60.0), MetaAction::Slower);
+        assert_eq!(
+            decide(EmptyLayerRule::SlowerWhenNeeded, 60.0),
+            MetaAction::Idle
+        );
+        assert_eq!(
+            decide(EmptyLayerRule::SlowerWhenNeeded, 20.0),
+            MetaAction::Slower
         );
     }
 }

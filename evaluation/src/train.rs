@@ -20,6 +20,7 @@ use sim::metrics::Outcome;
 use sim::{EpisodeKind, WorldConfig, episode_seed};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -463,7 +464,7 @@ pub fn train(
     let mut episodes_done = resumed_from;
     let mut totals = TrainTotals::default();
     // Enough episodes per batch to keep every worker busy; merged in order after each batch.
-    let batch = workers.len() * 4;
+    let batch = workers.len() * 8;
     let mut jobs = jobs.as_slice();
     while !jobs.is_empty() {
         // One round at a time: the Actor of a round drives from the memory as it began.
@@ -544,8 +545,8 @@ fn checked_cells(
     Ok(cells)
 }
 
-/// Runs `chunk` on the workers, worker w taking every w-th episode; the results in `chunk`'s
-/// order.
+/// Runs `chunk` on the workers, each taking the next free episode (one with replays takes many
+/// times longer than one without); the results in `chunk`'s order, whoever ran them.
 fn run_batch(
     workers: &mut [TrainWorker],
     chunk: &[(ScenarioKind, u64)],
@@ -553,13 +554,16 @@ fn run_batch(
     options: &TrainOptions,
     actor_memory: Option<&Memory>,
 ) -> Result<Vec<EpisodeTraining>, TrainError> {
-    let n = workers.len();
+    let next = AtomicUsize::new(0);
     let per_worker: Vec<Vec<(usize, EpisodeTraining)>> = workers
         .par_iter_mut()
-        .enumerate()
-        .map(|(w, worker)| {
+        .map(|worker| {
             let mut done = Vec::new();
-            for (j, (scenario, episode)) in chunk.iter().enumerate().skip(w).step_by(n) {
+            loop {
+                let j = next.fetch_add(1, Ordering::Relaxed);
+                let Some((scenario, episode)) = chunk.get(j) else {
+                    break;
+                };
                 let scenario_cells = cells
                     .iter()
                     .find(|(s, _)| s == scenario)

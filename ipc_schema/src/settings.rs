@@ -77,6 +77,10 @@ setting_enum!(
         Slower => "slower",
         /// Use the nearest records whatever their distance.
         Nearest => "nearest" | "nearest_anyway",
+        /// Keep the speed while the AV could still stop comfortably before every conflict one
+        /// step later, SLOWER from then on (a fallback either way): a silent memory far from
+        /// the conflict does not stop the AV there.
+        SlowerWhenNeeded => "slower-when-needed" | "slower_when_needed",
     }
 );
 

@@ -359,7 +359,8 @@ impl Memory {
         search(self.config.radius, &mut candidates);
         if candidates.as_slice().is_empty() {
             match self.config.empty_rule {
-                EmptyLayerRule::Slower => return Ok(fallback),
+                // What a silent memory near the conflict means is the Actor's to decide.
+                EmptyLayerRule::Slower | EmptyLayerRule::SlowerWhenNeeded => return Ok(fallback),
                 EmptyLayerRule::Nearest => search(f32::INFINITY, &mut candidates),
             }
         }
@@ -380,9 +381,11 @@ impl Memory {
 
     /// Layer 2 over layer 1's candidates (nearest first): the highest cosine, ties to the
     /// nearer scenario; with a vote margin, the candidates within that margin of the best
-    /// cosine vote for their actions, each weighted by how near its scenario is, and the
-    /// winning action's best record answers (one record whose phrasing happens to match best
-    /// no longer outvotes several of the same situation and meaning that chose otherwise).
+    /// cosine vote for their actions, each weighted by how near its scenario is and how far
+    /// into the margin its cosine reaches, and the winning action's best record answers (one
+    /// record whose phrasing happens to match best no longer outvotes several of the same
+    /// situation and meaning that chose otherwise, nor do phrasings that barely make the margin
+    /// outvote the query's own words).
     fn layer_two(
         &self,
         block: &Block,
@@ -416,7 +419,10 @@ impl Memory {
                 } else {
                     1.0
                 };
-                votes[action as usize] += nearness;
+                // Within the margin a phrasing counts by how well it matches: one that barely
+                // makes the margin no longer weighs as much as the query's own words.
+                let matching = ((cosines[k] - (best_cosine - margin)) / margin).max(0.05);
+                votes[action as usize] += nearness * matching;
             }
         }
         let winner = (0..3).fold(0, |w, a| if votes[a] > votes[w] { a } else { w });

@@ -9,7 +9,8 @@ use memory_index::*;
 /// The paper's definition, written as plainly as possible: layer 1 = the k nearest records of
 /// the block strictly within the radius (ties: earlier record first), layer 2 = the highest
 /// cosine among them (ties: the nearer one); with a vote margin, the records within it of the
-/// best cosine vote for their actions, weighted by 1 - distance / radius (at least 0.05; ties
+/// best cosine vote for their actions, each weighted by 1 - distance / radius times how far
+/// into the margin its cosine is, (cosine - (best - margin)) / margin (each at least 0.05; ties
 /// to the action listed first), and the winning action's highest cosine answers.
 fn reference(memory: &Memory, q: &Query, style: Option<DrivingStyle>) -> Option<u64> {
     let cfg = memory.config();
@@ -53,7 +54,11 @@ fn reference(memory: &Memory, q: &Query, style: Option<DrivingStyle>) -> Option<
         layer1
             .iter()
             .filter(|(_, i)| voting(*i) && memory.records()[*i].action == action)
-            .map(|(d, _)| (1.0 - d / cfg.radius).max(0.05))
+            .map(|(d, i)| {
+                let matching =
+                    (cosine(*i) - (best_cosine - cfg.layer2_vote_margin)) / cfg.layer2_vote_margin;
+                (1.0 - d / cfg.radius).max(0.05) * matching.max(0.05)
+            })
             .sum::<f32>()
     });
     let mut winner = 0;
@@ -569,4 +574,49 @@ fn layer_two_votes_among_records_that_match_about_equally() {
     let voted = query(&build(LAYER2_VOTE_MARGIN));
     assert_eq!(voted.action, MetaAction::Faster, "{voted:?}");
     assert!(voted.cosine > 1.0 - LAYER2_VOTE_MARGIN, "{voted:?}");
+}
+
+/// A unit vector at cosine `c` from the first axis.
+fn at_cosine(c: f32) -> Vec<f32> {
+    let mut v = vec![0.0; DIM];
+    v[0] = c;
+    v[1] = (1.0 - c * c).sqrt();
+    v
+}
+
+/// The traced merge standoff: the query's own words in the nearest record (FASTER) against a
+/// near-synonym a little farther (SLOWER) and a phrasing that barely makes the margin, farther
+/// still (SLOWER). Counted by nearness alone the two SLOWER records outvote the exact match;
+/// weighed by how well each phrasing matches, the exact match wins.
+#[test]
+fn a_phrasing_at_the_edge_of_the_margin_weighs_little() {
+    let mut memory = Memory::new(DIM, RetrievalConfig::default());
+    let records = [
+        ([-1.0, 11.2, 20.0, -8.7, 0.0], MetaAction::Faster, 1.0),
+        ([-1.0, 13.8, 20.0, -8.0, 0.2], MetaAction::Slower, 0.988),
+        ([-1.0, 9.1, 20.0, -11.6, 0.1], MetaAction::Slower, 0.925),
+    ];
+    for (k, (features, action, c)) in records.into_iter().enumerate() {
+        let words = ["I will stop", "Please, I'll stop", "Right, you go"][k];
+        let mut r = one(features, DrivingStyle::General, action, words, 0);
+        r.embedding = at_cosine(c);
+        memory.push(k as u64 + 1, r).expect("push");
+    }
+    memory.rebuild();
+    let query_embedding = at_cosine(1.0);
+    let q = Query {
+        scenario: ScenarioKind::Intersection,
+        style: DrivingStyle::General,
+        features: ScenarioFeatures([-1.0, 11.7, 20.0, -8.2, 0.0]),
+        experience_embedding: &query_embedding,
+    };
+    let found = memory
+        .retrieve(&q, RetrievalMode::TwoLayer, false)
+        .expect("retrieve");
+    assert_eq!(
+        (found.record_id, found.action),
+        (Some(1), MetaAction::Faster)
+    );
+    assert_eq!(found.record_id, reference(&memory, &q, Some(q.style)));
+    assert_eq!(found.candidates, 3);
 }

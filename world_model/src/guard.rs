@@ -123,6 +123,41 @@ fn overlaps(zone: &Zone, v: f64, a: f64, config: &GuardConfig) -> bool {
     enter < zone.hv_window_s.1 && zone.hv_window_s.0 < leave
 }
 
+/// Whether braking can wait a step: the AV drives (above the waiting speed) and could still
+/// stop comfortably before every conflict zone it has not left, one step from now (the guard's
+/// "defer braking" test, stricter: a zone the AV is in counts as one it must decide at). The
+/// Actor's rule when its memory is silent. `false` when any conflict's data is unusable.
+pub fn braking_can_wait(scene: &SceneFrame, config: &GuardConfig) -> bool {
+    let v = scene.ego.speed_mps;
+    let (Ok(others), Ok(conflicts)) = (scene.others(), scene.conflicts()) else {
+        return false;
+    };
+    if !v.is_finite() || v < config.waiting_speed_mps {
+        return false;
+    }
+    others
+        .iter()
+        .zip(conflicts)
+        .filter(|(_, c)| c.kind().is_ok_and(|k| k != ConflictKind::None))
+        .all(|(hv, c)| {
+            zone_of(hv, c, config).is_some_and(|z| {
+                z.av_clear_m <= 0.0 || (z.av_gap_m > 0.0 && !must_decide(&z, v, config))
+            })
+        })
+}
+
+/// The last step at which a comfortable stop before `zone` is still possible, at `speed_mps`.
+fn must_decide(zone: &Zone, speed_mps: f64, config: &GuardConfig) -> bool {
+    zone.av_gap_m
+        <= stopping_distance_m(speed_mps, config.comfortable_braking_mps2)
+            + config.stop_buffer_m
+            + speed_mps * config.step_s
+}
+
+fn stopping_distance_m(speed_mps: f64, braking_mps2: f64) -> f64 {
+    speed_mps * speed_mps / (2.0 * braking_mps2)
+}
+
 /// The action to send: `action` unless the guard overrides it (and why).
 pub fn guard(
     scene: &SceneFrame,
@@ -151,14 +186,6 @@ pub fn guard(
     }
     let ahead = || zones().flatten().filter(|z| z.av_gap_m > 0.0);
     let hard_braking = -MetaAction::Slower.acceleration_mps2();
-    let stopping = |speed: f64, braking: f64| speed * speed / (2.0 * braking);
-    // The last step at which a comfortable stop before the zone is still possible.
-    let must_decide = |z: &Zone, speed: f64| {
-        z.av_gap_m
-            <= stopping(speed, config.comfortable_braking_mps2)
-                + config.stop_buffer_m
-                + speed * config.step_s
-    };
     match action {
         MetaAction::Slower => {
             if v < config.waiting_speed_mps {
@@ -168,7 +195,7 @@ pub fn guard(
                 }
                 return (action, None);
             }
-            if ahead().all(|z| !must_decide(&z, v)) {
+            if ahead().all(|z| !must_decide(&z, v, config)) {
                 return (MetaAction::Idle, Some(GuardOverride::DeferBraking));
             }
             (action, None)
@@ -178,8 +205,8 @@ pub fn guard(
             let next_v = (v + a * config.step_s).min(config.av_speed_limit_mps);
             let yield_to = ahead().any(|z| {
                 overlaps(&z, v, a, config)
-                    && z.av_gap_m > stopping(v, hard_braking)
-                    && must_decide(&z, next_v)
+                    && z.av_gap_m > stopping_distance_m(v, hard_braking)
+                    && must_decide(&z, next_v, config)
             });
             if yield_to {
                 return (MetaAction::Slower, Some(GuardOverride::Yield));
@@ -212,6 +239,33 @@ mod tests {
 
     fn decide(s: &SceneFrame, a: MetaAction) -> (MetaAction, Option<GuardOverride>) {
         guard(s, a, &GuardConfig::default())
+    }
+
+    #[test]
+    fn braking_waits_only_while_a_comfortable_stop_stays_possible_outside_the_zone() {
+        let config = GuardConfig::default();
+        // 40 m away at 8 m/s: a comfortable stop needs 16 m.
+        assert!(braking_can_wait(&scene(40.0, 8.0, 30.0, 8.0, 0.0), &config));
+        // 20 m away at 8 m/s: this is the step to brake.
+        assert!(!braking_can_wait(
+            &scene(20.0, 8.0, 18.0, 8.0, 0.0),
+            &config
+        ));
+        // Crawling far away: nothing to defer (keeping a crawl is not driving on).
+        assert!(!braking_can_wait(
+            &scene(40.0, 0.5, 30.0, 8.0, 0.0),
+            &config
+        ));
+        // Inside the zone (not yet left): a decision, not a deferral.
+        assert!(!braking_can_wait(&scene(1.0, 3.0, 10.0, 8.0, 0.0), &config));
+        // Past the zone: it no longer counts.
+        let past = -(CONFLICT_ZONE_HALF_M + VEHICLE_LENGTH_M + 1.0);
+        assert!(braking_can_wait(&scene(past, 3.0, 10.0, 8.0, 0.0), &config));
+        // Unusable conflict data: never a reason to keep going.
+        assert!(!braking_can_wait(
+            &scene(f64::NAN, 8.0, 30.0, 8.0, 0.0),
+            &config
+        ));
     }
 
     #[test]
