@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
-# Every run behind docs/RESULTS.md (2026-12-20, a 2-core VM), from the run files' command lines.
-# The Actor-Reasoner rows use the memory the repository shipped then (memory_index/shipped,
-# SHA-256 fb22d2ea...4a09; git history holds it), built by: actor-reasoner train --memory M
-# --episodes 300 --weights f32 --workers 2. Since 2026-12-21 the repository ships another memory
-# and the mixed humans' held-out split holds 32 more phrasings, so a replay today differs
-# (docs/MEMORY.md). The runs wrote to out/ablation; their run files were copied here (compact JSON).
+# Every run behind docs/RESULTS.md (2026-12-21, a 2-core VM), from the run files' command lines.
+# The Actor-Reasoner rows use the memory the repository ships (memory_index/shipped, SHA-256
+# 314b06f9...a6f2), built by: actor-reasoner train --memory M --episodes 300 --weights f32
+# --workers 2, with layer 2's vote weighing each phrasing by how well it matches (docs/MEMORY.md).
+# The runs wrote to out/ablation; their run files were copied here (compact JSON).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 common="--episodes 1000 --seed 9001 --ehmi rule --reasoner-latency-ms 300 --weights f32 --observed-episodes 0 --quiet --results out/ablation"
