@@ -186,6 +186,11 @@ impl<'m> Actor<'m> {
         decision
     }
 
+    /// The experience text whose embedding layer 2 compares now.
+    pub fn experience_text(&self) -> &str {
+        &self.experience_text
+    }
+
     /// Forgets the cached experience (a new encounter).
     pub fn reset(&mut self) {
         self.experience_text.clear();

@@ -8,7 +8,7 @@
 use crate::{Ears, experience_of};
 use actor::{Actor, Belief, NO_CONFLICT_ACTION, initial_experience};
 use ipc_schema::{DrivingStyle, HvIntent, MetaAction};
-use memory_index::{Experience, Memory, RetrievalMode};
+use memory_index::{Memory, RetrievalMode};
 use reasoner::{Reasoner, Verdict};
 use serde::{Deserialize, Serialize};
 use sim::{AvCommand, Policy, World};
@@ -133,7 +133,7 @@ pub struct ActorStep {
     /// The belief retrieved with: the landed verdict's, or General / Unknown before one.
     pub style: Option<DrivingStyle>,
     pub intent: Option<HvIntent>,
-    /// The experience text layer 2 compared (traced only: it is built once per change).
+    /// The experience text layer 2 compared (traced only).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub experience: Option<String>,
     /// The query's scenario features and what layer 1 and 2 found.
@@ -249,7 +249,7 @@ impl<'a> ActorReasoner<'a> {
         scene: &ipc_schema::SceneFrame,
         index: usize,
         opponent_id: u32,
-    ) -> (actor::Decision, DrivingStyle, HvIntent, Experience) {
+    ) -> (actor::Decision, DrivingStyle, HvIntent) {
         let said = self.ears.latest(opponent_id);
         let (experience, style, intent) = match &self.current {
             Some(v) if v.hv_vehicle_id == opponent_id => (experience_of(v), v.style, v.intent),
@@ -288,7 +288,7 @@ impl<'a> ActorReasoner<'a> {
             self.stats.retrievals += 1;
             self.stats.fallbacks += u64::from(decision.record_id.is_none());
         }
-        (decision, style, intent, experience)
+        (decision, style, intent)
     }
 }
 
@@ -353,9 +353,9 @@ impl Policy for ActorReasoner<'_> {
             (_, None) => NO_CONFLICT_ACTION,
             (Variant::ReasonerOnly, Some(_)) => self.held_action,
             (_, Some((index, id))) => {
-                let (decision, style, intent, experience) = self.retrieve(world, &scene, index, id);
+                let (decision, style, intent) = self.retrieve(world, &scene, index, id);
                 if self.trace.is_some() {
-                    step.experience = Some(experience.text());
+                    step.experience = Some(self.actor.experience_text().to_string());
                 }
                 step.style = Some(style);
                 step.intent = Some(intent);

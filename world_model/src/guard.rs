@@ -135,15 +135,22 @@ pub fn braking_can_wait(scene: &SceneFrame, config: &GuardConfig) -> bool {
     if !v.is_finite() || v < config.waiting_speed_mps {
         return false;
     }
+    active_zones(others, conflicts, config).all(|z| {
+        z.is_some_and(|z| z.av_clear_m <= 0.0 || (z.av_gap_m > 0.0 && !must_decide(&z, v, config)))
+    })
+}
+
+/// The zone of each human with an active conflict (`None` where its data is unusable).
+fn active_zones<'a>(
+    others: &'a [VehicleState],
+    conflicts: &'a [ConflictData],
+    config: &'a GuardConfig,
+) -> impl Iterator<Item = Option<Zone>> + 'a {
     others
         .iter()
         .zip(conflicts)
         .filter(|(_, c)| c.kind().is_ok_and(|k| k != ConflictKind::None))
-        .all(|(hv, c)| {
-            zone_of(hv, c, config).is_some_and(|z| {
-                z.av_clear_m <= 0.0 || (z.av_gap_m > 0.0 && !must_decide(&z, v, config))
-            })
-        })
+        .map(|(hv, c)| zone_of(hv, c, config))
 }
 
 /// The last step at which a comfortable stop before `zone` is still possible, at `speed_mps`.
@@ -173,13 +180,7 @@ pub fn guard(
     };
     // Recomputed per use rather than collected: the guard runs on every Actor tick and
     // allocates nothing.
-    let zones = || {
-        others
-            .iter()
-            .zip(conflicts)
-            .filter(|(_, c)| c.kind().is_ok_and(|k| k != ConflictKind::None))
-            .map(|(hv, c)| zone_of(hv, c, config))
-    };
+    let zones = || active_zones(others, conflicts, config);
     // Any unusable conflict: leave the action alone rather than reason from half the picture.
     if zones().any(|z| z.is_none()) {
         return (action, None);
