@@ -37,6 +37,7 @@ pub mod runner;
 pub mod shipped_memory;
 pub mod tables;
 pub mod train;
+mod train_lock;
 pub mod training_episode;
 
 pub use error::{EvalError, prepare_output};

@@ -7,8 +7,9 @@
 
 use crate::reasoner_driver::DriverStats;
 use crate::reflection::ReflectionSettings;
+pub use crate::train_lock::{TrainLock, lock_path};
 use crate::training_episode::{Driving, EpisodePlan, EpisodeTraining, TrainingCells};
-use ipc_schema::{HumanPopulation, ScenarioKind};
+use ipc_schema::{EmptyLayerRule, HumanPopulation, ScenarioKind};
 use memory_index::{
     InsertionDecision, InsertionPolicy, Memory, MemoryStore, NewRecord, RetrievalConfig,
     StoreError, insertion::Candidate,
@@ -76,16 +77,20 @@ impl TrainOptions {
                     .join(",")
             },
         );
+        let reflection = match self.reflection.enabled {
+            true => format!("on, {} decisions", self.reflection.max_decisions),
+            false => "off".to_string(),
+        };
+        // Named only when not the default, so that progress files of earlier runs resume.
+        let empty_layer = match self.retrieval.empty_rule {
+            EmptyLayerRule::Slower => String::new(),
+            rule => format!("; empty layer {rule}"),
+        };
         format!(
-            "humans {}; human counts {counts}; envelope {}; actor rounds {}; reflection {}",
+            "humans {}; human counts {counts}; envelope {}; actor rounds {}; reflection {reflection}{empty_layer}",
             populations.join(","),
             if self.envelope.is_some() { "on" } else { "off" },
             self.actor_rounds,
-            if self.reflection.enabled {
-                format!("on, {} decisions", self.reflection.max_decisions)
-            } else {
-                "off".to_string()
-            }
         )
     }
 
@@ -196,47 +201,6 @@ pub enum TrainError {
     Lock { path: PathBuf, detail: String },
     #[error("{0}")]
     Invalid(String),
-}
-
-/// The lock file of a memory file under training.
-pub fn lock_path(memory: &Path) -> PathBuf {
-    let mut name = memory.file_name().unwrap_or_default().to_os_string();
-    name.push(".train.lock");
-    memory.with_file_name(name)
-}
-
-/// Holds the memory's training lock until dropped. Two trainers on one file would both run
-/// the next episode and write its records twice; the operating system releases the lock when
-/// the holder exits, however it exits.
-#[derive(Debug)]
-pub struct TrainLock {
-    _file: std::fs::File,
-}
-
-impl TrainLock {
-    pub fn acquire(memory: &Path) -> Result<Self, TrainError> {
-        let lock = lock_path(memory);
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .open(&lock)
-            .map_err(|e| TrainError::Lock {
-                path: lock.clone(),
-                detail: e.to_string(),
-            })?;
-        match file.try_lock() {
-            Ok(()) => Ok(Self { _file: file }),
-            Err(std::fs::TryLockError::WouldBlock) => Err(TrainError::Busy {
-                path: memory.to_path_buf(),
-                lock,
-            }),
-            Err(std::fs::TryLockError::Error(e)) => Err(TrainError::Lock {
-                path: lock,
-                detail: e.to_string(),
-            }),
-        }
-    }
 }
 
 /// The progress file of a memory file.

@@ -81,6 +81,10 @@ setting_enum!(
         /// step later, SLOWER from then on (a fallback either way): a silent memory far from
         /// the conflict does not stop the AV there.
         SlowerWhenNeeded => "slower-when-needed" | "slower_when_needed",
+        /// Search the scenario's block of every style within the same radius (what humans of
+        /// the other styles in that situation taught), SLOWER when that is silent too: a
+        /// style the memory has seen little of in a situation borrows its neighbours' records.
+        AllStyles => "all-styles" | "all_styles",
     }
 );
 

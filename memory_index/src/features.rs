@@ -42,6 +42,15 @@ const CLIP: [(f32, f32); SCENARIO_DIM] = [
     (-30.0, 30.0),
 ];
 
+/// How far apart layer 1 puts a state with the AV inside the conflict zone and one with the AV
+/// before it, beyond any radius: a few metres of distance to the conflict point separate
+/// waiting at the line from standing in the human's path, and with the distance weighted like
+/// the other features records of an AV waiting 4 m back answered for an AV in the zone, which
+/// then stopped there (every collision of 3,000 mixed episodes traced on 2026-12-21 ended with
+/// the AV stopped or braking inside the zone). A memory's records are kept as they are; only
+/// where they are measured from changes.
+pub const ZONE_SIDE_SEPARATION: f32 = 1000.0;
+
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScenarioFeatures(pub [f32; SCENARIO_DIM]);
 
@@ -95,6 +104,18 @@ impl ScenarioFeatures {
                 vehicle_id: hv.vehicle_id,
             });
         }
+        // A record with any field corrupt is not read from at all: its distances alone would
+        // say where the AV stands, and inside the zone a silent memory drives on.
+        let recorded = [
+            ("conflict_x_m", conflict.conflict_x_m),
+            ("conflict_y_m", conflict.conflict_y_m),
+            ("ego_ttcp_s", conflict.ego_ttcp_s),
+            ("other_ttcp_s", conflict.other_ttcp_s),
+            ("delta_ttcp_s", conflict.delta_ttcp_s),
+        ];
+        if let Some((feature, value)) = recorded.into_iter().find(|(_, v)| !v.is_finite()) {
+            return Err(FeatureError::NotFinite { feature, value });
+        }
         let raw = [
             ("instruction_sign", instruction_sign(intent) as f64),
             (
@@ -125,15 +146,31 @@ impl ScenarioFeatures {
         Ok(ScenarioFeatures(out))
     }
 
-    /// Weighted Manhattan distance.
+    /// Weighted Manhattan distance, plus [`ZONE_SIDE_SEPARATION`] between a state inside the
+    /// conflict zone and one before it.
     pub fn distance(&self, other: &ScenarioFeatures, weights: &[f32; SCENARIO_DIM]) -> f32 {
-        (0..SCENARIO_DIM)
-            .map(|k| weights[k] * (self.0[k] - other.0[k]).abs())
-            .sum()
+        let (a, b) = (self.weighted(weights), other.weighted(weights));
+        (0..SCENARIO_DIM).map(|k| (a[k] - b[k]).abs()).sum()
     }
 
-    pub fn weighted(&self, weights: &[f32; SCENARIO_DIM]) -> [f32; SCENARIO_DIM] {
+    /// Each feature times its weight (the concatenated ablation's scenario part).
+    pub fn scaled(&self, weights: &[f32; SCENARIO_DIM]) -> [f32; SCENARIO_DIM] {
         std::array::from_fn(|k| self.0[k] * weights[k])
+    }
+
+    /// Whether the AV is inside (or past) the conflict zone it shares with its opponent.
+    pub fn av_in_zone(&self) -> bool {
+        f64::from(self.0[1]) <= world_model::kinematics::CONFLICT_ZONE_HALF_M
+    }
+
+    /// The point layer 1 measures Manhattan distances between: each feature times its weight,
+    /// the AV's distance shifted by [`ZONE_SIDE_SEPARATION`] inside the conflict zone.
+    pub fn weighted(&self, weights: &[f32; SCENARIO_DIM]) -> [f32; SCENARIO_DIM] {
+        let mut point = self.scaled(weights);
+        if self.av_in_zone() {
+            point[1] -= ZONE_SIDE_SEPARATION;
+        }
+        point
     }
 
     pub fn is_finite(&self) -> bool {
@@ -157,5 +194,26 @@ mod tests {
         assert!((earliest_arrival_s(50.0, 10.0) - 5.0).abs() < 1e-9);
         assert_eq!(earliest_arrival_s(-3.0, 5.0), 0.0);
         assert!(earliest_arrival_s(1e6, 0.0).is_finite());
+    }
+
+    /// The AV standing in the zone and the AV waiting 4 m back at its edge are never within a
+    /// radius of each other; on one side of the edge distances are the weighted Manhattan ones.
+    #[test]
+    fn states_inside_the_zone_and_before_it_are_far_apart() {
+        let at = |d: f32, speed_diff: f32| ScenarioFeatures([-1.0, d, 1.0, -20.0, speed_diff]);
+        let w = &REFERENCE_WEIGHTS;
+        let edge = world_model::kinematics::CONFLICT_ZONE_HALF_M as f32;
+        assert!(at(edge, 0.0).av_in_zone() && !at(edge + 0.01, 0.0).av_in_zone());
+        let across = at(1.0, -8.0).distance(&at(5.0, -8.0), w);
+        assert!(
+            (across - (4.0 + ZONE_SIDE_SEPARATION)).abs() < 1e-3,
+            "{across}"
+        );
+        assert!((at(5.0, -8.0).distance(&at(9.0, -6.0), w) - 6.0).abs() < 1e-4);
+        assert!((at(1.0, -8.0).distance(&at(-2.0, -8.0), w) - 3.0).abs() < 1e-4);
+        // The tree's points give the same distances.
+        let (a, b) = (at(1.0, -8.0).weighted(w), at(5.0, -8.0).weighted(w));
+        let l1: f32 = (0..SCENARIO_DIM).map(|k| (a[k] - b[k]).abs()).sum();
+        assert!((l1 - across).abs() < 1e-3);
     }
 }

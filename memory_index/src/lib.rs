@@ -28,10 +28,11 @@ pub mod store;
 mod store_error;
 pub mod transfer;
 
-pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
+pub use features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures, ZONE_SIDE_SEPARATION};
 pub use insertion::{InsertionDecision, InsertionPolicy};
 pub use memory::{
     LAYER2_VOTE_MARGIN, Memory, MemoryError, Query, Retrieval, RetrievalConfig, RetrievalMode,
+    fallback_action,
 };
 pub use record::{
     Experience, MemoryRecord, NewRecord, Provenance, RecordJson, Reflection, ReplayOutcome,

@@ -3,6 +3,7 @@
 use crate::ann::{HNSW_MIN_BLOCK_RECORDS, HnswParams};
 use crate::features::{REFERENCE_WEIGHTS, SCENARIO_DIM, ScenarioFeatures};
 use crate::kdtree::{Candidates, KdTree, MAX_CANDIDATES, Point};
+pub use crate::record::dot;
 use crate::record::{MemoryRecord, NewRecord, normalise};
 use ipc_schema::{DrivingStyle, EmptyLayerRule, MetaAction, ScenarioKind};
 use serde::{Deserialize, Serialize};
@@ -93,6 +94,18 @@ impl Retrieval {
     pub fn is_fallback(&self) -> bool {
         self.record_id.is_none()
     }
+
+    /// No memory applied in `block`: [`fallback_action`].
+    fn fallback(features: &ScenarioFeatures, block: BlockKey) -> Self {
+        Self {
+            action: fallback_action(features),
+            record_id: None,
+            scenario_distance: f32::INFINITY,
+            cosine: 0.0,
+            candidates: 0,
+            block,
+        }
+    }
 }
 
 /// The current situation as the Actor describes it.
@@ -134,6 +147,17 @@ const STYLE_SLOTS: usize = 4; // three styles + "all"
 
 fn block_index(scenario: ScenarioKind, style: Option<DrivingStyle>) -> usize {
     scenario.code() as usize * STYLE_SLOTS + style.map_or(3, |s| s.code() as usize)
+}
+
+/// What a silent memory answers: SLOWER (the reference's rule, and the safe one) before the
+/// conflict zone; inside it FASTER, out of the human's path: an AV that stops there stands
+/// where the human drives.
+pub fn fallback_action(features: &ScenarioFeatures) -> MetaAction {
+    if features.av_in_zone() {
+        MetaAction::Faster
+    } else {
+        MetaAction::Slower
+    }
 }
 
 /// Every record plus the indexes over them.
@@ -294,8 +318,14 @@ impl Memory {
                 .collect();
             block.tree = KdTree::build(&points);
             let scale = self.config.concatenated_scenario_scale;
-            block.concatenated_inverse_norm = points
+            block.concatenated_inverse_norm = block
+                .records
                 .iter()
+                .map(|&p| {
+                    self.records[p as usize]
+                        .features
+                        .scaled(&self.config.weights)
+                })
                 .map(|p| {
                     // Embeddings are unit length.
                     let scenario: f32 = p.iter().map(|x| (x * scale).powi(2)).sum();
@@ -332,51 +362,55 @@ impl Memory {
             scenario: query.scenario,
             style,
         };
-        let block = &self.blocks[block_index(query.scenario, style)];
-        let fallback = Retrieval {
-            action: MetaAction::Slower,
-            record_id: None,
-            scenario_distance: f32::INFINITY,
-            cosine: 0.0,
-            candidates: 0,
-            block: key,
-        };
-        if block.records.is_empty() {
-            return Ok(fallback);
-        }
-        let weighted = query.features.weighted(&self.config.weights);
         if mode == RetrievalMode::Concatenated {
+            let block = &self.blocks[block_index(query.scenario, style)];
+            if block.records.is_empty() {
+                return Ok(Retrieval::fallback(&query.features, key));
+            }
             return Ok(self.concatenated_search(block, key, query, linear));
         }
+        Ok(self.two_layer(query, key, linear))
+    }
+
+    /// Layer 1 in `key`'s block, the empty-layer rule when it is silent, then layer 2.
+    fn two_layer(&self, query: &Query, mut key: BlockKey, linear: bool) -> Retrieval {
+        let weighted = query.features.weighted(&self.config.weights);
         let mut candidates = Candidates::new(self.config.max_candidates.min(MAX_CANDIDATES));
-        let search = |radius: f32, out: &mut Candidates| {
+        let search = |key: BlockKey, radius: f32, out: &mut Candidates| {
+            let block = &self.blocks[block_index(key.scenario, key.style)];
             if linear {
                 block.tree.nearest_within_linear(&weighted, radius, out);
             } else {
                 block.tree.nearest_within(&weighted, radius, out);
             }
         };
-        search(self.config.radius, &mut candidates);
+        search(key, self.config.radius, &mut candidates);
         if candidates.as_slice().is_empty() {
             match self.config.empty_rule {
                 // What a silent memory near the conflict means is the Actor's to decide.
-                EmptyLayerRule::Slower | EmptyLayerRule::SlowerWhenNeeded => return Ok(fallback),
-                EmptyLayerRule::Nearest => search(f32::INFINITY, &mut candidates),
+                EmptyLayerRule::Slower | EmptyLayerRule::SlowerWhenNeeded => {}
+                EmptyLayerRule::Nearest => search(key, f32::INFINITY, &mut candidates),
+                EmptyLayerRule::AllStyles if key.style.is_some() => {
+                    key.style = None;
+                    search(key, self.config.radius, &mut candidates);
+                }
+                EmptyLayerRule::AllStyles => {}
             }
         }
+        let block = &self.blocks[block_index(key.scenario, key.style)];
         let Some((cosine, distance, slot)) = self.layer_two(block, query, candidates.as_slice())
         else {
-            return Ok(fallback);
+            return Retrieval::fallback(&query.features, key);
         };
         let record = &self.records[block.records[slot as usize] as usize];
-        Ok(Retrieval {
+        Retrieval {
             action: record.action,
             record_id: Some(record.id),
             scenario_distance: distance,
             cosine,
             candidates: candidates.as_slice().len() as u32,
             block: key,
-        })
+        }
     }
 
     /// Layer 2 over layer 1's candidates (nearest first): the highest cosine, ties to the
@@ -454,7 +488,7 @@ impl Memory {
     #[cfg(feature = "hnsw")]
     fn concatenated_vector(&self, features: &ScenarioFeatures, embedding: &[f32]) -> Vec<f32> {
         let scale = self.config.concatenated_scenario_scale;
-        let weighted = features.weighted(&self.config.weights);
+        let weighted = features.scaled(&self.config.weights);
         weighted
             .iter()
             .map(|x| x * scale)
@@ -511,7 +545,7 @@ impl Memory {
         linear: bool,
     ) -> Retrieval {
         let scale = self.config.concatenated_scenario_scale;
-        let weighted = query.features.weighted(&self.config.weights);
+        let weighted = query.features.scaled(&self.config.weights);
         let embedding = query.experience_embedding;
         let scenario_part: f32 = weighted.iter().map(|x| (x * scale).powi(2)).sum();
         let inverse_query_norm = 1.0
@@ -523,7 +557,7 @@ impl Memory {
             let mut best = (0usize, f32::NEG_INFINITY);
             for (slot, &position) in block.records.iter().enumerate() {
                 let record = &self.records[position as usize];
-                let row = record.features.weighted(&self.config.weights);
+                let row = record.features.scaled(&self.config.weights);
                 let mut d = 0.0;
                 for k in 0..SCENARIO_DIM {
                     d += row[k] * weighted[k] * scale * scale;
@@ -548,20 +582,4 @@ impl Memory {
             block: key,
         }
     }
-}
-
-pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    // Four accumulators let the compiler vectorise without reassociation rules.
-    let mut acc = [0.0f32; 4];
-    let chunks = a.len() / 4;
-    for i in 0..chunks {
-        for j in 0..4 {
-            acc[j] += a[4 * i + j] * b[4 * i + j];
-        }
-    }
-    let mut total = acc[0] + acc[1] + acc[2] + acc[3];
-    for i in chunks * 4..a.len() {
-        total += a[i] * b[i];
-    }
-    total
 }

@@ -78,7 +78,7 @@ fn reference_concatenated(memory: &Memory, q: &Query) -> Option<(u64, f32)> {
     let cfg = memory.config();
     let vector = |f: &ScenarioFeatures, e: &[f32]| {
         let mut v: Vec<f32> = f
-            .weighted(&cfg.weights)
+            .scaled(&cfg.weights)
             .iter()
             .map(|x| x * cfg.concatenated_scenario_scale)
             .collect();
@@ -311,6 +311,86 @@ fn ablation_modes_behave_as_defined() {
             .expect("r")
             .record_id
             .is_some()
+    );
+    // `all-styles`: the empty aggressive block borrows from every style's records, within the
+    // same radius, and says which block answered; nothing within the radius stays a fallback.
+    let mut borrowing = memory.clone();
+    borrowing.set_config(RetrievalConfig {
+        empty_rule: EmptyLayerRule::AllStyles,
+        ..RetrievalConfig::default()
+    });
+    let borrowed = borrowing
+        .retrieve(&empty, RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert_eq!(
+        (borrowed.record_id, borrowed.block.style),
+        (pooled.record_id, None)
+    );
+    let own = borrowing
+        .retrieve(&q, RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert_eq!(own, full, "a block that answers is not left");
+    let silent = borrowing
+        .retrieve(&far, RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert!(silent.is_fallback());
+    assert_eq!(
+        (silent.action, silent.block.style),
+        (MetaAction::Slower, None)
+    );
+}
+
+/// Inside the conflict zone layer 1 matches only states inside it, and a silent memory there
+/// drives out of the zone instead of stopping in the human's path.
+#[test]
+fn inside_the_conflict_zone_only_states_inside_it_answer() {
+    let mut memory = Memory::new(DIM, RetrievalConfig::default());
+    // The AV stopped at the line, 2 m before the zone (its edge 3 m before the point): SLOWER.
+    let waiting = one(
+        [-1.0, 5.0, 1.0, -20.0, -8.0],
+        DrivingStyle::General,
+        MetaAction::Slower,
+        "I will stop",
+        1,
+    );
+    memory.push(1, waiting).expect("push");
+    memory.rebuild();
+    let probe = embedding(1);
+    let query = |d: f32| Query {
+        scenario: ScenarioKind::Intersection,
+        style: DrivingStyle::General,
+        features: ScenarioFeatures([-1.0, d, 1.0, -20.0, -8.0]),
+        experience_embedding: &probe,
+    };
+    let before = memory
+        .retrieve(&query(4.0), RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert_eq!(
+        (before.record_id, before.action),
+        (Some(1), MetaAction::Slower)
+    );
+    // 4 m on, inside the zone: the same record is 4 m away by the features, yet no candidate.
+    let inside = memory
+        .retrieve(&query(1.0), RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert!(inside.is_fallback());
+    assert_eq!(inside.action, MetaAction::Faster);
+    // A record from inside the zone answers there.
+    let crossing = one(
+        [-1.0, 0.0, 1.0, -20.0, -8.0],
+        DrivingStyle::General,
+        MetaAction::Idle,
+        "I will stop",
+        1,
+    );
+    memory.push(2, crossing).expect("push");
+    memory.rebuild();
+    let inside = memory
+        .retrieve(&query(1.0), RetrievalMode::TwoLayer, false)
+        .expect("r");
+    assert_eq!(
+        (inside.record_id, inside.action),
+        (Some(2), MetaAction::Idle)
     );
 }
 

@@ -89,6 +89,10 @@ pub struct TrainArgs {
     /// Reasoner labels what it meets (0: the Reasoner drives every episode).
     #[arg(long, default_value_t = 2)]
     pub actor_rounds: u32,
+    /// What the Actor does where layer 1 of its retrieval is empty, in the rounds it drives
+    /// (train it as it will be evaluated: the states it reaches depend on it).
+    #[arg(long, default_value_t = ipc_schema::EmptyLayerRule::default())]
+    pub empty_layer: ipc_schema::EmptyLayerRule,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -121,6 +125,10 @@ impl TrainArgs {
             reflection: ReflectionSettings {
                 enabled: !self.no_reflection,
                 max_decisions: self.reflect_decisions,
+            },
+            retrieval: memory_index::RetrievalConfig {
+                empty_rule: self.empty_layer,
+                ..memory_index::RetrievalConfig::default()
             },
             ..TrainOptions::new(self.scenario.kinds(), self.episodes, self.seed)
         })
