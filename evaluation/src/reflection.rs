@@ -100,8 +100,9 @@ pub fn best_outcome(outcomes: &[ReplayOutcome]) -> Option<&ReplayOutcome> {
 pub enum Lesson<'o> {
     /// The best outcome (the original's on a tie), better than at least one other.
     Best(&'o ReplayOutcome),
-    /// Every action ended alike (equally safe, the same exit or none): the decision did not
-    /// decide the episode, so its record stays an ordinary one, outranking nothing.
+    /// Every action ended alike (equally safe, the same exit or none), or equally dangerous
+    /// whatever the exit: the decision did not decide the episode, so its record stays an
+    /// ordinary one, outranking nothing.
     NoDifference,
     /// Every action collided: the mistake came earlier and nothing taken here is worth
     /// remembering (kept, a FASTER into the collision would be a reflected record).
@@ -115,6 +116,15 @@ pub fn lesson_of(outcomes: &[ReplayOutcome]) -> Option<Lesson<'_>> {
         return Some(Lesson::NoSafeAction);
     }
     if outcomes.iter().all(|o| !best.is_better_than(o)) {
+        return Some(Lesson::NoDifference);
+    }
+    // Equally dangerous whatever was done here: the danger came earlier, and the quickest exit
+    // out of it is no lesson for the situation (stored, "FASTER with a rushing human 5 m
+    // from the conflict" outranked the records that yielded there).
+    let equally_safe = outcomes.iter().all(|o| {
+        o.collision == best.collision && o.dangerous_interactions == best.dangerous_interactions
+    });
+    if equally_safe && best.dangerous_interactions > 0 {
         return Some(Lesson::NoDifference);
     }
     Some(Lesson::Best(best))
@@ -199,6 +209,21 @@ mod tests {
             outcome(MetaAction::Slower, true, 0, None),
         ];
         assert_eq!(lesson_of(&all_collided), Some(Lesson::NoSafeAction));
+        // Equally dangerous whatever was done: the quicker exit teaches nothing.
+        let all_dangerous = [
+            outcome(MetaAction::Slower, false, 1, Some(16.4)),
+            outcome(MetaAction::Idle, false, 1, Some(16.4)),
+            outcome(MetaAction::Faster, false, 1, Some(15.9)),
+        ];
+        assert_eq!(lesson_of(&all_dangerous), Some(Lesson::NoDifference));
+        // ... but when one action is safer, it is the lesson.
+        let one_safer = [
+            outcome(MetaAction::Slower, false, 0, Some(16.4)),
+            outcome(MetaAction::Faster, false, 1, Some(15.9)),
+        ];
+        assert!(
+            matches!(lesson_of(&one_safer), Some(Lesson::Best(o)) if o.action == MetaAction::Slower)
+        );
         let saved = [
             outcome(MetaAction::Faster, true, 1, None),
             outcome(MetaAction::Slower, false, 0, Some(9.0)),
