@@ -388,13 +388,15 @@ impl Memory {
         if candidates.as_slice().is_empty() {
             match self.config.empty_rule {
                 // What a silent memory near the conflict means is the Actor's to decide.
-                EmptyLayerRule::Slower | EmptyLayerRule::SlowerWhenNeeded => {}
                 EmptyLayerRule::Nearest => search(key, f32::INFINITY, &mut candidates),
                 EmptyLayerRule::AllStyles if key.style.is_some() => {
                     key.style = None;
                     search(key, self.config.radius, &mut candidates);
                 }
-                EmptyLayerRule::AllStyles => {}
+                // The fallback; all-styles too when the block searched was the all-styles one.
+                EmptyLayerRule::Slower
+                | EmptyLayerRule::SlowerWhenNeeded
+                | EmptyLayerRule::AllStyles => {}
             }
         }
         let block = &self.blocks[block_index(key.scenario, key.style)];
