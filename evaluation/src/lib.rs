@@ -26,7 +26,6 @@ pub mod error;
 pub mod intent_eval;
 pub mod label_agreement;
 pub mod observer_eval;
-pub mod phrases;
 pub mod plots;
 pub mod reasoner_driver;
 pub mod reasoner_styles;

@@ -56,6 +56,15 @@ impl PhraseBook {
         (!rush.is_empty() && !yield_.is_empty()).then_some(Self { rush, yield_ })
     }
 
+    /// The phrasings of a corpus (`phrase_corpus::SHIPPED_CORPUS` or a TSV file) in one split.
+    pub fn from_corpus(
+        source: &str,
+        split: ipc_schema::CorpusSplit,
+    ) -> Result<Self, phrase_corpus::CorpusError> {
+        let (rush, yield_) = phrase_corpus::phrasings(source, split)?;
+        Ok(Self { rush, yield_ })
+    }
+
     pub fn rush(&self) -> &[String] {
         &self.rush
     }

@@ -8,7 +8,6 @@
 //! calibrated by temperature scaling on cross-validated predictions of the training split, so
 //! nothing is tuned on the held-out split.
 
-mod corpus;
 mod heard;
 mod roles;
 mod spelling;
@@ -16,8 +15,10 @@ mod spelling;
 pub(crate) use spelling::words;
 mod understanding;
 
-pub use corpus::{LabelledPhrase, parse_corpus};
 pub use heard::{HeardWords, MAX_SPEAKERS};
+pub use phrase_corpus::{
+    CorpusError, DEFAULT_CORPUS, InstructionIntent, LabelledPhrase, SHIPPED_CORPUS, parse_corpus,
+};
 pub use understanding::Understanding;
 
 pub use roles::{ROLE_FEATURES, Roles, roles};
@@ -25,61 +26,6 @@ pub use roles::{ROLE_FEATURES, Roles, roles};
 use embedder::{Embedder, EmbedderError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// The corpus shipped with the project (`data/instructions/phrases.tsv`).
-pub const DEFAULT_CORPUS: &str = include_str!("../../../data/instructions/phrases.tsv");
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum InstructionIntent {
-    Rush,
-    Yield,
-    Unclear,
-}
-
-impl InstructionIntent {
-    pub const ALL: [InstructionIntent; 3] = [
-        InstructionIntent::Rush,
-        InstructionIntent::Yield,
-        InstructionIntent::Unclear,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            InstructionIntent::Rush => "rush",
-            InstructionIntent::Yield => "yield",
-            InstructionIntent::Unclear => "unclear",
-        }
-    }
-
-    fn index(self) -> usize {
-        match self {
-            InstructionIntent::Rush => 0,
-            InstructionIntent::Yield => 1,
-            InstructionIntent::Unclear => 2,
-        }
-    }
-
-    pub fn to_hv_intent(self) -> ipc_schema::HvIntent {
-        match self {
-            InstructionIntent::Rush => ipc_schema::HvIntent::Rush,
-            InstructionIntent::Yield => ipc_schema::HvIntent::Yield,
-            InstructionIntent::Unclear => ipc_schema::HvIntent::Unknown,
-        }
-    }
-}
-
-impl std::str::FromStr for InstructionIntent {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "rush" => Ok(Self::Rush),
-            "yield" => Ok(Self::Yield),
-            "unclear" => Ok(Self::Unclear),
-            other => Err(format!("unknown intent {other:?} (rush, yield or unclear)")),
-        }
-    }
-}
 
 /// The understood intent of one instruction.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -102,8 +48,8 @@ impl InstructionReading {
 
 #[derive(Debug, thiserror::Error)]
 pub enum IntentError {
-    #[error("corpus line {line}: {detail}")]
-    Corpus { line: usize, detail: String },
+    #[error(transparent)]
+    Corpus(#[from] CorpusError),
     #[error("corpus has no {0} phrase in its training split")]
     MissingClass(&'static str),
     #[error("intent model {path}: {detail}")]

@@ -79,13 +79,10 @@ pub struct IntentEvalArgs {
 }
 
 fn corpus(args: &CorpusArgs) -> Result<Vec<LabelledPhrase>> {
-    let text = match &args.corpus {
-        Some(path) => {
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?
-        }
-        None => intent::DEFAULT_CORPUS.to_string(),
-    };
-    Ok(parse_corpus(&text)?)
+    Ok(match &args.corpus {
+        Some(path) => phrase_corpus::load(&path.to_string_lossy())?,
+        None => parse_corpus(intent::DEFAULT_CORPUS)?,
+    })
 }
 
 pub fn embedder() -> Result<Embedder> {
@@ -175,16 +172,12 @@ pub struct HumanArgs {
 impl HumanArgs {
     /// The corpus the humans speak from, if any.
     fn corpus(&self) -> Option<&str> {
-        match (&self.phrases, self.humans) {
-            (Some(source), _) => Some(source),
-            (None, HumanPopulation::Mixed) => Some(evaluation::phrases::SHIPPED_CORPUS),
-            (None, HumanPopulation::Reference) => None,
-        }
+        phrase_corpus::spoken_by(self.humans, self.phrases.as_deref())
     }
 
     /// What the humans speak, for a report.
     pub fn describe(&self, default_split: CorpusSplit) -> String {
-        evaluation::phrases::describe(self.corpus(), self.phrases_split.unwrap_or(default_split))
+        phrase_corpus::describe(self.corpus(), self.phrases_split.unwrap_or(default_split))
     }
 
     /// The phrase book, `default_split` applying when none was given.
@@ -192,7 +185,7 @@ impl HumanArgs {
         let split = self.phrases_split.unwrap_or(default_split);
         Ok(match self.corpus() {
             None => None,
-            Some(source) => Some(evaluation::phrases::phrase_book(source, split)?),
+            Some(source) => Some(sim::speech::PhraseBook::from_corpus(source, split)?),
         })
     }
 }

@@ -292,6 +292,12 @@ pub struct WorldSection {
     pub sign_with: Option<PathBuf>,
     /// The simulated humans: `reference` or `mixed` (as `eval --humans`).
     pub humans: ipc_schema::HumanPopulation,
+    /// The humans' phrasings from this corpus TSV (`default`: the shipped one) instead of
+    /// their population's own (the reference's sentences; the shipped corpus for `mixed`).
+    pub phrases: Option<String>,
+    /// Which split of the corpus they speak (`train`, `heldout` or `all`; as `eval`, the
+    /// held-out split by default: phrasings the intent model never learnt from).
+    pub phrases_split: ipc_schema::CorpusSplit,
     /// A scripted encounter (TOML, as `eval --encounter`) every episode plays instead of a
     /// drawn one; its scenario must be `[map] scenario`, and its humans replace `hvs`.
     pub encounter: Option<PathBuf>,
@@ -321,6 +327,8 @@ impl Default for WorldSection {
             gn_btp_headers: false,
             sign_with: None,
             humans: ipc_schema::HumanPopulation::Reference,
+            phrases: None,
+            phrases_split: ipc_schema::CorpusSplit::HeldOut,
             encounter: None,
             ecu_stop_decel_mps2: 3.0,
             sumo_config: None,

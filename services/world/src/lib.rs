@@ -230,8 +230,13 @@ pub fn ecu_stop(last_applied_mps2: f64, ecu_stop_decel_mps2: f64) -> f64 {
 /// `[map] scenario`; and the number of humans per episode.
 pub fn world_of(config: &StackConfig) -> Result<(WorldConfig, usize), ServiceError> {
     let w = &config.world;
+    let phrase_book = phrase_corpus::spoken_by(w.humans, w.phrases.as_deref())
+        .map(|source| sim::speech::PhraseBook::from_corpus(source, w.phrases_split))
+        .transpose()
+        .map_err(|e| ServiceError::Setup(format!("[world] phrases: {e}")))?;
     let mut world = WorldConfig {
         humans: w.humans,
+        phrase_book,
         ..WorldConfig::default()
     };
     let Some(path) = &w.encounter else {
@@ -525,6 +530,7 @@ mod tests {
         assert_eq!(ecu_stop(-1.0, 3.0), -3.0);
         assert_eq!(ecu_stop(-4.0, 3.0), -4.0, "harder braking kept");
     }
+    use ipc_schema::CorpusSplit;
     use stack::config::StackConfig;
 
     fn config(text: &str) -> StackConfig {
@@ -562,5 +568,31 @@ mod tests {
             .expect_err("missing file")
             .to_string();
         assert!(err.contains("/nonexistent/x.toml"), "{err}");
+    }
+
+    #[test]
+    fn mixed_humans_speak_the_corpus_held_out_split_unless_told_otherwise() {
+        let (world, _) = world_of(&config("[world]\n")).expect("reference");
+        assert!(world.phrase_book.is_none(), "the reference's sentences");
+        let (world, _) = world_of(&config("[world]\nhumans = \"mixed\"\n")).expect("mixed");
+        let book = world.phrase_book.expect("mixed humans speak a corpus");
+        let (rush, yield_) =
+            phrase_corpus::phrasings(phrase_corpus::SHIPPED_CORPUS, CorpusSplit::HeldOut)
+                .expect("shipped corpus");
+        assert_eq!(
+            (book.rush(), book.yield_phrases()),
+            (&rush[..], &yield_[..])
+        );
+        let text = "[world]\nphrases = \"default\"\nphrases_split = \"train\"\n";
+        let (world, _) = world_of(&config(text)).expect("reference humans, corpus words");
+        let book = world.phrase_book.expect("a corpus asked for");
+        assert!(book.rush().iter().all(|p| !rush.contains(p)), "train split");
+        let err = world_of(&config("[world]\nphrases = \"/nonexistent/p.tsv\"\n"))
+            .expect_err("missing corpus")
+            .to_string();
+        assert!(
+            err.contains("[world] phrases") && err.contains("/nonexistent/p.tsv"),
+            "{err}"
+        );
     }
 }
