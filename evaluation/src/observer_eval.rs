@@ -8,9 +8,12 @@ use sim::World;
 use sim::metrics::{EpisodeRecord, FirstThrough};
 use world_model::kinematics::VEHICLE_LENGTH_M;
 
-/// A scene, each human's distance to its stop line and whether it was following a vehicle
-/// in its lane then.
-type PreviousScene = (SceneFrame, Vec<Option<f64>>, Vec<bool>);
+/// The vehicle a human follows in its lane: (gap to it in m, its speed in m/s).
+type Leader = (f64, f64);
+
+/// A scene, each human's distance to its stop line and the vehicle it was following in its
+/// lane then.
+type PreviousScene = (SceneFrame, Vec<Option<f64>>, Vec<Option<Leader>>);
 
 /// A posterior over [`DrivingStyle::ALL`] and the simulation time it was held at.
 type TimedPosterior = (f64, [f64; 3]);
@@ -20,8 +23,8 @@ pub struct ObserverRun {
     /// Every observation, when recording (for `calibrate`).
     pub recorded: Option<Vec<reasoner::calibration::TrajectoryStep>>,
     observers: Vec<(u32, StyleObserver)>,
-    /// The previous scene, each human's distance to its stop line and whether it was
-    /// following a vehicle in its lane then.
+    /// The previous scene, each human's distance to its stop line and the vehicle it was
+    /// following in its lane then.
     previous: Option<PreviousScene>,
     /// (human id, time since the interaction began, belief after that step)
     pub beliefs: Vec<(u32, f64, StyleBelief)>,
@@ -143,8 +146,8 @@ impl ObserverRun {
             }
         }
         // The simulator knows the map: each human's distance from its front to its stop line,
-        // and whether it is following a vehicle in its lane.
-        let (to_line, following): (Vec<Option<f64>>, Vec<bool>) = scene
+        // and the vehicle it is following in its lane.
+        let (to_line, leaders): (Vec<Option<f64>>, Vec<Option<Leader>>) = scene
             .others()
             .map(|others| {
                 others
@@ -155,15 +158,15 @@ impl ObserverRun {
                                 let v = &world.vehicles()[index];
                                 let line = world.scenario().routes[v.route].stop_line_s
                                     - (v.s_m + 0.5 * VEHICLE_LENGTH_M);
-                                (Some(line), world.leader_of(index).is_some())
+                                (Some(line), world.leader_of(index))
                             }
-                            None => (None, false),
+                            None => (None, None),
                         },
                     )
                     .unzip()
             })
             .unwrap_or_default();
-        self.previous = Some((scene, to_line, following));
+        self.previous = Some((scene, to_line, leaders));
     }
 
     /// Feeds human `i` of the previous scene (`hv`) to its observer, and to the recording,
@@ -178,7 +181,7 @@ impl ObserverRun {
         conflicts: &[ConflictData],
         time_s: f64,
     ) {
-        let (scene, to_line, following) = previous;
+        let (scene, to_line, leaders) = previous;
         let Some(now) = world
             .vehicles()
             .iter()
@@ -186,7 +189,9 @@ impl ObserverRun {
         else {
             return;
         };
-        let Ok(Some(obs)) = Observation::from_scene(scene, i, now.accel_mps2, to_line[i]) else {
+        let leader = leaders.get(i).copied().flatten();
+        let Ok(Some(obs)) = Observation::from_scene(scene, i, now.accel_mps2, to_line[i], leader)
+        else {
             return;
         };
         // The interaction begins when the human first has a conflict with the AV.
@@ -213,10 +218,9 @@ impl ObserverRun {
                 .find(|v| v.id == hv.vehicle_id)
                 .and_then(|v| v.style);
             let t = time_s - world.config().dt_s;
-            if let Ok(mut step) =
+            if let Ok(step) =
                 reasoner::calibration::TrajectoryStep::new(&obs, t, truth, world.av().accel_mps2)
             {
-                step.following = following.get(i).copied().unwrap_or(false);
                 steps.push(step);
             }
         }

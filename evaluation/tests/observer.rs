@@ -26,6 +26,7 @@ fn crossing(hv_to_cp: f64, av_to_cp: f64, hv_speed: f64, realised: f64) -> Obser
         opponent_distance_to_conflict_m: Some(av_to_cp),
         conflict_point: Some(Vec2::new(0.0, 0.0)),
         front_to_stop_line_m: None,
+        leader: None,
         realised_accel_mps2: realised,
     }
 }
@@ -225,16 +226,26 @@ fn the_perfect_observer_never_rules_out_the_true_style() {
 /// The score of `observer` over 60 one-human IDM episodes of the mixed population, with the
 /// Bayes ceiling kept.
 fn mixed_score(scenario: ScenarioKind, observer: &ObserverConfig, at_s: &[f64]) -> ObserverScore {
+    mixed_score_of(scenario, 1, 60, observer, at_s)
+}
+
+fn mixed_score_of(
+    scenario: ScenarioKind,
+    hv_count: usize,
+    episodes: u64,
+    observer: &ObserverConfig,
+    at_s: &[f64],
+) -> ObserverScore {
     let config = WorldConfig {
         keep_counterfactuals: true,
         humans: ipc_schema::HumanPopulation::Mixed,
         ..WorldConfig::default()
     };
     let mut total = ObserverScore::new(at_s);
-    for episode in 0..60 {
+    for episode in 0..episodes {
         let kind = EpisodeKind {
             scenario,
-            hv_count: 1,
+            hv_count,
             style: None,
         };
         let (tracker, run) = run_observed_episode(
@@ -281,4 +292,31 @@ fn on_mixed_humans_the_sampling_observer_comes_close_to_the_bayes_ceiling() {
             "{scenario}: reference observer {reference:.3}"
         );
     }
+}
+
+/// Three mixed humans at the roundabout follow one another in a stream: a human braking behind
+/// its leader is car following, not caution. The sampling observer, told of the leader as it
+/// is told of the stop line, stays close to the Bayes ceiling there (without the leader model
+/// it was 17 points below it at 3 s: 77 against 94 % on 300 episodes).
+#[test]
+fn a_human_behind_a_leader_is_not_taken_for_a_cautious_one() {
+    let sampling = ObserverConfig::for_humans(ipc_schema::HumanPopulation::Mixed);
+    let total = mixed_score_of(ScenarioKind::Roundabout, 3, 40, &sampling, &[3.0]);
+    let ceiling = total
+        .best_style_share(0)
+        .expect("the Bayes ceiling is kept");
+    let observed = total.style_accuracy(0);
+    eprintln!(
+        "roundabout, 3 humans: style at 3 s: sampling observer {observed:.3}, ceiling {ceiling:.3} ({} humans)",
+        total.bayes_total[0]
+    );
+    assert!(
+        total.bayes_total[0] >= 60,
+        "{} humans scored",
+        total.bayes_total[0]
+    );
+    assert!(
+        observed >= ceiling - 0.05,
+        "observer {observed:.3} against ceiling {ceiling:.3}"
+    );
 }

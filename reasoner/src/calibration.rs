@@ -60,7 +60,7 @@ impl TrajectoryStep {
             front_to_stop_line_m: obs.front_to_stop_line_m,
             realised_accel_mps2: obs.realised_accel_mps2,
             opponent_realised_accel_mps2,
-            following: false,
+            following: obs.leader.is_some(),
         })
     }
 }

@@ -124,7 +124,8 @@ impl EvidenceTracker {
                         continue;
                     };
                     let accel = (hv_now.speed_mps - hv_before.speed_mps) / dt;
-                    let Some(obs) = Observation::from_scene(&previous, i, accel, None)? else {
+                    let Some(obs) = Observation::from_scene(&previous, i, accel, None, None)?
+                    else {
                         continue;
                     };
                     let track = self.track_mut(hv_before.vehicle_id);

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use world_model::game::{self, GAME_ACTIONS_MPS2, GameParams, Player, SMOOTH_STOP_RANGE_M, Track};
 use world_model::geometry::Vec2;
 use world_model::kinematics::{
-    self, CONFLICT_ZONE_HALF_M, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M, time_to_point,
+    self, CONFLICT_ZONE_HALF_M, IdmParams, STOPPED_SPEED_MPS, VEHICLE_LENGTH_M, time_to_point,
 };
 use world_model::population::{HumanTraits, MixedPopulation};
 use world_model::style_filter::{Choices, FilterSettings, StyleFilter};
@@ -44,6 +44,14 @@ pub struct ObserverConfig {
     /// assuming every human of a style is the reference's.
     #[serde(default)]
     pub population: Option<MixedPopulation>,
+    /// How a human follows a vehicle ahead in its lane, when a map tells the observer of one
+    /// ([`Observation::leader`]): the simulator's humans' car following.
+    #[serde(default = "human_following")]
+    pub following: IdmParams,
+}
+
+fn human_following() -> IdmParams {
+    IdmParams::HUMAN_FOLLOWING
 }
 
 impl ObserverConfig {
@@ -70,6 +78,7 @@ impl Default for ObserverConfig {
             max_decel_mps2: 4.0,
             dt_s: 0.1,
             population: None,
+            following: IdmParams::HUMAN_FOLLOWING,
         }
     }
 }
@@ -140,6 +149,10 @@ pub struct Observation {
     pub conflict_point: Option<Vec2>,
     /// Distance from the human's front to its stop line, when a map tells it.
     pub front_to_stop_line_m: Option<f64>,
+    /// The vehicle ahead in the human's lane, when a map tells it: (gap from the human's front
+    /// to its rear in m, its speed in m/s). A human following it accelerates no harder than
+    /// car following allows, whatever it means to do about the conflict.
+    pub leader: Option<(f64, f64)>,
     /// The acceleration the human realised over the following step.
     pub realised_accel_mps2: f64,
 }
@@ -151,6 +164,7 @@ impl Observation {
         hv_index: usize,
         realised_accel_mps2: f64,
         front_to_stop_line_m: Option<f64>,
+        leader: Option<(f64, f64)>,
     ) -> Result<Option<Observation>, SchemaError> {
         let others = scene.others()?;
         let Some(hv) = others.get(hv_index) else {
@@ -168,6 +182,7 @@ impl Observation {
             conflict_point: has_conflict
                 .then(|| Vec2::new(conflict.conflict_x_m, conflict.conflict_y_m)),
             front_to_stop_line_m,
+            leader,
             realised_accel_mps2,
         }))
     }
@@ -240,7 +255,8 @@ impl StyleObserver {
         let v = hv.speed_mps;
         let target = params.target_speed_mps;
         let dt = self.config.dt_s;
-        let realise = |a: f64| kinematics::realised_accel_mps2(v, a, target, dt);
+        let cap = self.following_cap_mps2(obs, target, self.config.following.max_accel_mps2);
+        let realise = |a: f64| kinematics::realised_accel_mps2(v, a.min(cap), target, dt);
         let free = [realise(game::GAME_ACTIONS_MPS2[1]); 4];
         let certain = [1.0, 0.0, 0.0, 0.0];
         let Some(d_conflict) = obs.hv_distance_to_conflict_m else {
@@ -265,6 +281,20 @@ impl StyleObserver {
             realise(a)
         });
         (probabilities, realised)
+    }
+
+    /// The hardest a human with desired speed `desired_mps` and acceleration `accel_mps2` may
+    /// accelerate behind its leader (as the simulator's humans follow, an IDM); unbounded
+    /// without one.
+    fn following_cap_mps2(&self, obs: &Observation, desired_mps: f64, accel_mps2: f64) -> f64 {
+        obs.leader.map_or(f64::INFINITY, |leader| {
+            let idm = IdmParams {
+                desired_speed_mps: desired_mps,
+                max_accel_mps2: accel_mps2,
+                ..self.config.following
+            };
+            idm.accel(obs.hv.speed_mps, Some(leader))
+        })
     }
 
     /// Braking distance of a style under the game: a human brakes while the other vehicle is
@@ -333,10 +363,21 @@ impl StyleObserver {
     /// What a human with `traits` and `intention` may decide in the situation of `obs`: its own
     /// acceleration while no conflict holds it, else the game with its own parameters and
     /// rationality, its four actions carried out with its own strength and bent to its
-    /// intention (as a mixed human of the simulator decides, from the scene alone: no leader,
-    /// standoff or change of mind is modelled). Forms the intention once the human is its
-    /// intention lead from the conflict point.
+    /// intention (as a mixed human of the simulator decides: no standoff or change of mind is
+    /// modelled), no harder than car following allows behind a leader the map shows. Forms the
+    /// intention once the human is its intention lead from the conflict point.
     fn sampled_choices(
+        &self,
+        obs: &Observation,
+        t: &HumanTraits,
+        intention: &mut Option<HvIntent>,
+    ) -> Choices {
+        let cap = self.following_cap_mps2(obs, t.params.target_speed_mps, t.accel_mps2);
+        self.sampled_game_choices(obs, t, intention)
+            .map(|a| a.min(cap))
+    }
+
+    fn sampled_game_choices(
         &self,
         obs: &Observation,
         t: &HumanTraits,

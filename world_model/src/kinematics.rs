@@ -89,6 +89,17 @@ impl IdmParams {
         max_decel_mps2: 4.0,
     };
 
+    /// How the simulator's humans follow a vehicle ahead in their lane (each with its own
+    /// desired speed, and a mixed human with its own acceleration).
+    pub const HUMAN_FOLLOWING: IdmParams = IdmParams {
+        desired_speed_mps: 10.0,
+        time_headway_s: 1.5,
+        min_gap_m: 2.0,
+        max_accel_mps2: 2.0,
+        comfortable_decel_mps2: 2.0,
+        max_decel_mps2: 4.0,
+    };
+
     /// IDM acceleration; `leader` is (bumper-to-bumper gap, leader speed).
     pub fn accel(&self, v: f64, leader: Option<(f64, f64)>) -> f64 {
         let free = 1.0 - (v / self.desired_speed_mps.max(0.1)).powi(4);
