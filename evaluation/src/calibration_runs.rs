@@ -1,10 +1,10 @@
 //! `calibrate`'s engine: maximum-entropy IRL of the humans' safety weight and rationality over
 //! recorded trajectories (`eval --trajectories`), per style when every step is labelled,
-//! printed beside the simulator's own values.
+//! printed beside the values of the population that drove them (for `mixed`, its medians).
 
 use crate::EvalError;
 use crate::error::Result;
-use ipc_schema::DrivingStyle;
+use ipc_schema::{DrivingStyle, HumanPopulation};
 use reasoner::calibration::{CalibrationSettings, TrajectoryStep, calibrate, reference_ratio};
 use std::io::{BufRead, Write};
 use std::path::Path;
@@ -33,18 +33,44 @@ pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryStep>> {
     Ok(steps)
 }
 
+/// What a style's humans of `humans` are: (target speed, safety ratio, rationality when known).
+/// A mixed human's ratio is the reference's times three independent log-normal factors of
+/// median 1 (threshold, TTC weight, over destination weight), so its median is the
+/// reference's; its rationality at the reference's destination weight is its beta times one
+/// such factor, so its median is the beta's.
+fn population_values(humans: HumanPopulation, style: DrivingStyle) -> (f64, f64, Option<f64>) {
+    let config = sim::WorldConfig::default();
+    let ratio = reference_ratio(&config.game, style);
+    match humans {
+        HumanPopulation::Reference => (config.game.style(style).target_speed_mps, ratio, None),
+        HumanPopulation::Mixed => {
+            let spreads = config.mixed_population.spreads(style);
+            (
+                spreads.target_speed_mps.centre(),
+                ratio,
+                Some(spreads.rationality.centre()),
+            )
+        }
+    }
+}
+
 /// The fit per style (or over all steps when some are unlabelled) as a markdown table, the
-/// reference values in brackets; `target_speed_mps` is for unlabelled humans.
+/// values of the population `humans` in brackets; `target_speed_mps` is for unlabelled humans.
 pub fn write_calibration(
     steps: &[TrajectoryStep],
+    humans: HumanPopulation,
     target_speed_mps: f64,
     iterations: usize,
     out: &mut impl Write,
 ) -> Result<()> {
     let game = sim::WorldConfig::default().game;
+    let what = match humans {
+        HumanPopulation::Reference => "the reference's values",
+        HumanPopulation::Mixed => "the mixed population's medians",
+    };
     writeln!(
         out,
-        "maximum-entropy IRL over {} recorded steps; reference values in brackets",
+        "maximum-entropy IRL over {} recorded steps; {what} in brackets",
         steps.len()
     )?;
     writeln!(
@@ -65,7 +91,7 @@ pub fn write_calibration(
             .collect();
         let (target, w_dest) = match group {
             Some(style) => (
-                game.style(style).target_speed_mps,
+                population_values(humans, style).0,
                 game.style(style).weights.destination_distance,
             ),
             None => (
@@ -88,17 +114,19 @@ pub fn write_calibration(
             writeln!(out, "| {label} | 0 | - | - | - | - |")?;
             continue;
         };
-        let reference = group.map(|s| reference_ratio(&game, s));
+        let truth = group.map(|s| population_values(humans, s));
+        let reference = truth.map(|(_, ratio, _)| ratio);
         let bracket = |x: Option<f64>| x.map(|v| format!(" [{v:.2}]")).unwrap_or_default();
         writeln!(
             out,
-            "| {label} | {} | {:.2}{} | {:.1}{} | {:.2} | {:.3} |",
+            "| {label} | {} | {:.2}{} | {:.1}{} | {:.2}{} | {:.3} |",
             fit.steps_used,
             fit.safety_ratio,
             bracket(reference),
             fit.braking_distance_m,
             bracket(reference.map(|r| 2.0 * r / game.horizon_s)),
             fit.beta_at_reference_scale,
+            bracket(truth.and_then(|(_, _, beta)| beta)),
             fit.mean_log_likelihood
         )?;
     }

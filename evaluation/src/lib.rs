@@ -38,6 +38,7 @@ pub mod tables;
 pub mod train;
 mod train_lock;
 pub mod training_episode;
+pub mod trajectory_recording;
 
 pub use error::{EvalError, prepare_output};
 

@@ -1,6 +1,7 @@
 //! Running style observers alongside simulated episodes and scoring them against the
 //! simulator's ground truth.
 
+use crate::trajectory_recording::TrajectoryRecording;
 use ipc_schema::{ConflictData, DrivingStyle, HvIntent, SceneFrame, VehicleState};
 use reasoner::observer::{Observation, ObserverConfig, StyleBelief, StyleObserver};
 use serde::{Deserialize, Serialize};
@@ -21,7 +22,7 @@ type TimedPosterior = (f64, [f64; 3]);
 /// One observer per human, fed from scene frames as the Reasoner process would be.
 pub struct ObserverRun {
     /// Every observation, when recording (for `calibrate`).
-    pub recorded: Option<Vec<reasoner::calibration::TrajectoryStep>>,
+    pub recorded: Option<TrajectoryRecording>,
     observers: Vec<(u32, StyleObserver)>,
     /// The previous scene, each human's distance to its stop line and the vehicle it was
     /// following in its lane then.
@@ -211,18 +212,8 @@ impl ObserverRun {
         else {
             return;
         };
-        if let Some(steps) = self.recorded.as_mut() {
-            let truth = world
-                .vehicles()
-                .iter()
-                .find(|v| v.id == hv.vehicle_id)
-                .and_then(|v| v.style);
-            let t = time_s - world.config().dt_s;
-            if let Ok(step) =
-                reasoner::calibration::TrajectoryStep::new(&obs, t, truth, world.av().accel_mps2)
-            {
-                steps.push(step);
-            }
+        if let Some(recording) = self.recorded.as_mut() {
+            recording.record(world, &obs, hv.vehicle_id, time_s - world.config().dt_s);
         }
         if let Some((_, observer)) = self
             .observers
@@ -294,7 +285,7 @@ pub fn run_observed_episode_with(
     let mut hook = |world: &World| {
         let run = tracker.get_or_insert_with(|| {
             let mut run = ObserverRun::new(observer, world);
-            run.recorded = record.then(Vec::new);
+            run.recorded = record.then(TrajectoryRecording::default);
             run
         });
         run.on_step(world);

@@ -12,6 +12,7 @@ use crate::error::{EvalError, Result};
 use crate::observer_eval::{ObserverScore, run_observed_episode_with};
 use crate::reasoner_styles::{Asker, ReasonerStyleRow, ReasonerStyleScore};
 use crate::run_file::{MemoryInfo, ObserverRow};
+use crate::trajectory_recording::TrajectoryRecording;
 use ipc_schema::{DrivingStyle, ScenarioKind};
 use rayon::prelude::*;
 use reasoner::ObserverConfig;
@@ -357,7 +358,11 @@ fn run_observed(
     if let Some(asker) = &asker {
         reasoner_score.add(&asker.answers, &run.record.spec.hvs);
     }
-    let steps = tracker.recorded.take().unwrap_or_default();
+    let steps = tracker
+        .recorded
+        .take()
+        .map(TrajectoryRecording::into_steps)
+        .unwrap_or_default();
     let scores = std::iter::once(None)
         .chain(DrivingStyle::ALL.iter().map(|s| Some(*s)))
         .map(|only| {

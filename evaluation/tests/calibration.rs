@@ -1,7 +1,7 @@
 //! Maximum-entropy IRL recovers the weights of simulated humans.
 
 use evaluation::observer_eval::run_observed_episode;
-use ipc_schema::{DrivingStyle, ScenarioKind};
+use ipc_schema::{DrivingStyle, HumanPopulation, ScenarioKind};
 use reasoner::ObserverConfig;
 use reasoner::calibration::{CalibrationSettings, TrajectoryStep, calibrate, reference_ratio};
 use sim::{BaselineKind, EpisodeKind, WorldConfig};
@@ -21,6 +21,16 @@ fn trajectories_in(
         human_rationality: Some(TRUE_BETA),
         ..WorldConfig::default()
     };
+    recorded(&config, style, episodes, scenarios)
+}
+
+/// Every human step of `episodes` naive-AV episodes per scenario with one human of `style`.
+fn recorded(
+    config: &WorldConfig,
+    style: DrivingStyle,
+    episodes: u64,
+    scenarios: &[ScenarioKind],
+) -> Vec<TrajectoryStep> {
     let observer = ObserverConfig::default();
     let mut steps = Vec::new();
     for scenario in scenarios {
@@ -35,12 +45,12 @@ fn trajectories_in(
                 BaselineKind::Naive,
                 5,
                 episode,
-                &config,
+                config,
                 &observer,
                 true,
             )
             .expect("episode");
-            steps.extend(tracker.recorded.unwrap_or_default());
+            steps.extend(tracker.recorded.map(|r| r.into_steps()).unwrap_or_default());
         }
     }
     steps
@@ -95,6 +105,72 @@ fn calibration_recovers_the_reference_weights() {
             assert!(
                 fit.beta_at_reference_scale > 0.3 * TRUE_BETA
                     && fit.beta_at_reference_scale < TRUE_BETA
+            );
+        }
+    }
+}
+
+#[test]
+fn calibration_recovers_the_mixed_populations_median_weights() {
+    // Each mixed human has its own weights, strength and reaction time: the recording pairs
+    // the state a human decided in with what it did a reaction time later, and what each of
+    // the game's actions would have had it do (the simulator's truth).
+    let config = WorldConfig {
+        humans: HumanPopulation::Mixed,
+        ..WorldConfig::default()
+    };
+    for style in DrivingStyle::ALL {
+        let steps = recorded(&config, *style, 240, ScenarioKind::ALL);
+        assert!(steps.iter().any(|s| s.options_realised_mps2.is_some()));
+        let spreads = config.mixed_population.spreads(*style);
+        let settings = CalibrationSettings {
+            horizon_s: config.game.horizon_s,
+            dt_s: config.dt_s,
+            target_speed_mps: spreads.target_speed_mps.centre(),
+            max_decel_mps2: 4.0,
+            accel_noise_mps2: 0.3,
+            iterations: 400,
+        };
+        let w_dest = config.game.style(*style).weights.destination_distance;
+        let fit = calibrate(&steps, &settings, w_dest).expect("data");
+        // The population's median ratio is the reference's (its factors have median 1).
+        let median = reference_ratio(&config.game, *style);
+        eprintln!(
+            "mixed {style}: {} steps used; ratio {:.2} (median {median:.2}), beta {:.2} (median {})",
+            fit.steps_used,
+            fit.safety_ratio,
+            fit.beta_at_reference_scale,
+            spreads.rationality.centre()
+        );
+        assert!(fit.steps_used > 500, "{style}: {}", fit.steps_used);
+        let (ratio, beta) = (
+            fit.safety_ratio / median,
+            fit.beta_at_reference_scale / spreads.rationality.centre(),
+        );
+        // Pooling humans of different weights, and fitting against what the AV did rather
+        // than what each human expected of it, reads part of the spread as noise: beta comes
+        // out low, and for conservative humans, who decide 50 m out where that expectation
+        // matters most, low by a factor of four and the ratio a third high (as for the
+        // reference's conservative humans above, more so). Ignoring the humans' reaction time
+        // and strength put the aggressive ratio a third low and the conservative one five times
+        // high, with beta a seventieth of the truth.
+        if *style == DrivingStyle::Conservative {
+            assert!(
+                (1.0..1.45).contains(&ratio),
+                "{style}: ratio {ratio} of the median"
+            );
+            assert!(
+                (0.15..1.0).contains(&beta),
+                "{style}: beta {beta} of the median"
+            );
+        } else {
+            assert!(
+                (ratio - 1.0).abs() < 0.15,
+                "{style}: ratio {ratio} of the median"
+            );
+            assert!(
+                (0.4..1.2).contains(&beta),
+                "{style}: beta {beta} of the median"
             );
         }
     }

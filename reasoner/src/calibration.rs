@@ -40,6 +40,12 @@ pub struct TrajectoryStep {
     /// a choice in the game).
     #[serde(default)]
     pub following: bool,
+    /// What each of the game's four actions would have realised, when the recording knows
+    /// (the simulator's `mixed` humans, each with its own strength and reaction time; then
+    /// the state is when the human decided and `realised_accel_mps2` what it did a reaction
+    /// time later). Without it the reference's actions are assumed, taking effect at once.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub options_realised_mps2: Option<[f64; 4]>,
 }
 
 impl TrajectoryStep {
@@ -61,6 +67,7 @@ impl TrajectoryStep {
             realised_accel_mps2: obs.realised_accel_mps2,
             opponent_realised_accel_mps2,
             following: obs.leader.is_some(),
+            options_realised_mps2: None,
         })
     }
 }
@@ -127,12 +134,26 @@ fn prepare(step: &TrajectoryStep, settings: &CalibrationSettings) -> Option<Prep
     let v = step.hv.speed_mps;
     let dt = settings.dt_s;
     let sigma = settings.accel_noise_mps2;
-    let kernel = GAME_ACTIONS_MPS2.map(|g| {
-        let a = match step.front_to_stop_line_m {
-            Some(line) => game::approach_rule(g, v, line, settings.max_decel_mps2),
-            None => g,
-        };
-        let realised = ((v + a * dt).clamp(0.0, settings.target_speed_mps.max(v)) - v) / dt;
+    let options_realised = match step.options_realised_mps2 {
+        Some(options) => {
+            // A human that would do the same whatever it chose (keeping to an intention,
+            // stopping at its line) says nothing about its weights.
+            let spread = options.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - options.iter().copied().fold(f64::INFINITY, f64::min);
+            if spread < sigma {
+                return None;
+            }
+            options
+        }
+        None => GAME_ACTIONS_MPS2.map(|g| {
+            let a = match step.front_to_stop_line_m {
+                Some(line) => game::approach_rule(g, v, line, settings.max_decel_mps2),
+                None => g,
+            };
+            ((v + a * dt).clamp(0.0, settings.target_speed_mps.max(v)) - v) / dt
+        }),
+    };
+    let kernel = options_realised.map(|realised| {
         let x = step.realised_accel_mps2 - realised;
         (-(x * x) / (2.0 * sigma * sigma)).exp() + 1e-6
     });

@@ -342,6 +342,46 @@ fn trajectories_feed_calibration() {
     for style in ["| aggressive |", "| general |", "| conservative |"] {
         assert!(text.contains(style), "{text}");
     }
+    // Mixed humans' steps carry what each action would have had them do, and calibrate
+    // prints the population's medians beside the fit.
+    let mixed = dir.join("mixed.jsonl");
+    let eval = cli()
+        .args(["eval", "--scenario", "intersection", "--policy", "naive"])
+        .args([
+            "--episodes",
+            "30",
+            "--seed",
+            "2",
+            "--quiet",
+            "--humans",
+            "mixed",
+        ])
+        .arg("--trajectories")
+        .arg(&mixed)
+        .output()
+        .expect("runs");
+    assert!(
+        eval.status.success(),
+        "{}",
+        String::from_utf8_lossy(&eval.stderr)
+    );
+    let lines = std::fs::read_to_string(&mixed).expect("trajectories written");
+    assert!(lines.contains("\"options_realised_mps2\""));
+    let out = cli()
+        .args(["calibrate", "--humans", "mixed", "--trajectories"])
+        .arg(&mixed)
+        .output()
+        .expect("runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("the mixed population's medians") && text.contains("[6.00]"),
+        "{text}"
+    );
     let bad = dir.join("bad.jsonl");
     std::fs::write(&bad, "not json\n").expect("write");
     let out = cli()

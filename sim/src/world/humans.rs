@@ -31,6 +31,9 @@ pub(super) struct MixedHuman {
     mind: Mind,
     /// Decisions taken and not yet carried out, oldest first: its reaction time in steps.
     pending_mps2: VecDeque<f64>,
+    /// What each of the game's four actions would have had it decide at the last step (for
+    /// calibrating against the simulator's truth).
+    decided_options_mps2: Option<[f64; 4]>,
     /// Humans sampled from the population replaying this one's situation: the Bayes-optimal
     /// observer of its motion (kept with [`WorldConfig::keep_counterfactuals`]).
     ceiling: Option<StyleFilter<Mind>>,
@@ -78,6 +81,7 @@ pub(super) fn draw_mixed(
                 mind: Mind::default(),
                 // Until its first decision takes effect it holds its speed.
                 pending_mps2: std::iter::repeat_n(0.0, reaction_steps).collect(),
+                decided_options_mps2: None,
                 ceiling,
             })
         })
@@ -122,8 +126,11 @@ impl World {
             }
             self.hv_accel_buffer[v] = match (veh.active, veh.style, &self.mixed[v]) {
                 (true, _, Some(human)) => {
-                    let decided = self.mixed_decision(v, human, draw);
-                    self.carry_out(v, decided)
+                    let choices = self.mixed_choices(v, &human.traits, &human.mind);
+                    if let Some(human) = self.mixed[v].as_mut() {
+                        human.decided_options_mps2 = Some(choices.accels_mps2);
+                    }
+                    self.carry_out(v, choices.pick(draw))
                 }
                 (true, Some(style), None) => {
                     let params = *self.config.game.style(style);
@@ -133,11 +140,6 @@ impl World {
             };
         }
         observed_by_ceiling
-    }
-
-    /// What mixed human `v` decides now (carried out after its reaction time).
-    pub(super) fn mixed_decision(&self, v: usize, human: &MixedHuman, draw: f64) -> f64 {
-        self.mixed_choices(v, &human.traits, &human.mind).pick(draw)
     }
 
     /// What a mixed human with `traits` and `mind` in vehicle `v`'s place may decide now.
@@ -260,6 +262,19 @@ impl World {
         if let Some(ceiling) = self.mixed[v].as_mut().and_then(|h| h.ceiling.as_mut()) {
             ceiling.weigh(realised_mps2);
         }
+    }
+
+    /// What mixed human `v` would have decided at the last step under each of the game's four
+    /// actions (+2, 0, -2, -4 m/s^2 carried out with its own strength, bent to its intention,
+    /// its stop line and its leader), carried out after [`World::reaction_steps`]: the
+    /// simulator's truth a calibration is checked against.
+    pub fn decided_options_mps2(&self, v: usize) -> Option<[f64; 4]> {
+        self.mixed.get(v)?.as_ref()?.decided_options_mps2
+    }
+
+    /// How many steps mixed human `v` takes to carry out a decision (its reaction time).
+    pub fn reaction_steps(&self, v: usize) -> Option<usize> {
+        Some(self.mixed.get(v)?.as_ref()?.pending_mps2.len())
     }
 
     /// P(style | motion so far) of mixed human `v` for the Bayes-optimal observer that knows
