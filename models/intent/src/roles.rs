@@ -124,6 +124,8 @@ pub(crate) fn motion(word: &str) -> Option<bool> {
         "accelerating",
         "speed",
         "speeding",
+        "faster",
+        "quicker",
         "race",
         "racing",
         "hurry",
@@ -162,6 +164,9 @@ pub(crate) fn motion(word: &str) -> Option<bool> {
         "holding",
         "slow",
         "slowing",
+        "slower",
+        "decelerate",
+        "decelerating",
         "stay",
         "staying",
         "pause",
@@ -194,11 +199,22 @@ pub(crate) fn motion(word: &str) -> Option<bool> {
 }
 
 /// Words of going that are not verbs: they name a motion only with a subject ("I'm through",
-/// "you have priority"), never as a bare command ("first come, first served").
+/// "you have priority", "I will be slower"), never as a bare command ("first come, first
+/// served").
 fn needs_subject(word: &str) -> bool {
     matches!(
         word,
-        "first" | "through" | "ahead" | "priority" | "right" | "second" | "last" | "room"
+        "first"
+            | "through"
+            | "ahead"
+            | "priority"
+            | "right"
+            | "second"
+            | "last"
+            | "room"
+            | "faster"
+            | "quicker"
+            | "slower"
     )
 }
 
@@ -293,6 +309,12 @@ fn read_clause(w: &[String], inherited: Option<Party>, roles: &mut Roles) -> Opt
         {
             agent = Some(p);
             named_subject = true;
+        }
+        // "faster than you", "slower than yours": a comparison, the pronoun neither goes nor
+        // waits.
+        if word == "than" && party(next).is_some() {
+            i += 2;
+            continue;
         }
         // Constructions whose party is the pronoun that follows.
         let following = party(next);
@@ -423,6 +445,9 @@ mod tests {
             "don't expect me to stop",
             "I have priority",
             "it's mine",
+            "I will faster",
+            "I'll be faster than you",
+            "You'll have to be slower",
         ] {
             assert!(sign(rush) > 0.0, "{rush}: {:?}", roles(rush));
         }
@@ -444,11 +469,16 @@ mod tests {
             "all yours",
             "I'm waiting until you go",
             "I'll let you",
+            "I will slower",
+            "I will be slower",
+            "I will decelerate",
+            "You're faster, you go",
         ] {
             assert!(sign(yield_) < 0.0, "{yield_}: {:?}", roles(yield_));
         }
         for neither in [
             "nice weather today",
+            "my car is faster than yours",
             "hold on, let me think",
             "first come, first served",
         ] {

@@ -82,8 +82,8 @@ fn the_model_reads_held_out_paraphrases_far_better_than_the_nearest_reference_se
             model.read(&embedder, &p.text).expect("reads").intent,
         );
     }
-    // Measured 95.7 % on 230 held-out phrases, 3 reversed (docs/INSTRUCTIONS.md; 98.0 % on
-    // the 198 before the colloquial batch); the nearest reference sentence gets 34 %.
+    // Measured 95.5 % on 246 held-out phrases, 4 reversed (docs/INSTRUCTIONS.md; 98.0 % on
+    // the 198 before the colloquial batch); the nearest reference sentence gets 35 %.
     assert!(
         score.accuracy() >= 0.95,
         "held-out accuracy {:.3}",
@@ -95,6 +95,17 @@ fn the_model_reads_held_out_paraphrases_far_better_than_the_nearest_reference_se
         score.reversed,
         score.total
     );
+    // The reference's humans say its ten sentences verbatim: each is read as what it means
+    // ("I will faster", "I will slower" and "I will decelerate" were once read as unclear).
+    for (phrases, intent) in [
+        (sim::speech::REFERENCE_RUSH_PHRASES, InstructionIntent::Rush),
+        (sim::speech::REFERENCE_YIELD_PHRASES, InstructionIntent::Yield),
+    ] {
+        for text in phrases {
+            let read = model.read(&embedder, text).expect("reads").intent;
+            assert_eq!(read, intent, "{text:?}");
+        }
+    }
     // Confidence is a probability; below the threshold the answer is unclear.
     for text in ["after you", "I'm not stopping", "nice weather"] {
         let r = model.read(&embedder, text).expect("reads");

@@ -460,7 +460,7 @@ fn reason_answers_a_scene_file_and_refuses_a_bad_one() {
 #[test]
 fn intent_eval_reports_held_out_accuracy_against_the_reference_baseline() {
     let stdout = succeeds(cli().args(["intent", "eval", "--epochs", "300"]));
-    assert!(stdout.contains("held-out phrases: 230"), "{stdout}");
+    assert!(stdout.contains("held-out phrases: 246"), "{stdout}");
     assert!(stdout.contains("nearest reference sentence"), "{stdout}");
 }
 
