@@ -99,7 +99,10 @@ fn the_model_reads_held_out_paraphrases_far_better_than_the_nearest_reference_se
     // ("I will faster", "I will slower" and "I will decelerate" were once read as unclear).
     for (phrases, intent) in [
         (sim::speech::REFERENCE_RUSH_PHRASES, InstructionIntent::Rush),
-        (sim::speech::REFERENCE_YIELD_PHRASES, InstructionIntent::Yield),
+        (
+            sim::speech::REFERENCE_YIELD_PHRASES,
+            InstructionIntent::Yield,
+        ),
     ] {
         for text in phrases {
             let read = model.read(&embedder, text).expect("reads").intent;

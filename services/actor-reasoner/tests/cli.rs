@@ -345,38 +345,19 @@ fn trajectories_feed_calibration() {
     // Mixed humans' steps carry what each action would have had them do, and calibrate
     // prints the population's medians beside the fit.
     let mixed = dir.join("mixed.jsonl");
-    let eval = cli()
-        .args(["eval", "--scenario", "intersection", "--policy", "naive"])
-        .args([
-            "--episodes",
-            "30",
-            "--seed",
-            "2",
-            "--quiet",
-            "--humans",
-            "mixed",
-        ])
-        .arg("--trajectories")
-        .arg(&mixed)
-        .output()
-        .expect("runs");
-    assert!(
-        eval.status.success(),
-        "{}",
-        String::from_utf8_lossy(&eval.stderr)
+    succeeds(
+        cli()
+            .args(["eval", "--scenario", "intersection", "--policy", "naive"])
+            .args(["--episodes", "30", "--seed", "2", "--quiet"])
+            .args(["--humans", "mixed", "--trajectories"])
+            .arg(&mixed),
     );
     let lines = std::fs::read_to_string(&mixed).expect("trajectories written");
     assert!(lines.contains("\"options_realised_mps2\""));
-    let out = cli()
-        .args(["calibrate", "--humans", "mixed", "--trajectories"])
-        .arg(&mixed)
-        .output()
-        .expect("runs");
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let text = succeeds(
+        cli()
+            .args(["calibrate", "--humans", "mixed", "--trajectories"])
+            .arg(&mixed),
     );
     assert!(
         text.contains("the mixed population's medians") && text.contains("[6.00]"),
