@@ -14,7 +14,8 @@
 //! - [`agent_runs`]: the Actor-Reasoner variants over seeded episodes, with what they measured.
 //! - [`intent_eval`]: the instruction intent model on the corpus's held-out split;
 //!   [`label_agreement`]: each verdict source against hand-labelled scenes.
-//! - [`calibration_runs`]: IRL of the humans' parameters from recorded trajectories.
+//! - [`calibration_runs`]: IRL of the humans' parameters from recorded trajectories;
+//!   [`trajectory_recording`]: what `eval --trajectories` records of each human.
 //! - [`runner`]: `eval`'s engine over all of these; [`tables`]: what it prints.
 //! - [`run_file`]: the files `eval --results` keeps; [`report`] turns them into the paper's
 //!   tables and figures ([`plots`]).
