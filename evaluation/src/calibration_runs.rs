@@ -33,21 +33,23 @@ pub fn read_trajectories(path: &Path) -> Result<Vec<TrajectoryStep>> {
     Ok(steps)
 }
 
-/// What a style's humans of `humans` are: (target speed, safety ratio, rationality when known).
-/// A mixed human's ratio is the reference's times three independent log-normal factors of
-/// median 1 (threshold, TTC weight, over destination weight), so its median is the
-/// reference's; its rationality at the reference's destination weight is its beta times one
-/// such factor, so its median is the beta's.
-fn population_values(humans: HumanPopulation, style: DrivingStyle) -> (f64, f64, Option<f64>) {
-    let config = sim::WorldConfig::default();
-    let ratio = reference_ratio(&config.game, style);
+/// What a style's humans of `humans` are, from the world's own configuration: (target speed,
+/// rationality when the population states one). A mixed human's safety ratio is the
+/// reference's times three independent log-normal factors of median 1 (threshold, TTC weight,
+/// over destination weight), so its median is the reference's; its rationality at the
+/// reference's destination weight is its beta times one such factor, so its median is the
+/// beta's.
+fn population_values(
+    config: &sim::WorldConfig,
+    humans: HumanPopulation,
+    style: DrivingStyle,
+) -> (f64, Option<f64>) {
     match humans {
-        HumanPopulation::Reference => (config.game.style(style).target_speed_mps, ratio, None),
+        HumanPopulation::Reference => (config.game.style(style).target_speed_mps, None),
         HumanPopulation::Mixed => {
             let spreads = config.mixed_population.spreads(style);
             (
                 spreads.target_speed_mps.centre(),
-                ratio,
                 Some(spreads.rationality.centre()),
             )
         }
@@ -63,7 +65,8 @@ pub fn write_calibration(
     iterations: usize,
     out: &mut impl Write,
 ) -> Result<()> {
-    let game = sim::WorldConfig::default().game;
+    let config = sim::WorldConfig::default();
+    let game = &config.game;
     let what = match humans {
         HumanPopulation::Reference => "the reference's values",
         HumanPopulation::Mixed => "the mixed population's medians",
@@ -89,11 +92,9 @@ pub fn write_calibration(
             .filter(|s| group.is_none() || s.style == group)
             .cloned()
             .collect();
-        let (target, w_dest) = match group {
-            Some(style) => (
-                population_values(humans, style).0,
-                game.style(style).weights.destination_distance,
-            ),
+        let truth = group.map(|style| population_values(&config, humans, style));
+        let (target, w_dest) = match group.zip(truth) {
+            Some((style, (target, _))) => (target, game.style(style).weights.destination_distance),
             None => (
                 target_speed_mps,
                 game.style(DrivingStyle::General)
@@ -114,8 +115,7 @@ pub fn write_calibration(
             writeln!(out, "| {label} | 0 | - | - | - | - |")?;
             continue;
         };
-        let truth = group.map(|s| population_values(humans, s));
-        let reference = truth.map(|(_, ratio, _)| ratio);
+        let reference = group.map(|s| reference_ratio(game, s));
         let bracket = |x: Option<f64>| x.map(|v| format!(" [{v:.2}]")).unwrap_or_default();
         writeln!(
             out,
@@ -126,7 +126,7 @@ pub fn write_calibration(
             fit.braking_distance_m,
             bracket(reference.map(|r| 2.0 * r / game.horizon_s)),
             fit.beta_at_reference_scale,
-            bracket(truth.and_then(|(_, _, beta)| beta)),
+            bracket(truth.and_then(|(_, beta)| beta)),
             fit.mean_log_likelihood
         )?;
     }
